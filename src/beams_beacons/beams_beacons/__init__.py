@@ -1,0 +1,1 @@
+"""BeAMS On-Off-Keying code families, their validation, and the beacon node."""

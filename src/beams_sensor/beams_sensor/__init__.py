@@ -1,0 +1,1 @@
+"""BeAMS rotating turret physics, the edge decoder, the turret sensor node and the Table II reproduction."""

@@ -1,0 +1,130 @@
+"""The orchestrator's own node: watches the graph and the topics, and scores each robot's pose.
+
+It never publishes: it only observes what the system does, as a user's tool would.
+"""
+
+from __future__ import annotations
+
+import time
+
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import OccupancyGrid, Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from interfaces_py import layouts, qos, topics
+from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
+                                       stamp_to_seconds)
+from interfaces_py.errors import LayoutError
+from interfaces_py.pointcloud import unpack
+
+from .evaluation import TrackEvaluator
+
+
+def _join(ns: str, name: str) -> str:
+    return name if name.startswith('/') else (ns.rstrip('/') + '/' + name)
+
+
+class SystemMonitor(Node):
+    """Counts sensor records per robot, keeps the beacon map and coverage, scores poses."""
+
+    def __init__(self, robots: tuple[str, ...] = ('/',), warmup_s: float = 2.0, **kwargs) -> None:
+        super().__init__('beams_system_monitor', **kwargs)
+        self.robots = robots or ('/',)
+        self.tracks = {r: TrackEvaluator(warmup_s=warmup_s) for r in self.robots}
+        self.bearings_received = {r: 0 for r in self.robots}
+        self.bearing_messages = {r: 0 for r in self.robots}
+        self.dpoa_received = {r: 0 for r in self.robots}
+        self.truth_path = {r: [] for r in self.robots}
+        self.estimate_path = {r: [] for r in self.robots}
+        self.beacons: dict[int, tuple[float, float]] = {}
+        self.receivers: dict[int, tuple[float, float, float]] = {}
+        self.coverage: OccupancyGrid | None = None
+        self.malformed = 0
+        for r in self.robots:
+            self.create_subscription(Odometry, _join(r, topics.GROUND_TRUTH),
+                                     lambda m, r=r: self._truth(r, m), qos.RELIABLE)
+            self.create_subscription(PoseWithCovarianceStamped, _join(r, topics.POSE),
+                                     lambda m, r=r: self._pose(r, m), qos.RELIABLE)
+            self.create_subscription(PointCloud2, _join(r, topics.BEARINGS),
+                                     lambda m, r=r: self._bearings(r, m), qos.SENSOR_SUB)
+            self.create_subscription(PointCloud2, _join(r, topics.DPOA),
+                                     lambda m, r=r: self._dpoa(r, m), qos.SENSOR_SUB)
+        self.create_subscription(PointCloud2, topics.BEACONS, self._beacons, qos.LATCHED_SUB)
+        self.create_subscription(OccupancyGrid, topics.COVERAGE, self._coverage, qos.LATCHED_SUB)
+
+    def _truth(self, robot: str, msg: Odometry) -> None:
+        try:
+            p = odometry_to_pose2d(msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        self.tracks[robot].add_truth(p.t, p.x, p.y, p.yaw)
+        self.truth_path[robot].append((p.t, p.x, p.y))
+
+    def _pose(self, robot: str, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            p = pose_with_covariance_to_pose2d(msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        self.tracks[robot].add_estimate(p.t, p.x, p.y, p.yaw, p.cov, time.monotonic())
+        self.estimate_path[robot].append((p.t, p.x, p.y))
+
+    def _bearings(self, robot: str, msg: PointCloud2) -> None:
+        try:
+            batch = unpack(layouts.BEARINGS, msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        self.bearing_messages[robot] += 1
+        self.bearings_received[robot] += int((batch['status'] == layouts.STATUS_OK).sum())
+
+    def _dpoa(self, robot: str, msg: PointCloud2) -> None:
+        try:
+            batch = unpack(layouts.DPOA, msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        self.dpoa_received[robot] += len(batch)
+        for rec in batch:
+            self.receivers[int(rec['receiver_id'])] = (float(rec['x']), float(rec['y']),
+                                                       float(rec['z']))
+            self.receivers[int(rec['reference_id'])] = (float(rec['ref_x']), float(rec['ref_y']),
+                                                        float(rec['ref_z']))
+
+    def _beacons(self, msg: PointCloud2) -> None:
+        try:
+            batch = unpack(layouts.BEACONS, msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        for rec in batch:
+            self.beacons[int(rec['beacon_id'])] = (float(rec['x']), float(rec['y']))
+
+    def _coverage(self, msg: OccupancyGrid) -> None:
+        self.coverage = msg
+
+    # -- graph -------------------------------------------------------------------------------
+    def topics_seen(self) -> dict[str, dict]:
+        """Every topic of the graph with its types and publisher/subscriber counts."""
+        seen = {}
+        for name, types in self.get_topic_names_and_types():
+            seen[name] = {'types': types, 'publishers': self.count_publishers(name),
+                          'subscribers': self.count_subscribers(name)}
+        return seen
+
+    def missing_publishers(self, expected: tuple[str, ...]) -> list[str]:
+        return [t for t in expected if self.count_publishers(t) == 0]
+
+    def coverage_extent(self):
+        """(x_min, x_max, y_min, y_max, grid as 2-D list) of the coverage map, or None."""
+        m = self.coverage
+        if m is None:
+            return None
+        w, h, res = m.info.width, m.info.height, m.info.resolution
+        ox, oy = m.info.origin.position.x, m.info.origin.position.y
+        return ox, ox + w * res, oy, oy + h * res, list(m.data), w, h
+
+    def stamp_now(self) -> float:
+        return stamp_to_seconds(self.get_clock().now().to_msg())

@@ -1,0 +1,241 @@
+"""Run a whole system: start every node process, wait until it is up, supervise, stop, report.
+
+The orchestrator's exit code is 0 only if the system came up (every expected topic had a
+publisher before the deadline), no required node gave up, and every node stopped cleanly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import TextIO
+
+from .process import ManagedProcess, clean_fastdds_shm
+from .system_file import SystemSpec
+
+
+def child_environment(log_dir: str) -> dict[str, str]:
+    """The environment of every node process: loopback-only DDS, our own log folder."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # never send DDS traffic off the machine
+    env.setdefault('ROS_DOMAIN_ID', '0')
+    env['ROS_LOG_DIR'] = log_dir
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+    return env
+
+
+class Supervisor:
+    def __init__(self, spec: SystemSpec, out: TextIO = sys.stdout, log_dir: str | None = None,
+                 sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 3.0) -> None:
+        self.spec = spec
+        self.out = out
+        self.log_dir = log_dir or tempfile.mkdtemp(prefix='beams-system-')
+        self.sigint_timeout_s = sigint_timeout_s
+        self.sigterm_timeout_s = sigterm_timeout_s
+        self.stop_requested: str | None = None
+        self.shm_cleanups = 0
+        os.makedirs(self.log_dir, exist_ok=True)
+        self.log_file = open(os.path.join(self.log_dir, 'system.log'), 'a', buffering=1)
+        env = child_environment(self.log_dir)
+        self.procs = [ManagedProcess(n, env, out, self.log_file, on_killed=self._killed)
+                      for n in spec.nodes]
+
+    def say(self, text: str) -> None:
+        line = f'[beams-system] {text}\n'
+        self.out.write(line)
+        self.out.flush()
+        self.log_file.write(line)
+
+    def _killed(self) -> None:
+        self.shm_cleanups += 1
+        clean_fastdds_shm(self.out)
+
+    def _on_signal(self, signum, frame):  # noqa: ARG002
+        self.stop_requested = signal.Signals(signum).name
+
+    def run(self, duration_s: float | None, report_path: str | None = None,
+            plot_path: str | None = None) -> int:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from .monitor import SystemMonitor
+
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ.setdefault('ROS_LOG_DIR', self.log_dir)
+        context = Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        executor = SingleThreadedExecutor(context=context)
+        robots = tuple(self.spec.robots) or ('/',)
+        monitor = SystemMonitor(robots=robots, context=context)
+        executor.add_node(monitor)
+        t_start = time.monotonic()
+        up = False
+        startup_s = None
+        run_s = 0.0
+        problems: list[str] = []
+        try:
+            self.say(f'system {self.spec.name!r} from {self.spec.path}: '
+                     f'{len(self.procs)} node process(es), ROS_DOMAIN_ID='
+                     f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {self.log_dir}')
+            for p in self.procs:
+                p.start()
+                self.say(f'started {p.spec.fqn} (pid {p.pid}): {" ".join(p.spec.argv()[1:])}')
+            deadline = t_start + self.spec.startup_timeout_s
+            missing = list(self.spec.expect_topics)
+            while not self.stop_requested:
+                executor.spin_once(timeout_sec=0.05)
+                self._supervise(False)
+                missing = monitor.missing_publishers(self.spec.expect_topics)
+                if not missing:
+                    up = True
+                    break
+                if self._required_gave_up():
+                    break
+                if time.monotonic() > deadline:
+                    break
+            if up:
+                startup_s = time.monotonic() - t_start
+                self.say(f'system up in {startup_s:.2f} s (all expected topics have publishers)')
+                t_up = time.monotonic()
+                last_note = t_up
+                while not self.stop_requested:
+                    executor.spin_once(timeout_sec=0.05)
+                    self._supervise(False)
+                    now = time.monotonic()
+                    if duration_s is not None and now - t_up >= duration_s:
+                        break
+                    if self._required_gave_up():
+                        problems.append('a required node exhausted its restarts')
+                        break
+                    if now - last_note >= 10.0:
+                        last_note = now
+                        self.say(f'running {now - t_up:.0f} s')
+                run_s = time.monotonic() - t_up
+            elif not self.stop_requested:
+                why = (f'expected topics without a publisher after '
+                       f'{self.spec.startup_timeout_s} s: {", ".join(missing)}'
+                       if not self._required_gave_up() else 'a required node failed at start')
+                problems.append(f'system did not come up: {why}')
+                self.say(problems[-1])
+            if self.stop_requested:
+                self.say(f'received {self.stop_requested}: stopping')
+            topics_seen = monitor.topics_seen()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, signal.SIG_IGN)
+            self._stop_all()
+            for s, h in old.items():
+                signal.signal(s, h)
+        for p in self.procs:
+            r = p.record
+            if r.exit_code not in (0, None) and not (r.stopped_by_us and r.exit_code == 0):
+                if p.spec.required or r.gave_up:
+                    problems.append(f'{r.name} exited with code {r.exit_code}')
+        report = self._report(monitor, up, startup_s, run_s, topics_seen, problems)
+        executor.remove_node(monitor)
+        monitor.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        self._print_summary(report)
+        if report_path:
+            Path(report_path).parent.mkdir(parents=True, exist_ok=True)
+            Path(report_path).write_text(json.dumps(report, indent=2, sort_keys=False) + '\n')
+            self.say(f'report written to {report_path}')
+        if plot_path:
+            from .plot import plot_run
+            plot_run(report, plot_path)
+            self.say(f'plot written to {plot_path}')
+        self.log_file.close()
+        ok = up and not problems and self.stop_requested in (None, 'SIGINT', 'SIGTERM')
+        return 0 if ok else 1
+
+    def _supervise(self, stopping: bool) -> None:
+        for p in self.procs:
+            p.supervise(stopping)
+
+    def _required_gave_up(self) -> bool:
+        return any(p.record.gave_up and p.spec.required for p in self.procs)
+
+    def _stop_all(self) -> None:
+        for p in reversed(self.procs):
+            code = p.stop(self.sigint_timeout_s, self.sigterm_timeout_s)
+            if code is not None:
+                self.say(f'stopped {p.spec.fqn}: exit code {code}')
+
+    def _report(self, monitor, up: bool, startup_s, run_s: float, topics_seen: dict,
+                problems: list[str]) -> dict:
+        per_robot = {}
+        for robot in monitor.robots:
+            s = monitor.tracks[robot].summary(run_s)
+            s['bearings_received'] = monitor.bearings_received[robot]
+            s['bearing_messages'] = monitor.bearing_messages[robot]
+            s['dpoa_received'] = monitor.dpoa_received[robot]
+            s['truth_path'] = [list(map(float, p)) for p in monitor.truth_path[robot][::5]]
+            s['estimate_path'] = [list(map(float, p)) for p in monitor.estimate_path[robot][::2]]
+            errs = monitor.tracks[robot].errors()
+            s['error_series'] = [[float(e[0]), float((e[1] ** 2 + e[2] ** 2) ** 0.5),
+                                  float(e[3])] for e in errs[::2]]
+            per_robot[robot] = s
+        first = per_robot[monitor.robots[0]]
+        report = {
+            'system': self.spec.name,
+            'system_file': str(self.spec.path),
+            'ok': up and not problems,
+            'problems': problems,
+            'startup_s': startup_s,
+            'duration_s': run_s,
+            'stop_reason': self.stop_requested or ('duration' if up else 'startup failed'),
+        }
+        for key in ('position_rmse_m', 'heading_rmse_rad', 'position_max_error_m',
+                    'pose_rate_hz', 'seconds_without_pose', 'bearings_received',
+                    'dpoa_received', 'within_3sigma_fraction'):
+            report[key] = first.get(key)
+        report['robots'] = {r: {k: v for k, v in s.items()
+                                if k not in ('truth_path', 'estimate_path', 'error_series')}
+                            for r, s in per_robot.items()}
+        report['nodes'] = {p.record.name: {'restarts': p.record.restarts,
+                                           'exit_code': p.record.exit_code,
+                                           'exit_codes': p.record.exit_codes,
+                                           'gave_up': p.record.gave_up,
+                                           'downtime_s': round(p.record.downtime_s, 3)}
+                           for p in self.procs}
+        report['fastdds_shm_cleanups'] = self.shm_cleanups
+        report['topics_seen'] = topics_seen
+        report['beacons'] = {str(k): v for k, v in sorted(monitor.beacons.items())}
+        report['receivers'] = {str(k): v for k, v in sorted(monitor.receivers.items())}
+        cov = monitor.coverage_extent()
+        report['coverage'] = None if cov is None else {
+            'extent': cov[:4], 'width': cov[5], 'height': cov[6], 'data': cov[4]}
+        report['tracks'] = {r: {k: per_robot[r][k] for k in ('truth_path', 'estimate_path',
+                                                              'error_series')}
+                            for r in per_robot}
+        if self.spec.scenario is not None:
+            sc = self.spec.scenario
+            report['scenario'] = {'name': sc.name, 'file': str(sc.path), 'table': sc.table,
+                                  'sensors': sc.sensors}
+        return report
+
+    def _print_summary(self, report: dict) -> None:
+        self.say('summary:')
+
+        def fmt(v, scale=1.0, unit=''):
+            return 'n/a' if v is None else f'{v * scale:.4g}{unit}'
+        for robot, s in report['robots'].items():
+            self.say(f'  robot {robot}: position RMSE {fmt(s.get("position_rmse_m"), 100, " cm")}'
+                     f', max {fmt(s.get("position_max_error_m"), 100, " cm")}, heading RMSE '
+                     f'{fmt(s.get("heading_rmse_rad"), 57.29577951308232, " deg")}, pose rate '
+                     f'{fmt(s.get("pose_rate_hz"), 1, " Hz")}, bearings '
+                     f'{s.get("bearings_received")}, dpoa {s.get("dpoa_received")}')
+        for name, n in report['nodes'].items():
+            self.say(f'  node {name}: exit {n["exit_code"]}, restarts {n["restarts"]}')
+        self.say(f'  duration {report["duration_s"]:.1f} s, ok={report["ok"]}'
+                 + (f', problems: {"; ".join(report["problems"])}' if report['problems'] else ''))

@@ -1,0 +1,333 @@
+"""The system file: which node processes to start, with which parameters, and how to restart them.
+
+ROS ``launch`` is not available as a wheel, so this small YAML format replaces a launch file::
+
+    system:
+      name: default
+      scenario: scenario_default.yaml        # relative to this file; passed as scenario_file
+      startup_timeout_s: 30
+      expect_topics: [/beams/beacons, /odom]  # must have a publisher before the run counts as up
+      nodes:
+        - name: robot_sim                    # also the ROS node name (-r __node:=)
+          package: robot_sim                 # a package installed in the venv
+          executable: robot_sim_node         # one of its console scripts
+          namespace: /                       # -r __ns:=
+          params_files: [robot_sim.yaml]     # --params-file, relative to this file
+          parameters: {rate_hz: 50.0}        # -p name:=value
+          scenario: true                     # pass -p scenario_file:=<scenario>
+          per_beacon: false                  # one process per scenario beacon (beacon nodes)
+          restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
+
+Everything is checked before anything starts: an unknown key, a package or executable that is not
+installed, a missing parameter file, a malformed value -- each refused with the file, the line and
+the key, and what to do about it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from interfaces_py.errors import ConfigError
+from interfaces_py.scenario import Scenario, load_scenario
+
+RESTART_POLICIES = ('never', 'on-failure', 'always')
+_NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+_NS_RE = re.compile(r'^/([A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*)?$')
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    policy: str = 'on-failure'
+    max_restarts: int = 3
+    backoff_s: float = 0.5
+    backoff_max_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    package: str
+    executable: str
+    command: tuple[str, ...]           # the resolved console script
+    namespace: str
+    params_files: tuple[Path, ...]
+    parameters: dict[str, Any]
+    restart: RestartPolicy
+    required: bool = True
+    robot: str = ''                    # namespace of the robot it belongs to ('' = shared)
+
+    @property
+    def fqn(self) -> str:
+        return (self.namespace.rstrip('/') + '/' + self.name)
+
+    def argv(self) -> list[str]:
+        args = list(self.command) + ['--ros-args', '-r', f'__node:={self.name}',
+                                     '-r', f'__ns:={self.namespace}']
+        for path in self.params_files:
+            args += ['--params-file', str(path)]
+        for key, value in self.parameters.items():
+            args += ['-p', f'{key}:={_param_literal(value)}']
+        return args
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    path: Path
+    name: str
+    nodes: tuple[NodeSpec, ...]
+    expect_topics: tuple[str, ...]
+    startup_timeout_s: float
+    scenario: Scenario | None
+    robots: tuple[str, ...] = field(default=())
+
+
+def _param_literal(value: Any) -> str:
+    """Render a value for ``-p name:=value`` (YAML flow syntax, which rcl parses)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, str):
+        return json.dumps(value) if (value == '' or any(c in value for c in ' :[]{},#')) \
+            else value
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_param_literal(v) for v in value) + ']'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _line_index(node: yaml.Node, path: tuple = (), out: dict | None = None) -> dict:
+    """Map every key path of a composed YAML document to its 1-based line number."""
+    out = {} if out is None else out
+    out.setdefault(path, node.start_mark.line + 1)
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            key = path + (k.value,)
+            out[key] = k.start_mark.line + 1
+            _line_index(v, key, out)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, v in enumerate(node.value):
+            _line_index(v, path + (i,), out)
+    return out
+
+
+class _Checker:
+    def __init__(self, path: Path, lines: dict) -> None:
+        self.path, self.lines = path, lines
+
+    def fail(self, keypath: tuple, problem: str, fix: str = ''):
+        line = None
+        for n in range(len(keypath), -1, -1):
+            if keypath[:n] in self.lines:
+                line = self.lines[keypath[:n]]
+                break
+        key = '.'.join(f'[{k}]' if isinstance(k, int) else str(k) for k in keypath) \
+            .replace('.[', '[')
+        where = f'{self.path}:{line}' if line else str(self.path)
+        raise ConfigError(f'{where}: {key}: {problem}' + (f'. Fix: {fix}' if fix else ''))
+
+    def mapping(self, value, keypath, allowed, required=()):
+        if not isinstance(value, dict):
+            self.fail(keypath, f'must be a mapping, got {type(value).__name__}')
+        for k in value:
+            if k not in allowed:
+                close = [a for a in allowed if _similar(str(k), a)]
+                self.fail(keypath + (k,), 'unknown key',
+                          f'did you mean {close[0]!r}?' if close else
+                          f'allowed keys are {", ".join(sorted(allowed))}')
+        for k in required:
+            if k not in value:
+                self.fail(keypath, f'missing required key {k!r}')
+        return value
+
+
+def _similar(a: str, b: str) -> bool:
+    """Cheap typo detector: same letters give or take one, or one an prefix of the other."""
+    if a == b:
+        return False
+    if a.startswith(b) or b.startswith(a):
+        return True
+    if abs(len(a) - len(b)) > 1:
+        return False
+    diff = sum(1 for x, y in zip(sorted(a), sorted(b)) if x != y)
+    return diff <= 2
+
+
+def resolve_executable(package: str, executable: str) -> tuple[str, ...] | None:
+    """The command running ``executable`` of installed ``package`` (its console script), or None."""
+    try:
+        dist = metadata.distribution(package)
+    except metadata.PackageNotFoundError:
+        return None
+    for ep in dist.entry_points:
+        if ep.group == 'console_scripts' and ep.name == executable:
+            import sys
+            script = Path(sys.executable).parent / executable
+            if script.exists():
+                return (str(script),)
+            return (sys.executable, '-c', f'import sys; from {ep.module} import {ep.attr} as m; '
+                                          f'sys.exit(m())')
+    return None
+
+
+def _executables(package: str) -> list[str]:
+    try:
+        dist = metadata.distribution(package)
+    except metadata.PackageNotFoundError:
+        return []
+    return sorted(ep.name for ep in dist.entry_points if ep.group == 'console_scripts')
+
+
+def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
+    """Read and validate a system file; ConfigError (file:line: key: problem. Fix: ...) on error."""
+    path = Path(path).resolve() if Path(path).exists() else Path(path)
+    if not path.is_file():
+        raise ConfigError(f'{path}: system file not found. Fix: pass an existing file to '
+                          f'--system (see config/system_default.yaml)')
+    text = path.read_text()
+    try:
+        composed = yaml.compose(text)
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'{path}: not valid YAML: {exc}') from exc
+    c = _Checker(path, _line_index(composed) if composed is not None else {})
+    c.mapping(doc, (), {'system'}, ('system',))
+    sysd = c.mapping(doc['system'], ('system',),
+                     {'name', 'scenario', 'startup_timeout_s', 'expect_topics', 'nodes', 'robots'},
+                     ('nodes',))
+    base = path.parent
+    name = sysd.get('name', path.stem)
+
+    scenario = None
+    if 'scenario' in sysd:
+        spath = base / str(sysd['scenario'])
+        if not spath.is_file():
+            c.fail(('system', 'scenario'), f'scenario file {spath} not found',
+                   'give a path relative to the system file')
+        scenario = load_scenario(spath)
+
+    timeout = sysd.get('startup_timeout_s', 30.0)
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or timeout <= 0:
+        c.fail(('system', 'startup_timeout_s'), f'must be a positive number, got {timeout!r}')
+
+    robots = sysd.get('robots', [])
+    if not isinstance(robots, list) or not all(isinstance(r, str) and _NS_RE.match(r)
+                                               for r in robots):
+        c.fail(('system', 'robots'), f'must be a list of namespaces like /robot1, got {robots!r}')
+
+    expect = sysd.get('expect_topics', [])
+    if not isinstance(expect, list) or not all(isinstance(t, str) and t.startswith('/')
+                                               for t in expect):
+        c.fail(('system', 'expect_topics'), 'must be a list of absolute topic names',
+               'write e.g. [/odom, /beams/bearings]')
+
+    nodes_doc = sysd['nodes']
+    if not isinstance(nodes_doc, list) or not nodes_doc:
+        c.fail(('system', 'nodes'), 'must be a non-empty list of nodes')
+    nodes: list[NodeSpec] = []
+    for i, nd in enumerate(nodes_doc):
+        kp = ('system', 'nodes', i)
+        c.mapping(nd, kp, {'name', 'package', 'executable', 'namespace', 'params_files',
+                           'parameters', 'scenario', 'per_beacon', 'restart', 'required',
+                           'per_robot'},
+                  ('name', 'package', 'executable'))
+        node_name = nd['name']
+        if not isinstance(node_name, str) or not _NAME_RE.match(node_name):
+            c.fail(kp + ('name',), f'{node_name!r} is not a valid ROS node name',
+                   'use letters, digits and underscores, starting with a letter')
+        package, exe = nd['package'], nd['executable']
+        command = resolve_executable(str(package), str(exe))
+        if command is None:
+            known = _executables(str(package))
+            if not known:
+                c.fail(kp + ('package',), f'package {package!r} is not installed in this '
+                                          f'environment', 'run the README command (it installs '
+                                                          'src/*) or fix the package name')
+            c.fail(kp + ('executable',), f'package {package!r} has no executable {exe!r}',
+                   f'use one of {", ".join(known)}')
+        ns = nd.get('namespace', '/')
+        if not isinstance(ns, str) or not _NS_RE.match(ns):
+            c.fail(kp + ('namespace',), f'{ns!r} is not a valid namespace',
+                   'write e.g. / or /robot1')
+        pfiles = nd.get('params_files', [])
+        if not isinstance(pfiles, list):
+            c.fail(kp + ('params_files',), 'must be a list of file names')
+        resolved = []
+        for j, pf in enumerate(pfiles):
+            p = base / str(pf)
+            if not p.is_file():
+                c.fail(kp + ('params_files', j), f'parameter file {p} not found',
+                       'give a path relative to the system file')
+            try:
+                yaml.safe_load(p.read_text())
+            except yaml.YAMLError as exc:
+                c.fail(kp + ('params_files', j), f'parameter file {p} is not valid YAML: {exc}')
+            resolved.append(p.resolve())
+        params = nd.get('parameters', {})
+        if not isinstance(params, dict):
+            c.fail(kp + ('parameters',), 'must be a mapping of parameter: value')
+        for k, v in params.items():
+            if not isinstance(v, (bool, int, float, str, list)):
+                c.fail(kp + ('parameters', k), f'unsupported value {v!r}',
+                       'use a number, string, bool or list')
+        params = dict(params)
+        if overrides and node_name in overrides:
+            params.update(overrides[node_name])
+        for flag in ('scenario', 'per_beacon', 'required', 'per_robot'):
+            if flag in nd and not isinstance(nd[flag], bool):
+                c.fail(kp + (flag,), f'must be true or false, got {nd[flag]!r}')
+        if nd.get('scenario') or nd.get('per_beacon'):
+            if scenario is None:
+                c.fail(kp + ('scenario',), 'the node needs a scenario but system.scenario is '
+                                           'not set', 'add system.scenario: <file>')
+        if nd.get('scenario'):
+            params['scenario_file'] = str(scenario.path.resolve())
+        rd = nd.get('restart', {})
+        c.mapping(rd, kp + ('restart',), {'policy', 'max_restarts', 'backoff_s', 'backoff_max_s'})
+        policy = rd.get('policy', 'on-failure')
+        if policy not in RESTART_POLICIES:
+            c.fail(kp + ('restart', 'policy'), f'unknown policy {policy!r}',
+                   f'use one of {", ".join(RESTART_POLICIES)}')
+        max_restarts = rd.get('max_restarts', 3)
+        if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
+            c.fail(kp + ('restart', 'max_restarts'), f'must be an integer >= 0, got '
+                                                     f'{max_restarts!r}')
+        backoff = rd.get('backoff_s', 0.5)
+        backoff_max = rd.get('backoff_max_s', 5.0)
+        for key, v in (('backoff_s', backoff), ('backoff_max_s', backoff_max)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                c.fail(kp + ('restart', key), f'must be a number >= 0, got {v!r}')
+        restart = RestartPolicy(policy, max_restarts, float(backoff), float(backoff_max))
+        required = nd.get('required', True)
+        robots_for = list(robots) if nd.get('per_robot') else [None]
+        if nd.get('per_robot') and not robots:
+            c.fail(kp + ('per_robot',), 'per_robot needs system.robots', 'add system.robots')
+        for robot in robots_for:
+            node_ns = robot if robot is not None else ns
+            if nd.get('per_beacon'):
+                for b in scenario.beacons:
+                    bparams = dict(params, beacon_id=b.id, position=[b.x, b.y, b.z],
+                                   code_index=b.code_index, n_codes=scenario.n_codes,
+                                   bit_period_s=scenario.bit_period_s, power=b.power_w_sr,
+                                   clock_drift_ppm=b.clock_drift_ppm)
+                    nodes.append(NodeSpec(f'{node_name}_{b.id}', str(package), str(exe), command,
+                                          node_ns, tuple(resolved), bparams, restart, required,
+                                          robot or ''))
+            else:
+                nodes.append(NodeSpec(node_name, str(package), str(exe), command, node_ns,
+                                      tuple(resolved), dict(params), restart, required,
+                                      robot or ''))
+    seen: dict[str, int] = {}
+    for i, n in enumerate(nodes):
+        if n.fqn in seen:
+            c.fail(('system', 'nodes'), f'two nodes resolve to the same name {n.fqn}',
+                   'give each node a unique name or namespace')
+        seen[n.fqn] = i
+    return SystemSpec(path, str(name), tuple(nodes), tuple(expect), float(timeout), scenario,
+                      tuple(robots))

@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'beams_system'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='BeAMS / IR-LPS localization team',
+    maintainer_email='robotics@example.org',
+    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), run report and plot.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'beams-system = beams_system.cli:main',
+            'beams-topic = beams_system.topic_cli:main',
+        ],
+    },
+)

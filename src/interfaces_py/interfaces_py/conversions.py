@@ -1,0 +1,130 @@
+"""Conversions between standard messages and the plain records the cores use.
+
+Angles follow REP-103 (radians, counter-clockwise). Only planar poses are needed: the robot moves on
+the floor, so a pose is (x, y, yaw) and an orientation is a rotation about z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import LayoutError
+
+
+def wrap_angle(a):
+    """Wrap an angle (scalar or array) to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(a, np.ndarray) \
+        else (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation of ``yaw`` about z."""
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def quaternion_to_yaw(q) -> float:
+    """Yaw of a quaternion message or (x, y, z, w) tuple (rotation about z; roll/pitch ignored)."""
+    x, y, z, w = (q.x, q.y, q.z, q.w) if hasattr(q, 'w') else q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def stamp_to_seconds(stamp) -> float:
+    """builtin_interfaces/Time -> float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(t: float):
+    """float seconds -> builtin_interfaces/Time."""
+    from builtin_interfaces.msg import Time
+
+    sec = math.floor(t)
+    nanosec = int(round((t - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=int(sec), nanosec=nanosec)
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """A planar pose at an instant, with its 3x3 covariance over (x, y, yaw) when known."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    cov: np.ndarray | None = None
+    frame_id: str = ''
+
+
+# Indices of x, y, yaw in a ROS 6x6 row-major covariance (x, y, z, roll, pitch, yaw).
+_COV_INDEX = (0, 1, 5)
+
+
+def cov6_to_cov3(cov36) -> np.ndarray:
+    c = np.asarray(cov36, dtype=float).reshape(6, 6)
+    return c[np.ix_(_COV_INDEX, _COV_INDEX)]
+
+
+def cov3_to_cov6(cov3: np.ndarray, *, unused_variance: float = 1e6) -> list[float]:
+    """3x3 (x, y, yaw) covariance -> 36 floats, with a large variance on z/roll/pitch
+    (robot_localization's convention for dimensions a 2-D filter does not estimate)."""
+    c = np.diag([0.0, 0.0, unused_variance, unused_variance, unused_variance, 0.0])
+    c[np.ix_(_COV_INDEX, _COV_INDEX)] = cov3
+    return [float(v) for v in c.reshape(-1)]
+
+
+def _finite_or_raise(where: str, **values: float) -> None:
+    for name, v in values.items():
+        if not math.isfinite(v):
+            raise LayoutError(f'{where}: {name} is not finite ({v})', name)
+
+
+def odometry_to_pose2d(msg) -> Pose2D:
+    """nav_msgs/Odometry -> Pose2D (LayoutError on NaN/Inf or a non-unit quaternion)."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    _finite_or_raise('odometry', x=p.x, y=p.y, qx=q.x, qy=q.y, qz=q.z, qw=q.w)
+    norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
+    if abs(norm - 1.0) > 1e-3:
+        raise LayoutError(f'odometry: orientation quaternion has norm {norm:.6f}, expected 1',
+                          'pose.pose.orientation')
+    return Pose2D(stamp_to_seconds(msg.header.stamp), p.x, p.y, quaternion_to_yaw(q),
+                  cov6_to_cov3(msg.pose.covariance), msg.header.frame_id)
+
+
+def pose_with_covariance_to_pose2d(msg) -> Pose2D:
+    """geometry_msgs/PoseWithCovarianceStamped -> Pose2D (LayoutError on NaN/Inf)."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    _finite_or_raise('pose', x=p.x, y=p.y, qx=q.x, qy=q.y, qz=q.z, qw=q.w)
+    cov = cov6_to_cov3(msg.pose.covariance)
+    if not np.all(np.isfinite(cov)):
+        raise LayoutError('pose: covariance is not finite', 'pose.covariance')
+    norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
+    if abs(norm - 1.0) > 1e-3:
+        raise LayoutError(f'pose: orientation quaternion has norm {norm:.6f}, expected 1',
+                          'pose.pose.orientation')
+    return Pose2D(stamp_to_seconds(msg.header.stamp), p.x, p.y, quaternion_to_yaw(q), cov,
+                  msg.header.frame_id)
+
+
+def fill_pose(pose_msg, x: float, y: float, yaw: float) -> None:
+    """Write a planar pose into a geometry_msgs/Pose."""
+    pose_msg.position.x, pose_msg.position.y, pose_msg.position.z = float(x), float(y), 0.0
+    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+    o = pose_msg.orientation
+    o.x, o.y, o.z, o.w = qx, qy, qz, qw
+
+
+def pose_with_covariance_msg(t: float, frame_id: str, x: float, y: float, yaw: float,
+                             cov3: np.ndarray):
+    """Build a geometry_msgs/PoseWithCovarianceStamped."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp = seconds_to_stamp(t)
+    msg.header.frame_id = frame_id
+    fill_pose(msg.pose.pose, x, y, yaw)
+    msg.pose.covariance = cov3_to_cov6(cov3)
+    return msg

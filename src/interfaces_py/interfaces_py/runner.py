@@ -1,0 +1,51 @@
+"""The one ``main()`` body of every node process.
+
+Measured on this machine (DESIGN.md section 1): rclpy's default signal handlers make a node exit 1
+or -2 with tracebacks; initialising with ``SignalHandlerOptions.NO`` and turning SIGINT/SIGTERM into
+KeyboardInterrupt gives a clean stop (exit 0) every time. A ``ConfigError`` at start-up (or raised
+from a callback) is reported as one clear line and the process exits 2, so the orchestrator can
+tell a configuration problem from a crash.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+from .errors import ConfigError
+
+EXIT_CONFIG_ERROR = 2
+
+
+def _interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
+    raise KeyboardInterrupt
+
+
+def run_node(node_cls, args=None, **node_kwargs) -> None:
+    """Initialise rclpy, build ``node_cls(**node_kwargs)``, spin it until interrupted, clean up."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    code = 0
+    try:
+        node = node_cls(**node_kwargs)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        name = node.get_name() if node is not None else node_cls.__name__
+        rclpy.logging.get_logger(name).fatal(f'configuration error: {exc}')
+        print(f'[{name}] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = EXIT_CONFIG_ERROR
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)

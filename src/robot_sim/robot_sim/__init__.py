@@ -1,0 +1,1 @@
+"""Differential-drive ground truth along a scenario trajectory and noisy wheel odometry."""

@@ -1,0 +1,141 @@
+"""Differential-drive ground truth along a waypoint trajectory, and noisy wheel odometry.
+
+Pure Python/numpy (no ROS): the node in ``robot_sim_node`` only publishes what this computes. A real
+robot's base driver replaces the whole package by publishing ``odom`` itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class State:
+    x: float
+    y: float
+    yaw: float
+    v: float = 0.0      # forward speed, m/s
+    w: float = 0.0      # yaw rate, rad/s
+
+
+class PurePursuit:
+    """Follows a polyline at constant speed; the curvature toward a look-ahead point on the path
+    (pure pursuit, omega = 2 v sin(alpha) / L) rounds the corners like a real base would."""
+
+    def __init__(self, waypoints, speed_mps: float, loop: bool = True,
+                 lookahead_m: float = 0.2, max_yaw_rate_rps: float = 2.0) -> None:
+        self.points = np.asarray(waypoints, dtype=float)
+        if loop:
+            self.points = np.vstack([self.points, self.points[:1]])
+        self.speed = speed_mps
+        self.loop = loop
+        self.lookahead = lookahead_m
+        self.max_yaw_rate = max_yaw_rate_rps
+        seg = np.diff(self.points, axis=0)
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        self.length = float(self.cum[-1])
+        self.progress = 0.0        # arc length of the closest path point reached so far
+        self.finished = False
+
+    def point_at(self, s: float) -> np.ndarray:
+        if self.loop:
+            s = s % self.length
+        s = min(max(s, 0.0), self.length)
+        i = int(np.searchsorted(self.cum, s, side='right') - 1)
+        i = min(i, len(self.seg_len) - 1)
+        u = (s - self.cum[i]) / self.seg_len[i] if self.seg_len[i] > 0 else 0.0
+        return self.points[i] + u * (self.points[i + 1] - self.points[i])
+
+    def _project(self, x: float, y: float) -> float:
+        """Arc length of the closest point of the path near the current progress."""
+        best_s, best_d = self.progress, float('inf')
+        for ds in np.linspace(-0.1, 0.5, 61):
+            s = self.progress + ds
+            p = self.point_at(s)
+            d = (p[0] - x) ** 2 + (p[1] - y) ** 2
+            if d < best_d:
+                best_s, best_d = s, d
+        return max(best_s, self.progress)
+
+    def command(self, st: State) -> tuple[float, float]:
+        """(v, omega) toward the look-ahead point."""
+        self.progress = self._project(st.x, st.y)
+        if not self.loop and self.progress >= self.length - 1e-3:
+            self.finished = True
+            return 0.0, 0.0
+        target = self.point_at(self.progress + self.lookahead)
+        alpha = _wrap(math.atan2(target[1] - st.y, target[0] - st.x) - st.yaw)
+        if abs(alpha) > math.pi / 2:       # facing away: turn in place first
+            return 0.0, math.copysign(self.max_yaw_rate, alpha)
+        v = self.speed
+        w = 2.0 * v * math.sin(alpha) / self.lookahead
+        w = max(-self.max_yaw_rate, min(self.max_yaw_rate, w))
+        return v, w
+
+
+def integrate(st: State, v: float, w: float, dt: float) -> State:
+    """Exact differential-drive motion over dt at constant (v, omega) (arc of a circle)."""
+    if abs(w) < 1e-9:
+        x = st.x + v * dt * math.cos(st.yaw)
+        y = st.y + v * dt * math.sin(st.yaw)
+    else:
+        r = v / w
+        x = st.x + r * (math.sin(st.yaw + w * dt) - math.sin(st.yaw))
+        y = st.y - r * (math.cos(st.yaw + w * dt) - math.cos(st.yaw))
+    return State(x, y, _wrap(st.yaw + w * dt), v, w)
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Motion-proportional wheel odometry errors.
+
+    Random parts grow like a random walk: after travelling 1 m the position error has a standard
+    deviation of ``linear_std_per_m`` (variance proportional to the distance); the same for heading
+    with ``angular_std_per_rad`` per radian turned and ``angular_std_per_m`` per metre travelled.
+    ``wheel_radius_error`` is systematic (a 2 % error scales every increment by 1.02);
+    ``slip_probability`` is the chance per update that the wheels slip and half the step is lost.
+    """
+
+    linear_std_per_m: float = 0.01
+    angular_std_per_rad: float = 0.02
+    angular_std_per_m: float = 0.005
+    wheel_radius_error: float = 0.0
+    slip_probability: float = 0.0
+
+
+class WheelOdometry:
+    """Integrates noisy body-frame increments into the ``odom`` frame (starts at the origin)."""
+
+    def __init__(self, noise: OdometryNoise, rng: np.random.Generator) -> None:
+        self.noise = noise
+        self.rng = rng
+        self.x = self.y = self.yaw = 0.0
+        self.last_ds = self.last_dyaw = 0.0
+        self.slips = 0
+
+    def step(self, ds: float, dyaw: float) -> tuple[float, float]:
+        """Apply a true increment (distance ds, rotation dyaw); return the measured one."""
+        n = self.noise
+        scale = 1.0 + n.wheel_radius_error
+        ds_m = ds * scale + self.rng.normal(0.0, n.linear_std_per_m * math.sqrt(abs(ds)))
+        dyaw_std = math.sqrt(n.angular_std_per_rad ** 2 * abs(dyaw)
+                             + n.angular_std_per_m ** 2 * abs(ds))
+        dyaw_m = dyaw * scale + self.rng.normal(0.0, dyaw_std)
+        if n.slip_probability > 0 and self.rng.random() < n.slip_probability:
+            ds_m *= 0.5
+            self.slips += 1
+        # Midpoint integration of the measured increment.
+        mid = self.yaw + 0.5 * dyaw_m
+        self.x += ds_m * math.cos(mid)
+        self.y += ds_m * math.sin(mid)
+        self.yaw = _wrap(self.yaw + dyaw_m)
+        self.last_ds, self.last_dyaw = ds_m, dyaw_m
+        return ds_m, dyaw_m

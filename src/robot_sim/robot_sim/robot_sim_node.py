@@ -1,0 +1,122 @@
+"""robot_sim node: publishes the simulated robot's ground truth and its noisy wheel odometry.
+
+Topics (relative, so a namespace applies):
+- ``ground_truth/odom`` nav_msgs/Odometry in ``map`` -- evaluation and the sensor simulators only
+- ``odom`` nav_msgs/Odometry ``odom`` -> ``base_link`` with twist -- what a real base driver gives
+- ``ground_truth/teleport`` geometry_msgs/PoseWithCovarianceStamped -- moves the true robot
+  (kidnapping tests); odometry does not see it, as on a real robot
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+
+from interfaces_py import frames, qos, topics
+from interfaces_py.conversions import fill_pose, pose_with_covariance_to_pose2d
+from interfaces_py.diagnostics import DropCounter
+from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.params import declare, reject_unknown
+from interfaces_py.runner import run_node
+from interfaces_py.scenario import load_scenario
+
+from .drive import OdometryNoise, PurePursuit, State, WheelOdometry, integrate
+
+TELEPORT = 'ground_truth/teleport'
+
+
+class RobotSimNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__('robot_sim', **kwargs)
+        scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (trajectory, initial '
+                                'pose, odometry noise)')
+        self.rate_hz = declare(self, 'rate_hz', 50.0, 'ground truth / odometry rate (Hz)',
+                               min_value=1.0, max_value=1000.0)
+        seed = declare(self, 'seed', -1, 'random seed of the odometry noise (-1: random)',
+                       min_value=-1)
+        self.odom_enabled = declare(self, 'publish_odom', True, 'publish wheel odometry')
+        reject_unknown(self)
+        if not scenario_file:
+            raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
+                              f'required (the trajectory and noise come from the scenario)')
+        sc = load_scenario(scenario_file)
+        t = sc.trajectory
+        self.follower = PurePursuit(t.waypoints, t.speed_mps, t.loop,
+                                    max_yaw_rate_rps=t.max_yaw_rate_rps)
+        x0, y0, yaw0 = sc.initial_pose
+        self.state = State(x0, y0, yaw0)
+        self.odometry = WheelOdometry(OdometryNoise(**sc.noise['odometry']),
+                                      np.random.default_rng(None if seed < 0 else seed))
+        self.drops = DropCounter()
+        self.truth_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH, qos.RELIABLE)
+        self.odom_pub = self.create_publisher(Odometry, topics.ODOM, qos.SENSOR_PUB)
+        self.create_subscription(PoseWithCovarianceStamped, TELEPORT, self._teleport,
+                                 qos.RELIABLE)
+        self.dt = 1.0 / self.rate_hz
+        self.last = self.get_clock().now()
+        self.timer = self.create_timer(self.dt, self._tick)
+        self.get_logger().info(f'scenario {sc.name!r}: {len(t.waypoints)} waypoints at '
+                               f'{t.speed_mps} m/s, start ({x0:.2f}, {y0:.2f}, {yaw0:.2f})')
+
+    def _teleport(self, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            p = pose_with_covariance_to_pose2d(msg)
+        except LayoutError as exc:
+            self.drops.count('malformed_teleport')
+            self.get_logger().warn(f'teleport dropped: {exc}', throttle_duration_sec=5.0)
+            return
+        self.get_logger().warn(f'teleported to ({p.x:.2f}, {p.y:.2f}, {p.yaw:.2f})')
+        self.state = State(p.x, p.y, p.yaw)
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
+        dt = (now - self.last).nanoseconds * 1e-9
+        self.last = now
+        if dt <= 0.0 or dt > 1.0:      # first tick or a stalled process: do not jump
+            dt = self.dt
+        v, w = self.follower.command(self.state)
+        before = self.state
+        self.state = integrate(before, v, w, dt)
+        ds = v * dt
+        dyaw = w * dt
+        self.odometry.step(ds, dyaw)
+        stamp = now.to_msg()
+        self.truth_pub.publish(self._odometry_msg(stamp, frames.MAP, self.state.x, self.state.y,
+                                                  self.state.yaw, v, w, None))
+        if self.odom_enabled:
+            o = self.odometry
+            self.odom_pub.publish(self._odometry_msg(stamp, frames.ODOM, o.x, o.y, o.yaw,
+                                                     o.last_ds / dt, o.last_dyaw / dt, dt))
+
+    def _odometry_msg(self, stamp, frame_id: str, x: float, y: float, yaw: float, v: float,
+                      w: float, dt: float | None) -> Odometry:
+        msg = Odometry()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.child_frame_id = frames.BASE_LINK
+        fill_pose(msg.pose.pose, x, y, yaw)
+        msg.twist.twist.linear.x = float(v)
+        msg.twist.twist.angular.z = float(w)
+        if dt is not None:
+            n = self.odometry.noise
+            var_v = (n.linear_std_per_m ** 2) * abs(v) / dt + 1e-8
+            var_w = (n.angular_std_per_rad ** 2 * abs(w) + n.angular_std_per_m ** 2 * abs(v)) \
+                / dt + 1e-8
+            cov = [0.0] * 36
+            cov[0], cov[35] = var_v, var_w
+            for i in (7, 14, 21, 28):
+                cov[i] = 1e6
+            msg.twist.covariance = cov
+        return msg
+
+
+def main(args=None) -> None:
+    run_node(RobotSimNode, args)
+
+
+if __name__ == '__main__':
+    main()
