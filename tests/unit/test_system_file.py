@@ -35,7 +35,7 @@ system:
     assert names == ['/beacon_1', '/beacon_2', '/beacon_3', '/beacon_4', '/robot1/sim',
                      '/robot2/sim']
     b3 = spec.nodes[2].parameters
-    assert b3['beacon_id'] == 3 and b3['code_index'] == 3
+    assert b3['id'] == 3 and b3['code_index'] == 3
     assert b3['position'] == [3.062, 2.062, 0.35]
 
 

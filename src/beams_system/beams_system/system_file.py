@@ -312,7 +312,7 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
             node_ns = robot if robot is not None else ns
             if nd.get('per_beacon'):
                 for b in scenario.beacons:
-                    bparams = dict(params, beacon_id=b.id, position=[b.x, b.y, b.z],
+                    bparams = dict(params, id=b.id, position=[b.x, b.y, b.z],
                                    code_index=b.code_index, n_codes=scenario.n_codes,
                                    bit_period_s=scenario.bit_period_s, power=b.power_w_sr,
                                    clock_drift_ppm=b.clock_drift_ppm)
