@@ -2,7 +2,8 @@
 
 Measured on this machine (DESIGN.md section 1): rclpy's default signal handlers make a node exit 1
 or -2 with tracebacks; initialising with ``SignalHandlerOptions.NO`` and turning SIGINT/SIGTERM into
-KeyboardInterrupt gives a clean stop (exit 0) every time. A ``ConfigError`` at start-up (or raised
+KeyboardInterrupt gives a clean stop (exit 0) every time, provided the spin loop returns to Python
+regularly (a node with no timer would otherwise sleep in C through the signal). A ``ConfigError`` at start-up (or raised
 from a callback) is reported as one clear line and the process exits 2, so the orchestrator can
 tell a configuration problem from a crash.
 """
@@ -24,7 +25,7 @@ def _interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
 def run_node(node_cls, args=None, **node_kwargs) -> None:
     """Initialise rclpy, build ``node_cls(**node_kwargs)``, spin it until interrupted, clean up."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -34,7 +35,12 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
     code = 0
     try:
         node = node_cls(**node_kwargs)
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # Wake up at least every 100 ms: with rclpy's own signal handling switched off, a wait
+        # with no timer due blocks in C and a Python signal handler would never get to run.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:
