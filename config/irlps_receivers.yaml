@@ -1,0 +1,27 @@
+# ROS parameters of the IR-LPS receivers node (irlps_receivers.receivers_node, console script
+# `receivers_node`). Every key is declared by the node; an unknown key (typo) stops start-up.
+# The wildcard matches the node in any robot namespace (-r __ns:=/robot1).
+/**/irlps_receivers:
+  ros__parameters:
+    hardware_file: ''               # '' = the package config/irlps_hardware.yaml (Table I)
+    rate_hz: 10.0                   # DPOA batches per second (only when a new true pose arrived)
+    # The default system: one 3 m x 3 m basic cell centred on the 3 m x 2 m table, 3 m ceiling.
+    cell_center_m: [1.5, 1.0]
+    cell_side_m: 3.0
+    ceiling_height_m: 3.0
+    # Four corners, then the centre (RP5, the main receiver when the robot is near the centre).
+    receiver_positions_m: [0.0, -0.5, 3.0,
+                           3.0, -0.5, 3.0,
+                           3.0, 2.5, 3.0,
+                           0.0, 2.5, 3.0,
+                           1.5, 1.0, 3.0]
+    receiver_ids: [1, 2, 3, 4, 5]
+    emitter_offset_m: [0.0, 0.0, 0.5]   # IRED on base_link, 0.5 m above the floor (Table I)
+    seed: -1                        # -1 = random noise; >= 0 reproducible
+    frame_id: map
+    pose_timeout_s: 1.0
+    coverage_grid_m: 0.05           # resolution of the latched /irlps/coverage grid
+    coverage_margin_m: 0.0
+    wall_margin_m: 0.0              # the paper leaves 0.7 m along walls uncovered
+    apply_f4_lag: true              # first-order F4 lag of a moving robot (Section V-B)
+    diagnostics_period_s: 1.0

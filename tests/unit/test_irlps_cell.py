@@ -1,0 +1,101 @@
+"""The cell model used by the node and the localization: per-receiver signal, main receiver,
+pairs and their covariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from irlps_receivers import dpoa
+from irlps_receivers.cell import ReceiverCell, square_cell
+from irlps_receivers.hardware import HardwareParams
+
+HW = HardwareParams()
+RECEIVERS = square_cell((1.5, 1.0), 3.0, 3.0)
+
+
+def test_square_cell_layout():
+    np.testing.assert_allclose(RECEIVERS, [[0, -0.5, 3], [3, -0.5, 3], [3, 2.5, 3], [0, 2.5, 3],
+                                           [1.5, 1.0, 3]])
+    with pytest.raises(ValueError, match='side_m'):
+        square_cell((0, 0), -1.0)
+    with pytest.raises(ValueError, match='receivers'):
+        ReceiverCell(HW, np.zeros((2, 2)))
+
+
+def test_state_at_the_cell_centre():
+    cell = ReceiverCell(HW, RECEIVERS)
+    s = cell.evaluate([1.5, 1.0, 0.5])
+    # Overhead: 224.40 nA; corners: D^2 = 2.25 + 2.25 + 6.25 = 10.75, cos = 2.5/sqrt(10.75) =
+    # 0.762493: I = 0.55 * 0.08 * 31.875e-6 * 0.581396 / 10.75 = 75.852 nA (above 64.85 nA).
+    np.testing.assert_allclose(s.photocurrent_a[0], [75.852e-9] * 4 + [224.40e-9], rtol=1e-4)
+    assert s.coverage_index[0] == 5 and s.main_index[0] == 4
+    np.testing.assert_array_equal(s.pair_mask[0], [True] * 4 + [False])
+    # Range differences: sqrt(10.75) - 2.5 = 0.778719 m for every corner.
+    np.testing.assert_allclose(s.range_difference_m[0, :4], math.sqrt(10.75) - 2.5)
+    np.testing.assert_allclose(s.true_phase_rad[0, :4],
+                               dpoa.range_to_phase(math.sqrt(10.75) - 2.5, 4e6))
+    # Variances: (1/SNR_i + 1/SNR_PLL) k^2 with k = 11.928363 m/rad; the reference part alone.
+    k = HW.metres_per_radian
+    snr = 10 ** (s.snr_eff_db[0, :4] / 10)
+    ref = 10 ** (-s.snr_pll_db[0] / 10)
+    np.testing.assert_allclose(s.range_difference_var_m2[0, :4], (1 / snr + ref) * k * k)
+    assert s.reference_var_m2[0] == pytest.approx(ref * k * k)
+    assert np.isnan(s.range_difference_var_m2[0, 4])
+
+
+def test_only_receivers_above_threshold_pair_with_the_best_signal():
+    cell = ReceiverCell(HW, RECEIVERS)
+    s = cell.evaluate([[0.3, 0.0, 0.5], [2.9, 2.4, 0.5], [10.0, 10.0, 0.5]])
+    for m in range(3):
+        above = np.flatnonzero(s.above_threshold[m])
+        assert s.coverage_index[m] == above.size
+        if above.size:
+            best = above[np.argmax(s.photocurrent_a[m, above])]
+            assert s.main_index[m] == best
+            np.testing.assert_array_equal(np.flatnonzero(s.pair_mask[m]),
+                                          [i for i in above if i != best])
+    assert s.main_index[0] == 0 and s.main_index[1] == 2      # the nearest corner wins
+    assert s.main_index[2] == -1 and s.coverage_index[2] == 0  # far outside: nothing
+    assert not s.pair_mask[2].any() and np.isnan(s.reference_var_m2[2])
+
+
+def test_pair_covariance_structure():
+    s = ReceiverCell(HW, RECEIVERS).evaluate([1.4, 0.9, 0.5])
+    idx, cov = s.pair_covariance(0)
+    assert idx.tolist() == [0, 1, 2, 3]
+    np.testing.assert_allclose(np.diag(cov), s.range_difference_var_m2[0, idx])
+    off = cov[~np.eye(4, dtype=bool)]
+    np.testing.assert_allclose(off, s.reference_var_m2[0])   # R_ij = sigma_ref^2 k^2
+
+
+def test_drawn_dpoas_follow_the_published_covariance():
+    cell = ReceiverCell(HW, RECEIVERS)
+    m = 20000
+    s = cell.evaluate(np.tile([1.4, 0.9, 0.5], (m, 1)))
+    est = cell.draw_dpoa(s, np.random.default_rng(3)) * HW.metres_per_radian
+    err = est[:, :4] - s.range_difference_m[:, :4]
+    bias = dpoa.systematic_error(s.true_phase_rad[0, :4], cell.errors) * HW.metres_per_radian
+    np.testing.assert_allclose(err.mean(axis=0), bias,
+                               atol=4 * math.sqrt(s.range_difference_var_m2[0, :4].max() / m))
+    _, cov = s.pair_covariance(0)
+    sample = np.cov(err.T)
+    # Variances: the sample variance of 20000 draws has a relative standard error sqrt(2/m) = 1 %.
+    np.testing.assert_allclose(np.diag(sample), np.diag(cov), rtol=0.05)
+    # Covariances (the shared PLL part, ~5 % of a variance here): the mean of the 6 off-diagonal
+    # terms within 4 standard errors, sqrt(var_i var_j / m) / sqrt(6) each.
+    off = ~np.eye(4, dtype=bool)
+    se = math.sqrt(np.mean(np.outer(np.diag(cov), np.diag(cov))[off]) / m / 6)
+    assert abs(sample[off].mean() - cov[0, 1]) < 4 * se
+    assert cov[0, 1] > 4 * se                     # the test can tell a shared part from none
+    assert np.all(np.isnan(est[:, 4]))
+
+
+def test_lagged_truth_replaces_geometry():
+    cell = ReceiverCell(HW, RECEIVERS)
+    s = cell.evaluate([1.5, 1.0, 0.5])
+    shifted = np.where(s.pair_mask, s.range_difference_m + 0.05, np.nan)
+    est = cell.draw_dpoa(s, np.random.default_rng(0), shifted) * HW.metres_per_radian
+    assert np.all(np.abs(est[0, :4] - shifted[0, :4]) < 0.05)   # 5 sigma around the new truth
