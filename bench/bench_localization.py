@@ -1,0 +1,199 @@
+#!/usr/bin/env python3
+"""Benchmark of the pure localization algorithms (a script, not a test).
+
+Measures: ToTal per call (scalar) and in batch (rows/s, shared and per-row beacons), bearing LS
+per revolution, TDOA Gauss–Newton per batch, the EKF cost per predict / bearing update / DPOA
+batch update (filterpy), and FusionCore per revolution / DPOA batch / odometry message.
+The bearing→pose latency on the running ROS graph is measured by the node-level benchmark, not
+here. Run: .venv/bin/python bench/bench_localization.py   (takes ~10 s)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+
+import numpy as np
+
+from localization import bearing_ls, tdoa
+from localization.ekf import PoseEKF, range_difference_model
+from localization.fusion import FusionConfig, FusionCore
+from localization.motion import OdometryNoise, compose
+from localization.triangulation import total, total_batch, total_with_reliability
+
+TABLE_BEACONS = np.array([[-0.05, -0.05], [-0.05, 2.05], [3.05, 1.0], [1.5, 2.05]])
+RECEIVERS = np.array([[1.5, 1.0, 2.5], [0.0, 0.0, 2.5], [3.0, 0.0, 2.5], [3.0, 2.0, 2.5],
+                      [0.0, 2.0, 2.5]])
+
+
+def best_of(fn, repeat: int = 5) -> float:
+    """Best wall time [s] of fn() over repeat runs (least disturbed by the other workers)."""
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def cpu_name() -> str:
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown CPU'
+
+
+def bearings_from(poses, beacons):
+    return (np.arctan2(beacons[None, :, 1] - poses[:, None, 1],
+                       beacons[None, :, 0] - poses[:, None, 0]) - poses[:, 2:3])
+
+
+def main() -> None:
+    rng = np.random.default_rng(0)
+    print(f'machine: {cpu_name()}, {os.cpu_count()} logical CPUs, Python '
+          f'{platform.python_version()}, numpy {np.__version__}')
+    b3 = TABLE_BEACONS[:3]
+
+    # ---- ToTal scalar
+    n = 20000
+    poses = np.column_stack([rng.uniform(0.2, 2.8, n), rng.uniform(0.2, 1.8, n),
+                             rng.uniform(-math.pi, math.pi, n)])
+    ang = bearings_from(poses, b3)
+    rows = [a for a in ang]
+
+    def scalar():
+        for a in rows:
+            total_with_reliability(b3, a)
+    dt = best_of(scalar, 3)
+    print(f'ToTal scalar (total_with_reliability): {dt / n * 1e6:.2f} µs per call')
+    dt = best_of(lambda: [total(b3, a) for a in rows], 3)
+    print(f'ToTal scalar (total):                  {dt / n * 1e6:.2f} µs per call')
+
+    # ---- ToTal batch
+    nb = 1_000_000
+    poses = np.column_stack([rng.uniform(0.2, 2.8, nb), rng.uniform(0.2, 1.8, nb),
+                             rng.uniform(-math.pi, math.pi, nb)])
+    ang = bearings_from(poses, b3)
+    dt = best_of(lambda: total_batch(b3, ang), 5)
+    res = total_batch(b3, ang)
+    err = np.nanmax(np.hypot(res.x - poses[:, 0], res.y - poses[:, 1]))
+    print(f'ToTal batch, shared beacons, N = {nb}: {nb / dt:.3g} rows/s '
+          f'({dt * 1e3:.1f} ms; max error {err:.1e} m, {res.valid.mean() * 100:.2f} % valid)')
+    per_row = np.ascontiguousarray(np.broadcast_to(b3, (nb, 3, 2)))
+    dt = best_of(lambda: total_batch(per_row, ang), 3)
+    print(f'ToTal batch, per-row beacons, N = {nb}: {nb / dt:.3g} rows/s ({dt * 1e3:.1f} ms)')
+
+    # ---- bearing LS and TDOA
+    off = np.array([0.04, 0.01, 0.02])
+    pose = np.array([1.2, 0.8, 0.5])
+    z = bearing_ls.bearing_model(pose, TABLE_BEACONS, off)[0] + rng.normal(0, 1e-3, 4)
+    k = 300
+    dt = best_of(lambda: [bearing_ls.solve(TABLE_BEACONS, z, 1e-6, off) for _ in range(k)], 3)
+    print(f'bearing LS (4 beacons, ToTal start): {dt / k * 1e3:.3f} ms per revolution')
+    e = np.array([1.2, 0.8, 0.35])
+    rho = np.linalg.norm(RECEIVERS - e, axis=1) + rng.normal(0, 0.01, 5)
+    d = rho - rho[0]
+    dt = best_of(lambda: [tdoa.solve(RECEIVERS, 0, d, 0.35, cov=1e-4) for _ in range(k)], 3)
+    print(f'TDOA Gauss-Newton (5 receivers, Chan start): {dt / k * 1e3:.3f} ms per batch')
+
+    # ---- EKF (filterpy)
+    noise = OdometryNoise()
+    ekf = PoseEKF(noise)
+    ekf.initialise(pose, np.diag([1e-4, 1e-4, 1e-4]))
+    inc = np.array([0.005, 0.0, 0.01])
+    m = 5000
+    dt = best_of(lambda: [ekf.predict(inc, 0.01) for _ in range(m)], 3)
+    print(f'EKF predict: {dt / m * 1e6:.1f} µs')
+    ekf.initialise(pose, np.diag([1e-4, 1e-4, 1e-4]))
+    zb = float(bearing_ls.bearing_model(pose, TABLE_BEACONS[2:3], off)[0][0])
+    dt = best_of(lambda: [ekf.update_bearing(TABLE_BEACONS[2], zb, 1e-6, off)
+                          for _ in range(m)], 3)
+    print(f'EKF bearing update (gated, wrapped): {dt / m * 1e6:.1f} µs  (target <= 500 µs)')
+    ekf.initialise(pose, np.diag([1e-4, 1e-4, 1e-4]))
+    h, _ = range_difference_model(pose, RECEIVERS[1:], RECEIVERS[0], (0.0, 0.0, 0.35))
+    R = 1e-4 * (np.eye(4) + np.ones((4, 4)))
+    dt = best_of(lambda: [ekf.update_range_differences(RECEIVERS[1:], RECEIVERS[0], h, R,
+                                                       (0.0, 0.0, 0.35)) for _ in range(m)], 3)
+    print(f'EKF DPOA batch update (4 range differences, joint): {dt / m * 1e6:.1f} µs '
+          f' (target <= 500 µs)')
+
+    # ---- FusionCore end to end (odometry 100 Hz, revolution of 4 bearings, DPOA 4 pairs)
+    core = FusionCore(FusionConfig(turret_offset=tuple(off), emitter_offset=(0.0, 0.0, 0.35)))
+    core.set_beacon_map({i: tuple(b) for i, b in enumerate(TABLE_BEACONS)})
+    core.set_pose(0.0, *pose, np.diag([1e-4, 1e-4, 1e-4]))
+    t_odom = [0.0]
+    moving = [True]
+    v, w = 0.5, 1.0  # exact arc, so that the simulated bearings agree with the odometry
+
+    def arc(t):
+        return np.array([v / w * math.sin(w * t), v / w * (1.0 - math.cos(w * t)), w * t])
+
+    def odom_step():
+        t_odom[0] += 0.01
+        core.add_odometry(t_odom[0], *arc(t_odom[0] if moving[0] else t_stop[0]))
+
+    t_stop = [0.0]
+
+    def make_revolution(t_end):
+        """One revolution ending at t_end: each bearing at the instant the turret passes."""
+        t0 = t_end - 0.1
+        z0 = bearing_ls.bearing_model(compose(pose, arc(t0)), TABLE_BEACONS, off)[0]
+        times = (z0 % (2 * math.pi)) / (2 * math.pi * 10.0)
+        zz = np.array([bearing_ls.bearing_model(compose(pose, arc(t0 + tau)),
+                                                TABLE_BEACONS[i:i + 1], off)[0][0]
+                       for i, tau in enumerate(times)])
+        return t0, times, [0, 1, 2, 3], zz % (2 * math.pi), np.full(4, 1e-6)
+
+    def revolution(compute_fix):
+        for _ in range(10):
+            odom_step()
+        core.add_bearings(*make_revolution(t_odom[0]), compute_fix=compute_fix)
+
+    for _ in range(30):
+        revolution(False)  # fill the history
+    r = 200
+    dt = best_of(lambda: [odom_step() for _ in range(r)], 3)
+    print(f'FusionCore add_odometry: {dt / r * 1e6:.1f} µs per message')
+    t_odom_msg = dt
+    t_rev = best_of(lambda: [revolution(False) for _ in range(r // 10)], 3) / (r // 10)
+    t_gen = best_of(lambda: [make_revolution(t_odom[0]) for _ in range(r // 10)], 3) / (r // 10)
+    t_odo10 = 10 * dt / r + t_gen  # the odometry messages and the simulation, not timed below
+    print(f'FusionCore add_bearings (4 bearings, each at its own time, no fix): '
+          f'{(t_rev - t_odo10) * 1e3:.3f} ms per revolution')
+    t_rev_fix = best_of(lambda: [revolution(True) for _ in range(r // 10)], 3) / (r // 10)
+    print(f'FusionCore add_bearings with the ToTal/LS revolution fix: '
+          f'{(t_rev_fix - t_odo10) * 1e3:.3f} ms per revolution')
+    moving[0] = False  # a standing robot, so that a fixed batch stays consistent
+    t_stop[0] = t_odom[0]
+    for _ in range(200):
+        odom_step()
+    x = compose(pose, arc(t_stop[0]))
+    rr = np.linalg.norm(RECEIVERS - [x[0], x[1], 0.35], axis=1)
+    dt = t_odom_msg
+
+    def dpoa(compute_fix):
+        odom_step()  # 100 Hz odometry between batches; the batch is 5 ms old on arrival
+        core.add_range_differences(t_odom[0] - 0.005, RECEIVERS[1:], RECEIVERS[0], rr[1:] - rr[0],
+                                   np.full(4, 1e-4), 1e-4, compute_fix=compute_fix)
+    t_odo = dt / r
+    dt = best_of(lambda: [dpoa(False) for _ in range(r)], 3)
+    print(f'FusionCore add_range_differences (joint update, no fix): '
+          f'{(dt / r - t_odo) * 1e3:.3f} ms per batch')
+    dt = best_of(lambda: [dpoa(True) for _ in range(r)], 3)
+    print(f'FusionCore add_range_differences with the TDOA fix: {(dt / r - t_odo) * 1e3:.3f} ms '
+          f'per batch')
+    c = core.counters()
+    print(f'FusionCore history entries at the end: {len(core._log)}; bearings accepted '
+          f'{c["bearing"].get("accepted", 0)}, gated {c["bearing"].get("gated", 0)}; range-'
+          f'difference batches accepted {c["range_difference"].get("accepted", 0)}, gated '
+          f'{c["range_difference"].get("gated", 0)}; kidnaps {c["events"]["kidnaps"]}')
+
+
+if __name__ == '__main__':
+    main()

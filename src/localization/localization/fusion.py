@@ -1,0 +1,916 @@
+"""FusionCore: the whole localization filter logic, without ROS.
+
+The localization node is a thin adapter around one FusionCore: it converts messages to the plain
+arguments below (seconds, metres, radians, numpy arrays) and publishes what FusionCore returns.
+
+Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
+- add_odometry(t, x, y, yaw): wheel-odometry poses in `odom` (nav_msgs/Odometry). Kept in a
+  bounded history; the filter is predicted with the body-frame increment between the odometry
+  poses interpolated at the two instants (motion.relative), so any odometry rate works.
+- set_beacon_map({id: (x, y)}): BeAMS beacon positions in `map` (/beams/beacons).
+- add_bearings(t0, times, beacon_ids, bearings, variances): one turret revolution
+  (/beams/bearings: header.stamp = t0, per-point `time`); EACH bearing is fused at its own instant
+  t0 + time (the turret sweeps for ~100 ms while the robot moves, BeAMS paper Sec. IV).
+- add_range_differences(t, receivers_xyz, ref_xyz, rd, variances, reference_variance): one IR-LPS
+  DPOA batch (/irlps/dpoa), fused jointly with the full covariance
+  Q = diag(variances) + reference_variance·11ᵀ (common reference receiver).
+- set_pose(t, x, y, yaw, cov): /initialpose.
+
+Outputs: pose(t=None) -> (t, state, cov) or None; map_to_odom(); velocity(); status;
+counters()/diagnostics(); the per-sensor fixes returned by add_bearings (.fix, ToTal / bearing LS
+on the revolution, motion-compensated, for /beams/triangulated_pose) and add_range_differences
+(.fix, TDOA Gauss–Newton, for /irlps/position); also callable alone as triangulate_revolution()
+and solve_tdoa().
+
+Filter mechanics
+- Every absolute measurement becomes an entry in a time-ordered log that stores the filter state
+  after it. A measurement older than the newest fused one is inserted in order: the filter rewinds
+  to the state stored just before it and replays the later entries (bounded history: entries
+  older than history_s behind the newest are finalised; a measurement older than that is rejected
+  and counted as 'too_old'). In-order and out-of-order arrival therefore give the same estimate.
+- A measurement newer than the latest odometry is fused at once with odometry extrapolated at
+  constant velocity (at most max_extrapolation_s) and marked provisional; when odometry covering it
+  arrives the filter replays from the first provisional entry, so the result is again the same as
+  if the odometry had been there first (low latency without losing exactness).
+- Initialisation: from the first good revolution fix (≥ 3 known beacons, bearing LS started from
+  ToTal, quality thresholds), or from two TDOA fixes the robot has driven ≥ tdoa_init_min_travel
+  between (the heading is the angle between the emitter's displacement in map and in odom), or
+  from set_pose. TDOA alone gives no heading, hence the two-fix rule.
+- Kidnap detection: when, over kidnap_window_s, at least kidnap_min_rejections absolute
+  measurements were gated out and they are at least kidnap_reject_fraction of those tried, the
+  robot is 'lost'; the filter re-initialises from the next good revolution fix (or TDOA pair).
+- Status: 'uninitialised', 'tracking', 'reinitialised' (for reinitialised_status_s after a
+  kidnap recovery or set_pose), 'lost' (kidnap detected, waiting for a fix), 'dead_reckoning' (no
+  absolute measurement accepted for more than dead_reckoning_timeout_s: the covariance grows with
+  the odometry noise model, which diagnostics report).
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from . import bearing_ls, tdoa
+from .ekf import PoseEKF, chi2_threshold
+from .motion import (OdometryNoise, compose, compose_jacobians, interpolate_pose, inverse,
+                     relative, wrap_angle)
+from .triangulation import UndeterminedPoseError
+
+__all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'FusionCore',
+           'STATUSES']
+
+STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckoning')
+
+_BEARING = 'bearing'
+_RD = 'range_difference'
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Parameters of FusionCore (units in the names / comments).
+
+    turret_offset: BeAMS turret pose on base_link (x [m], y [m], yaw [rad]);
+    emitter_offset: IR-LPS emitter position on base_link (x, y, z) [m] (z = emitter height above
+    the floor; base_link is on the floor, z = 0 in map);
+    noise: odometry increment noise model (motion.OdometryNoise);
+    gate_probability: χ² gate probability of the Mahalanobis test (per measurement dimension);
+    history_s / max_history: rewind window [s] / maximum number of stored entries;
+    odom_history_s: odometry kept beyond the rewind window [s];
+    max_extrapolation_s: constant-velocity odometry extrapolation limit [s];
+    dead_reckoning_timeout_s: no accepted absolute measurement for longer -> 'dead_reckoning';
+    kidnap_window_s, kidnap_min_rejections, kidnap_reject_fraction: kidnap detection (see doc);
+    fix_probability: χ² probability for the residual test of a revolution / TDOA fix;
+    fix_max_position_std [m], fix_max_heading_std [rad]: a fix worse than this does not
+    initialise the filter; init_cov_inflation: the fix covariance is multiplied by this when
+    (re)initialising; fix_max_age_s: how old a fix may be to re-initialise after a kidnap;
+    tdoa_init_min_travel [m], tdoa_init_max_age_s [s]: TDOA-only initialisation (two fixes);
+    bearing_variance_floor [rad²]: lower bound applied to every bearing variance;
+    reinitialised_status_s [s]: how long status says 'reinitialised' after a re-initialisation."""
+
+    turret_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    emitter_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise: OdometryNoise = field(default_factory=OdometryNoise)
+    gate_probability: float = 0.999
+    history_s: float = 2.0
+    max_history: int = 4000
+    odom_history_s: float = 3.0
+    max_extrapolation_s: float = 0.1
+    dead_reckoning_timeout_s: float = 1.0
+    kidnap_window_s: float = 0.5
+    kidnap_min_rejections: int = 10
+    kidnap_reject_fraction: float = 0.8
+    fix_probability: float = 0.999
+    fix_max_position_std: float = 0.10
+    fix_max_heading_std: float = 0.10
+    init_cov_inflation: float = 1.0
+    fix_max_age_s: float = 0.5
+    tdoa_init_min_travel: float = 0.3
+    tdoa_init_max_age_s: float = 10.0
+    bearing_variance_floor: float = 0.0
+    reinitialised_status_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if len(self.turret_offset) != 3 or not all(math.isfinite(v) for v in self.turret_offset):
+            raise ValueError('turret_offset must be 3 finite numbers (x [m], y [m], yaw [rad])')
+        if len(self.emitter_offset) != 3 or not all(math.isfinite(v)
+                                                    for v in self.emitter_offset):
+            raise ValueError('emitter_offset must be 3 finite numbers (x, y, z) [m]')
+        positive = ('history_s', 'odom_history_s', 'dead_reckoning_timeout_s', 'kidnap_window_s',
+                    'fix_max_position_std', 'fix_max_heading_std', 'init_cov_inflation',
+                    'fix_max_age_s', 'tdoa_init_min_travel', 'tdoa_init_max_age_s',
+                    'reinitialised_status_s')
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v!r}')
+        for name in ('gate_probability', 'fix_probability'):
+            v = getattr(self, name)
+            if not 0.0 < v < 1.0:
+                raise ValueError(f'{name} must be in (0, 1), got {v!r}')
+        if not 0.0 < self.kidnap_reject_fraction <= 1.0:
+            raise ValueError('kidnap_reject_fraction must be in (0, 1]')
+        if self.kidnap_min_rejections < 1 or self.max_history < 1:
+            raise ValueError('kidnap_min_rejections and max_history must be >= 1')
+        if not (math.isfinite(self.max_extrapolation_s) and self.max_extrapolation_s >= 0):
+            raise ValueError('max_extrapolation_s must be finite and >= 0')
+        if not (math.isfinite(self.bearing_variance_floor) and self.bearing_variance_floor >= 0):
+            raise ValueError('bearing_variance_floor must be finite and >= 0 [rad²]')
+
+
+@dataclass(frozen=True)
+class Fix:
+    """A stand-alone fix from one sensor batch.
+
+    kind: 'bearings' (revolution: ToTal / bearing LS) or 'tdoa'; t [s]: instant the fix refers to;
+    pose: (x, y, θ) of base_link in map — for 'tdoa' θ is the filter's heading at t (NaN when
+    uninitialised) and the position is the emitter position moved to base_link with that heading;
+    cov: (3, 3) [m², rad²] (θ variance inf when θ is NaN); n: measurements used; chi2, dof:
+    residual test (verified = dof > 0 and chi2 within fix_probability; good = verified or
+    dof == 0: publish / use only good fixes); used_ids: beacon ids (bearings) or used receiver
+    indices (tdoa); emitter_xy: the TDOA emitter position (None for bearings)."""
+
+    kind: str
+    t: float
+    pose: np.ndarray
+    cov: np.ndarray
+    n: int
+    chi2: float
+    dof: int
+    verified: bool
+    used_ids: tuple
+    emitter_xy: np.ndarray | None = None
+
+    @property
+    def good(self) -> bool:
+        """True when dof == 0 or the residual test passed (set by FusionCore)."""
+        return self.dof == 0 or self.verified
+
+
+@dataclass(frozen=True)
+class BearingsResult:
+    """Outcome of add_bearings: per-bearing outcome at the time of the call ('accepted', 'gated',
+    'unknown_beacon', 'too_old', 'uninitialised', 'used_for_init', 'invalid'; a later replay may
+    change 'accepted'/'gated', see counters()), and the revolution fix (None if < 3 usable)."""
+
+    outcomes: tuple[str, ...]
+    fix: Fix | None
+
+    @property
+    def accepted(self) -> int:
+        return sum(o == 'accepted' for o in self.outcomes)
+
+
+@dataclass(frozen=True)
+class RangeDifferencesResult:
+    """Outcome of add_range_differences: outcome (see BearingsResult), d2 (Mahalanobis distance²,
+    NaN if not gated), fix (TDOA fix or None)."""
+
+    outcome: str
+    d2: float
+    fix: Fix | None
+
+
+@dataclass
+class _Entry:
+    t: float
+    seq: int
+    kind: str
+    data: tuple
+    outcome: str | None = None
+    d2: float = math.nan
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
+    provisional: bool = False
+
+    @property
+    def key(self) -> tuple[float, int]:
+        return (self.t, self.seq)
+
+
+class FusionCore:
+    """EKF fusion of wheel odometry, BeAMS bearings and IR-LPS range differences (see module doc).
+
+    All public methods take seconds, metres and radians; angles are counter-clockwise (REP-103)."""
+
+    def __init__(self, config: FusionConfig | None = None, **overrides) -> None:
+        """config: a FusionConfig; or keyword overrides of its fields, e.g.
+        FusionCore(turret_offset=(0.1, 0.0, 0.0), emitter_offset=(0.0, 0.0, 0.35))."""
+        if config is None:
+            config = FusionConfig(**overrides)
+        elif overrides:
+            config = dataclasses.replace(config, **overrides)
+        self.config = config
+        c = self.config
+        self._ekf = PoseEKF(c.noise, c.gate_probability)
+        self._beacons: dict[int, tuple[float, float]] = {}
+        self._odom_t: list[float] = []
+        self._odom_p: list[np.ndarray] = []
+        self._log: list[_Entry] = []
+        self._seq = 0
+        self._initialised = False
+        self._lost = False
+        self._base_t = -math.inf
+        self._base_x: np.ndarray | None = None
+        self._base_P: np.ndarray | None = None
+        self._latest_t = -math.inf
+        self._reset_t = -math.inf
+        self._reinitialised = False  # a re-initialisation (not the first one) happened
+        self._finalised_last_accept = -math.inf
+        self._counts: dict[str, dict[str, int]] = {}
+        self._tdoa_fixes: deque = deque()
+        self._last_bearing_fix: Fix | None = None
+        self._events: dict[str, int] = {'rewinds': 0, 'odometry_replays': 0, 'kidnaps': 0,
+                                        'reinitialisations': 0, 'initialisations': 0}
+
+    # ================================================================ configuration / inputs
+    def set_beacon_map(self, beacons: Mapping[int, Iterable[float]]) -> None:
+        """Replace the beacon map: {beacon_id: (x [m], y [m])} in map."""
+        m: dict[int, tuple[float, float]] = {}
+        for k, v in beacons.items():
+            xy = tuple(float(a) for a in v)[:2]
+            if len(xy) != 2 or not all(math.isfinite(a) for a in xy):
+                raise ValueError(f'beacon map: beacon {k!r} needs finite (x, y) [m], got {v!r}')
+            m[int(k)] = xy
+        self._beacons = m
+
+    @staticmethod
+    def split_pair_variances(pair_variances) -> tuple[np.ndarray, float]:
+        """Split the total variances of range differences (σ_i² + σ_ref², as one DPOA row
+        carries) into the per-receiver parts and the shared reference part, assuming the
+        reference (main) receiver, chosen for the best signal, is no noisier than any other:
+        σ_ref² = min/2. Returns (variances (N,), reference_variance) for add_range_differences."""
+        v = np.asarray(pair_variances, dtype=float).reshape(-1)
+        ok = np.isfinite(v)
+        if not ok.any() or np.any(v[ok] <= 0):
+            raise ValueError('pair_variances must contain finite values > 0 [m²]')
+        ref = 0.5 * float(np.min(v[ok]))
+        return v - ref, ref
+
+    @property
+    def beacon_map(self) -> dict[int, tuple[float, float]]:
+        """The current beacon map (a copy)."""
+        return dict(self._beacons)
+
+    def add_odometry(self, t: float, x: float, y: float, yaw: float) -> bool:
+        """Add a wheel-odometry pose (odom frame) at time t [s]. Returns False (and counts
+        'out_of_order' / 'invalid') if it was not used: odometry must arrive in time order."""
+        t, x, y, yaw = float(t), float(x), float(y), float(yaw)
+        if not all(math.isfinite(v) for v in (t, x, y, yaw)):
+            self._count('odometry', 'invalid')
+            return False
+        if self._odom_t and t <= self._odom_t[-1]:
+            if t < self._odom_t[-1] - 1.0:
+                self._events['time_jumps'] = self._events.get('time_jumps', 0) + 1
+                self.reset()
+                return self.add_odometry(t, x, y, yaw)
+            self._count('odometry', 'out_of_order')
+            return False
+        self._odom_t.append(t)
+        self._odom_p.append(np.array([x, y, wrap_angle(yaw)]))
+        self._count('odometry', 'accepted')
+        self._latest_t = max(self._latest_t, t)
+        # provisional entries now (partly) covered by odometry: redo them with the real motion
+        first = next((i for i, e in enumerate(self._log) if e.provisional), None)
+        if first is not None and self._initialised:
+            self._events['odometry_replays'] += 1
+            self._replay_from(first)
+        if self._initialised:
+            self._prune_log()
+        self._prune_odometry()
+        return True
+
+    def set_pose(self, t: float, x: float, y: float, yaw: float, cov) -> None:
+        """Reset the filter to a pose (/initialpose): t [s], map pose, cov (3, 3) [m², rad²]
+        (x, y, yaw block of the message covariance). A stamp t ≤ 0 (tools that leave it zero)
+        or older than the history window is taken as the newest data time."""
+        C = np.asarray(cov, dtype=float)
+        if C.shape != (3, 3):
+            raise ValueError(f'set_pose: cov must be (3, 3), got {C.shape}')
+        p = np.array([float(x), float(y), float(yaw)])
+        t = float(t)
+        if math.isfinite(self._latest_t) and (t <= 0.0 or
+                                              t < self._latest_t - self.config.history_s):
+            t = self._latest_t
+        self._count('initialpose', 'accepted')
+        self._reset(t, p, C, 'initialpose')
+
+    def reset(self) -> None:
+        """Forget everything but the configuration and the beacon map (back to 'uninitialised').
+        Called automatically when the odometry time jumps back by more than 1 s (a restarted
+        simulation or a looping bag)."""
+        beacons = self._beacons
+        counts = self._counts
+        events = self._events
+        self.__init__(self.config)
+        self._beacons = beacons
+        self._counts = counts
+        self._events = events
+
+    def add_bearings(self, t0: float, times, beacon_ids, bearings, variances,
+                     compute_fix: bool = True) -> BearingsResult:
+        """Add one revolution of BeAMS bearings.
+
+        t0 [s]: header stamp; times (N,) [s] relative to t0 (bearing i was measured at t0 +
+        times[i]); beacon_ids (N,) (−1 or unknown ids are not fused); bearings (N,) [rad]
+        counter-clockwise from the turret x axis; variances (N,) [rad²]. Every bearing is fused
+        at its own instant. compute_fix: also triangulate the revolution (the returned .fix), which
+        is needed for initialisation / kidnap recovery anyway."""
+        t0 = float(t0)
+        tm = np.asarray(times, dtype=float).reshape(-1)
+        ids = np.asarray(beacon_ids).reshape(-1)
+        z = np.asarray(bearings, dtype=float).reshape(-1)
+        v = np.asarray(variances, dtype=float).reshape(-1)
+        n = z.shape[0]
+        if not (tm.shape == ids.shape == v.shape == (n,)):
+            raise ValueError(f'add_bearings: times {tm.shape}, beacon_ids {ids.shape}, bearings '
+                             f'{z.shape} and variances {v.shape} must all have shape (N,)')
+        v = np.maximum(v, self.config.bearing_variance_floor)
+        outcomes: list[str | None] = [None] * n
+        usable = []
+        for i in range(n):
+            if not (math.isfinite(tm[i]) and math.isfinite(z[i]) and math.isfinite(v[i])
+                    and v[i] > 0 and math.isfinite(t0)):
+                outcomes[i] = 'invalid'
+            elif int(ids[i]) not in self._beacons:
+                outcomes[i] = 'unknown_beacon'
+            else:
+                usable.append(i)
+        for i, o in enumerate(outcomes):
+            if o is not None:
+                self._count(_BEARING, o)
+        if usable:
+            self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
+        fix = None
+        if compute_fix and len(usable) >= 3:
+            fix = self._triangulate(t0 + tm[usable], ids[usable], z[usable], v[usable])
+            if fix is not None:
+                self._last_bearing_fix = fix
+                self._count('bearing_fix', 'good' if self._fix_ok(fix) else 'poor')
+            else:
+                self._count('bearing_fix', 'failed')
+        if not self._initialised or self._lost:
+            if fix is not None and self._fix_ok(fix):
+                self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation,
+                            'bearings')
+                for i in usable:
+                    outcomes[i] = 'used_for_init'
+                    self._count(_BEARING, 'used_for_init')
+                return BearingsResult(tuple(outcomes), fix)
+            if not self._initialised:
+                for i in usable:
+                    outcomes[i] = 'uninitialised'
+                    self._count(_BEARING, 'uninitialised')
+                return BearingsResult(tuple(outcomes), fix)
+        entries = []
+        for i in usable:
+            b = self._beacons[int(ids[i])]
+            entries.append(self._new_entry(t0 + float(tm[i]), _BEARING,
+                                           (np.array(b), float(z[i]), float(v[i]))))
+        self._insert(entries)
+        for i, e in zip(usable, entries):
+            outcomes[i] = e.outcome
+        self._after_measurements()
+        return BearingsResult(tuple(outcomes), fix)
+
+    def add_range_differences(self, t: float, receivers_xyz, ref_xyz, rd, variances,
+                              reference_variance: float,
+                              compute_fix: bool = True) -> RangeDifferencesResult:
+        """Add one IR-LPS batch of range differences measured at t [s].
+
+        receivers_xyz (N, 3) [m, map] (the non-reference receivers); ref_xyz (3,) the main
+        (reference) receiver; rd (N,) [m] = |e − r_i| − |e − r_ref| (NaN = unusable);
+        variances (N,) [m²]: the part of each difference's variance that is NOT shared
+        (σ_i², receiver i's own range noise); reference_variance [m²]: σ_ref², the reference
+        receiver's range noise, common to all differences. Covariance used:
+        Q = diag(variances) + reference_variance·11ᵀ. compute_fix: also solve the TDOA fix."""
+        t = float(t)
+        ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
+        r0 = np.asarray(ref_xyz, dtype=float).reshape(-1)
+        d = np.asarray(rd, dtype=float).reshape(-1)
+        v = np.asarray(variances, dtype=float).reshape(-1)
+        n = d.shape[0]
+        if ri.shape[0] != n or v.shape != (n,) or r0.shape != (3,):
+            raise ValueError(f'add_range_differences: receivers_xyz {ri.shape}, rd {d.shape}, '
+                             f'variances {v.shape} must agree (N, 3)/(N,)/(N,); ref_xyz (3,)')
+        rv = float(reference_variance)
+        keep = np.isfinite(d) & np.isfinite(v) & (v >= 0) & np.all(np.isfinite(ri), axis=1)
+        if (not math.isfinite(t) or not np.all(np.isfinite(r0)) or not math.isfinite(rv)
+                or rv < 0 or not keep.any()):
+            self._count(_RD, 'invalid')
+            return RangeDifferencesResult('invalid', math.nan, None)
+        ri, d, v = ri[keep], d[keep], v[keep]
+        Q = np.diag(v) + rv
+        if np.min(np.linalg.eigvalsh(Q)) <= 0.0:
+            self._count(_RD, 'invalid')
+            return RangeDifferencesResult('invalid', math.nan, None)
+        self._latest_t = max(self._latest_t, t)
+        fix = self._solve_tdoa_core(t, ri, r0, d, Q) if compute_fix or not self._initialised \
+            or self._lost else None
+        if fix is not None:
+            self._count('tdoa_fix', 'good' if fix.good else 'poor')
+        if not self._initialised or self._lost:
+            if fix is not None and fix.good:
+                init = self._tdoa_init(fix)
+                if init is not None:
+                    self._reset(t, init[0], init[1], 'tdoa')
+                    self._count(_RD, 'used_for_init')
+                    return RangeDifferencesResult('used_for_init', math.nan,
+                                                  self._tdoa_fix_output(fix))
+            if not self._initialised:
+                self._count(_RD, 'uninitialised')
+                return RangeDifferencesResult('uninitialised', math.nan,
+                                              self._tdoa_fix_output(fix) if fix else None)
+        e = self._new_entry(t, _RD, (ri, r0, d, Q))
+        self._insert([e])
+        self._after_measurements()
+        return RangeDifferencesResult(e.outcome or 'too_old', e.d2,
+                                      self._tdoa_fix_output(fix) if fix else None)
+
+    # ================================================================ outputs
+    @property
+    def initialised(self) -> bool:
+        """True once the filter has a pose (fix, TDOA pair or set_pose)."""
+        return self._initialised
+
+    @property
+    def status(self) -> str:
+        """One of STATUSES (see module doc), evaluated at the newest data time."""
+        if not self._initialised:
+            return 'uninitialised'
+        if self._lost:
+            return 'lost'
+        now = self._latest_t
+        last = self._last_absolute_t()
+        if now - last > self.config.dead_reckoning_timeout_s:
+            return 'dead_reckoning'
+        if self._reinitialised and now - self._reset_t <= self.config.reinitialised_status_s:
+            return 'reinitialised'
+        return 'tracking'
+
+    @property
+    def latest_time(self) -> float:
+        """Newest time [s] seen on any input (−inf before any)."""
+        return self._latest_t
+
+    def pose(self, t: float | None = None) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(t, state (x, y, θ), cov (3, 3)) of base_link in map, or None when uninitialised.
+
+        t None: at the latest odometry time (or the newest fused measurement if later);
+        otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
+        if not self._initialised:
+            return None
+        t_state, x, P = self._state_before(math.inf)
+        if t is None:
+            t = max(t_state, self._odom_t[-1] if self._odom_t else t_state)
+        t = float(t)
+        if t < self._base_t:
+            raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
+                             f'(from {self._base_t:.6f} s)')
+        if t < t_state:
+            t_state, x, P = self._state_before(t)
+        if t > t_state:
+            x, P = self._propagate(t_state, t, x, P)
+        return t, x, P
+
+    def map_to_odom(self, t: float | None = None) -> np.ndarray | None:
+        """The map→odom transform (x, y, yaw) at t (for TF): pose_map ⊕ ⊖pose_odom."""
+        p = self.pose(t)
+        if p is None or not self._odom_t:
+            return None
+        od, _ = self._odom_at(p[0])
+        return compose(p[1], inverse(od))
+
+    def velocity(self, window_s: float = 0.1) -> np.ndarray:
+        """Body-frame velocity (vx [m/s], vy [m/s], ω [rad/s]) at the latest odometry, from the
+        odometry motion over the last window_s [s] (expressed at the mid-heading of the chord)."""
+        if len(self._odom_t) < 2:
+            return np.zeros(3)
+        t1 = self._odom_t[-1]
+        i = max(0, min(bisect.bisect_right(self._odom_t, t1 - window_s) - 1,
+                       len(self._odom_t) - 2))
+        dt = t1 - self._odom_t[i]
+        rel = relative(self._odom_p[i], self._odom_p[-1])
+        h = -0.5 * float(rel[2])
+        c, s = math.cos(h), math.sin(h)
+        return np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) / dt
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        """Counts per sensor and outcome, e.g. {'bearing': {'accepted': 812, 'gated': 3, ...},
+        'range_difference': {...}, 'odometry': {...}, 'bearing_fix': {...}, 'tdoa_fix': {...},
+        'initialpose': {...}} plus 'events' (rewinds, odometry_replays, kidnaps,
+        reinitialisations, initialisations). 'accepted'/'gated' reflect the latest replay."""
+        out = {k: dict(v) for k, v in self._counts.items()}
+        out['events'] = dict(self._events)
+        return out
+
+    def diagnostics(self) -> dict[str, object]:
+        """Flat key → value dict for a DiagnosticStatus: status, counters, history size, age of
+        the last accepted absolute measurement [s], position / heading standard deviation."""
+        d: dict[str, object] = {'status': self.status, 'history_entries': len(self._log),
+                                'odometry_samples': len(self._odom_t)}
+        for sensor, counts in self.counters().items():
+            for reason, k in counts.items():
+                d[f'{sensor}.{reason}'] = k
+        if self._initialised:
+            d['last_absolute_age_s'] = self._latest_t - self._last_absolute_t()
+            p = self.pose()
+            if p is not None:
+                d['position_std_m'] = math.sqrt(max(p[2][0, 0] + p[2][1, 1], 0.0))
+                d['heading_std_rad'] = math.sqrt(max(p[2][2, 2], 0.0))
+        return d
+
+    # ================================================================ stand-alone fixes
+    def triangulate_revolution(self, t0: float, times, beacon_ids, bearings,
+                               variances) -> Fix | None:
+        """Pose fix from one revolution (≥ 3 bearings to known beacons; ToTal for 3, bearing LS
+        started from ToTal for more), motion-compensated with the odometry: the fix is the
+        base_link pose at the instant of the last bearing. None if it cannot be computed."""
+        tm = np.asarray(times, dtype=float).reshape(-1)
+        ids = np.asarray(beacon_ids).reshape(-1)
+        z = np.asarray(bearings, dtype=float).reshape(-1)
+        v = np.maximum(np.asarray(variances, dtype=float).reshape(-1),
+                       self.config.bearing_variance_floor)
+        ok = np.array([int(i) in self._beacons for i in ids], dtype=bool)
+        ok &= np.isfinite(tm) & np.isfinite(z) & np.isfinite(v) & (v > 0)
+        if ok.sum() < 3:
+            return None
+        return self._triangulate(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
+
+    def solve_tdoa(self, t: float, receivers_xyz, ref_xyz, rd, variances,
+                   reference_variance: float) -> Fix | None:
+        """TDOA fix (Gauss–Newton, Chan start) of one DPOA batch (arguments as
+        add_range_differences). The position is base_link's (emitter offset removed with the
+        filter's heading when initialised, else the emitter's). None if it cannot be computed."""
+        ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
+        d = np.asarray(rd, dtype=float).reshape(-1)
+        v = np.asarray(variances, dtype=float).reshape(-1)
+        keep = np.isfinite(d) & np.isfinite(v)
+        Q = np.diag(v[keep]) + float(reference_variance)
+        fix = self._solve_tdoa_core(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep],
+                                    Q)
+        return self._tdoa_fix_output(fix) if fix is not None else None
+
+    # ================================================================ internals: odometry
+    def _odom_at(self, t: float) -> tuple[np.ndarray, bool]:
+        """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
+        at constant velocity for at most max_extrapolation_s (exact=False)."""
+        ts = self._odom_t
+        if not ts:
+            return np.zeros(3), False
+        if t <= ts[0]:
+            return self._odom_p[0].copy(), True
+        if t <= ts[-1]:
+            i = bisect.bisect_left(ts, t)
+            if ts[i] == t:
+                return self._odom_p[i].copy(), True
+            return interpolate_pose(t, ts[i - 1], self._odom_p[i - 1], ts[i],
+                                    self._odom_p[i]), True
+        last = self._odom_p[-1]
+        if len(ts) < 2:
+            return last.copy(), False
+        dt_ext = min(t - ts[-1], self.config.max_extrapolation_s)
+        vel = relative(self._odom_p[-2], last) / (ts[-1] - ts[-2])
+        return compose(last, vel * dt_ext), False
+
+    def _prune_odometry(self) -> None:
+        ts = self._odom_t
+        keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
+        if math.isfinite(self._base_t):
+            keep_from = min(keep_from, self._base_t)
+        i = bisect.bisect_left(ts, keep_from) - 1  # keep one sample before keep_from
+        if i > 0:
+            del ts[:i]
+            del self._odom_p[:i]
+
+    def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
+        """Prediction without touching the filter (for pose())."""
+        a, _ = self._odom_at(t_from)
+        b, _ = self._odom_at(t_to)
+        inc = relative(a, b)
+        F, G = compose_jacobians(x, inc)
+        Pn = F @ P @ F.T + G @ self.config.noise.increment_covariance(inc, t_to - t_from) @ G.T
+        return compose(x, inc), Pn
+
+    # ================================================================ internals: log / replay
+    def _count(self, sensor: str, reason: str, k: int = 1) -> None:
+        d = self._counts.setdefault(sensor, {})
+        d[reason] = d.get(reason, 0) + k
+
+    def _new_entry(self, t: float, kind: str, data: tuple) -> _Entry:
+        self._seq += 1
+        return _Entry(t=t, seq=self._seq, kind=kind, data=data)
+
+    def _state_before(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """Stored (t, x, P) of the last entry with time ≤ t (or the base state)."""
+        if not self._log:
+            i = 0
+        elif t >= self._log[-1].t:
+            i = len(self._log)  # the common case: the newest state
+        else:
+            i = bisect.bisect_right([e.t for e in self._log], t)
+        if i == 0:
+            return self._base_t, self._base_x.copy(), self._base_P.copy()
+        e = self._log[i - 1]
+        return e.t, e.x.copy(), e.P.copy()
+
+    def _insert(self, entries: list[_Entry]) -> None:
+        """Insert new entries in time order and (re)process from the earliest one."""
+        first = None
+        n_old = len(self._log)
+        keys = None
+        for e in sorted(entries, key=lambda e: e.key):
+            if e.t < self._base_t:
+                e.outcome = 'too_old'
+                self._count(self._sensor(e), 'too_old')
+                continue
+            if not self._log or e.key >= self._log[-1].key:
+                i = len(self._log)  # in order: append
+                if keys is not None:
+                    keys.append(e.key)
+                self._log.append(e)
+            else:
+                if keys is None:
+                    keys = [x.key for x in self._log]
+                i = bisect.bisect_right(keys, e.key)
+                keys.insert(i, e.key)
+                self._log.insert(i, e)
+            first = i if first is None else min(first, i)
+        if first is None:
+            return
+        if first < n_old:  # inserted before already-fused entries: rewind and replay
+            self._events['rewinds'] += 1
+        self._replay_from(first)
+        self._prune_log()
+
+    @staticmethod
+    def _sensor(e: _Entry) -> str:
+        return _BEARING if e.kind == _BEARING else _RD
+
+    def _replay_from(self, i: int) -> None:
+        """Restore the state stored before entry i and re-process entries i, i+1, ..."""
+        if i == 0:
+            t, x, P = self._base_t, self._base_x, self._base_P
+        else:
+            prev = self._log[i - 1]
+            t, x, P = prev.t, prev.x, prev.P
+        self._ekf.set_state(x, P)
+        t_state = t
+        for e in self._log[i:]:
+            provisional = self._predict(t_state, e.t)
+            t_state = e.t
+            if e.outcome in ('accepted', 'gated'):
+                self._count(self._sensor(e), e.outcome, -1)
+            res = self._update(e)
+            e.outcome = 'accepted' if res.accepted else 'gated'
+            e.d2 = res.d2
+            self._count(self._sensor(e), e.outcome)
+            e.x = self._ekf.kf.x.reshape(3).copy()
+            e.P = self._ekf.kf.P.copy()
+            e.provisional = provisional
+
+    def _predict(self, t_from: float, t_to: float) -> bool:
+        """Predict the filter from t_from to t_to with odometry; True if odometry was
+        extrapolated (entry provisional)."""
+        if t_to <= t_from:
+            return False
+        a, ea = self._odom_at(t_from)
+        b, eb = self._odom_at(t_to)
+        self._ekf.predict(relative(a, b), t_to - t_from)
+        return not (ea and eb)
+
+    def _update(self, e: _Entry):
+        if e.kind == _BEARING:
+            b, z, var = e.data
+            return self._ekf.update_bearing(b, z, var, self.config.turret_offset)
+        ri, r0, d, Q = e.data
+        return self._ekf.update_range_differences(ri, r0, d, Q, self.config.emitter_offset)
+
+    def _prune_log(self) -> None:
+        horizon = self._latest_t - self.config.history_s
+        k = 0
+        n = len(self._log)
+        while k < n and (self._log[k].t < horizon or n - k > self.config.max_history):
+            k += 1
+        if k:
+            last = self._log[k - 1]
+            self._base_t, self._base_x, self._base_P = last.t, last.x, last.P
+            for e in self._log[:k]:
+                if e.outcome == 'accepted':
+                    self._finalised_last_accept = max(self._finalised_last_accept, e.t)
+            del self._log[:k]
+        if not self._log and self._base_t < horizon and self._odom_t \
+                and horizon <= self._odom_t[-1]:
+            # dead reckoning (no entries): move the base forward so history stays bounded
+            self._base_x, self._base_P = self._propagate(self._base_t, horizon, self._base_x,
+                                                         self._base_P)
+            self._base_t = horizon
+
+    def _last_absolute_t(self) -> float:
+        for e in reversed(self._log):
+            if e.outcome == 'accepted':
+                return e.t
+        return max(self._finalised_last_accept, self._reset_t)
+
+    def _reset(self, t: float, x, P, reason: str) -> None:
+        """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
+        self._ekf.initialise(x, P)
+        was_initialised = self._initialised
+        k = bisect.bisect_right([e.t for e in self._log], t)
+        for e in self._log[:k]:
+            if e.outcome == 'accepted':
+                self._finalised_last_accept = max(self._finalised_last_accept, e.t)
+        del self._log[:k]
+        self._base_t, self._base_x, self._base_P = t, self._ekf.x, self._ekf.P
+        self._initialised = True
+        self._lost = False
+        self._reset_t = t
+        self._latest_t = max(self._latest_t, t)
+        if was_initialised or reason == 'initialpose':
+            self._reinitialised = True
+            self._events['reinitialisations'] += 1
+        else:
+            self._events['initialisations'] += 1
+        self._tdoa_fixes.clear()
+        if self._log:
+            self._replay_from(0)
+
+    def _after_measurements(self) -> None:
+        """Kidnap detection over the recent window, and recovery when a fix is available."""
+        if not self._initialised or self._lost:
+            return
+        c = self.config
+        t_end = self._latest_t
+        n_acc = n_gated = 0
+        for e in reversed(self._log):
+            if e.t < t_end - c.kidnap_window_s:
+                break
+            if e.outcome == 'accepted':
+                n_acc += 1
+            elif e.outcome == 'gated':
+                n_gated += 1
+        if n_gated >= c.kidnap_min_rejections and \
+                n_gated >= c.kidnap_reject_fraction * (n_gated + n_acc):
+            self._events['kidnaps'] += 1
+            self._lost = True
+            self._tdoa_fixes.clear()
+            fix = self._last_bearing_fix
+            if fix is not None and self._fix_ok(fix) and fix.t >= t_end - c.fix_max_age_s:
+                self._reset(fix.t, fix.pose, fix.cov * c.init_cov_inflation, 'kidnap')
+
+    # ================================================================ internals: fixes
+    def _fix_ok(self, fix: Fix) -> bool:
+        c = self.config
+        if not fix.good:
+            return False
+        if fix.kind == 'bearings':
+            return (math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
+                    and math.sqrt(max(fix.cov[2, 2], 0.0)) <= c.fix_max_heading_std)
+        return math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
+
+    def _triangulate(self, t_abs, ids, z, v) -> Fix | None:
+        """Motion-compensated revolution fix at the last bearing's instant (see fit/passes)."""
+        t_abs = np.asarray(t_abs, dtype=float)
+        t_ref = float(np.max(t_abs))
+        b = np.array([self._beacons[int(i)] for i in ids], dtype=float)
+        if self._odom_t:
+            od_ref, _ = self._odom_at(t_ref)
+            od = np.array([self._odom_at(float(t))[0] for t in t_abs])
+            offsets = bearing_ls.sensor_offsets(od, od_ref, self.config.turret_offset)
+        else:
+            offsets = np.broadcast_to(np.asarray(self.config.turret_offset, dtype=float),
+                                      (len(z), 3))
+        def fit(sel):
+            try:
+                return bearing_ls.solve(b[sel], z[sel], v[sel], offsets[sel])
+            except (UndeterminedPoseError, ValueError, np.linalg.LinAlgError):
+                return None
+
+        def passes(sol):
+            return sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
+                                                              sol.dof)
+
+        idx = np.arange(len(z))
+        sol = fit(idx)
+        if sol is None:
+            return None
+        # Outliers (reflections, wrong identities): while the residual test fails and a subset
+        # could still be verified (≥ 4 bearings left), drop the bearing whose removal gives the
+        # smallest χ² (leave-one-out). With 4 bearings a failing fix is only detected.
+        while sol.dof > 0 and not passes(sol) and len(idx) - 1 >= 4:
+            best = None
+            for k in range(len(idx)):
+                sub = np.delete(idx, k)
+                cand = fit(sub)
+                if cand is not None and (best is None or cand.chi2 < best[1].chi2):
+                    best = (sub, cand)
+            if best is None:
+                break
+            idx, sol = best
+        return Fix(kind='bearings', t=t_ref, pose=sol.pose, cov=sol.cov, n=len(idx),
+                   chi2=sol.chi2, dof=sol.dof, verified=passes(sol),
+                   used_ids=tuple(int(ids[i]) for i in idx))
+
+    def _solve_tdoa_core(self, t, ri, r0, d, Q) -> Fix | None:
+        """Emitter TDOA fix (xy only, stored in pose[:2]; heading NaN)."""
+        if d.shape[0] < 3:
+            return None
+        rec = np.vstack([r0[None, :], ri])
+        rdf = np.concatenate([[np.nan], d])
+        m = d.shape[0]
+        cov = np.zeros((m + 1, m + 1))
+        cov[1:, 1:] = Q
+        try:
+            sol = tdoa.solve_full(rec, 0, rdf, self.config.emitter_offset[2], cov=cov)
+        except ValueError:
+            return None
+        verified = sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
+                                                              sol.dof)
+        C = np.full((3, 3), 0.0)
+        C[:2, :2] = sol.cov
+        C[2, 2] = math.inf
+        fix = Fix(kind='tdoa', t=t, pose=np.array([sol.xy[0], sol.xy[1], math.nan]), cov=C,
+                  n=m, chi2=sol.chi2, dof=sol.dof, verified=bool(verified),
+                  used_ids=tuple(int(i) - 1 for i in sol.used), emitter_xy=sol.xy.copy())
+        if fix.good and (not self._initialised or self._lost):  # kept for _tdoa_init only
+            od, _ = self._odom_at(t)
+            ox, oy, _ = self.config.emitter_offset
+            em_odom = compose(od, np.array([ox, oy, 0.0]))[:2]  # emitter in odom at t
+            self._tdoa_fixes.append((t, fix.emitter_xy, sol.cov, od, em_odom))
+            oldest = t - self.config.tdoa_init_max_age_s
+            while self._tdoa_fixes and self._tdoa_fixes[0][0] < oldest:
+                self._tdoa_fixes.popleft()
+        return fix
+
+    def _tdoa_fix_output(self, fix: Fix) -> Fix:
+        """Move an emitter fix to base_link using the filter's heading, when there is one."""
+        if not self._initialised or fix.t < self._base_t:
+            return fix
+        p = self.pose(fix.t)
+        if p is None:
+            return fix
+        th = float(p[1][2])
+        ox, oy, _ = self.config.emitter_offset
+        c, s = math.cos(th), math.sin(th)
+        xy = fix.emitter_xy - np.array([c * ox - s * oy, s * ox + c * oy])
+        C = fix.cov.copy()
+        C[2, 2] = p[2][2, 2]
+        return Fix(kind='tdoa', t=fix.t, pose=np.array([xy[0], xy[1], th]), cov=C, n=fix.n,
+                   chi2=fix.chi2, dof=fix.dof, verified=fix.verified, used_ids=fix.used_ids,
+                   emitter_xy=fix.emitter_xy)
+
+    def _tdoa_init(self, fix: Fix) -> tuple[np.ndarray, np.ndarray] | None:
+        """Pose from the newest TDOA fix and an older one the robot drove away from: the rotation
+        map←odom is the angle between the emitter's displacement in map and in odom."""
+        if not self._odom_t or len(self._tdoa_fixes) < 2:
+            return None
+        c = self.config
+        t2, e2, C2, od2, em_odom2 = self._tdoa_fixes[-1]
+        ox, oy, _ = c.emitter_offset
+        older = list(self._tdoa_fixes)[:-1]
+        travel = np.hypot(*(em_odom2[None, :] - np.array([f[4] for f in older])).T)
+        far = np.flatnonzero(travel >= c.tdoa_init_min_travel)
+        if far.size:
+            t1, e1, C1, od1, em_odom1 = older[int(far[-1])]  # the newest one far enough away
+            do = em_odom2 - em_odom1
+            dm = e2 - e1
+            dist = float(np.hypot(*do))
+            sig = math.sqrt(float(np.trace(C1 + C2)))
+            if abs(float(np.hypot(*dm)) - dist) > 3.0 * sig + 0.05 * dist:
+                return None  # map and odom displacements disagree: wait for better fixes
+            phi = math.atan2(dm[1], dm[0]) - math.atan2(do[1], do[0])
+            th = wrap_angle(float(od2[2]) + phi)
+            cth, sth = math.cos(th), math.sin(th)
+            xy = e2 - np.array([cth * ox - sth * oy, sth * ox + cth * oy])
+            u_perp = np.array([-dm[1], dm[0]]) / max(float(np.hypot(*dm)), 1e-12)
+            var_th = float(u_perp @ (C1 + C2) @ u_perp) / dist ** 2
+            P = np.zeros((3, 3))
+            P[:2, :2] = C2
+            P[2, 2] = var_th
+            return np.array([xy[0], xy[1], th]), P * c.init_cov_inflation
+        return None

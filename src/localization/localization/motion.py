@@ -1,0 +1,166 @@
+"""Planar (SE(2)) pose algebra and the differential-drive odometry increment model.
+
+Poses are (x [m], y [m], θ [rad]). The odometry of a differential-drive base is reported as
+poses in the `odom` frame; the filter consumes the body-frame increment between two of them
+(dx, dy, dθ), which is independent of the odom→map offset and so can be applied to the map pose:
+pose_map(t2) = pose_map(t1) ⊕ (pose_odom(t1) ⊖⁻¹ pose_odom(t2)).
+
+Noise model (probabilistic-robotics "alpha" parameters, Thrun et al. 2005 §5.4, as used by
+nav2/AMCL and robot_localization users): the variance of an increment grows with the translation
+|Δs| and the rotation |Δθ| it contains:
+
+    σ²_θ    = α1·|Δθ| + α2·|Δs|        (rotation error from rotation, from translation)
+    σ²_long = α3·|Δs| + α4·|Δθ|        (along-track error from translation, from rotation)
+    σ²_lat  = α5·|Δs|                  (cross-track slip)
+
+plus a time floor q·Δt (robot_localization-style process noise) so a standing robot's covariance
+still grows slowly. Deviation from Thrun's form: Thrun uses squared increments (α·Δ²) per odometry
+message; because this filter predicts to every bearing instant (dozens of times per second) a
+squared form would make the accumulated noise depend on the measurement rate. Variances linear in
+the motion (a random walk per metre / per radian, units m²/m, rad²/rad, rad²/m, m²/rad) sum to
+the same total however the motion is split. The along/cross-track covariance is rotated to the
+direction of the increment (a reversing robot has the same covariance as a forward one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    'wrap_angle',
+    'compose',
+    'inverse',
+    'relative',
+    'compose_jacobians',
+    'OdometryNoise',
+    'interpolate_pose',
+]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a):
+    """Wrap angle(s) [rad] to (−π, π] (scalar or numpy array)."""
+    if isinstance(a, np.ndarray):
+        return np.pi - np.remainder(np.pi - a, _TWO_PI)
+    return math.pi - (math.pi - float(a)) % _TWO_PI
+
+
+def compose(pose, inc) -> np.ndarray:
+    """pose ⊕ inc: apply a body-frame increment (dx, dy, dθ) to a pose (x, y, θ).
+
+    Both may be (3,) or (N, 3) (broadcast). Returns the new pose(s), θ wrapped to (−π, π]."""
+    p = np.asarray(pose, dtype=float)
+    d = np.asarray(inc, dtype=float)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    x = p[..., 0] + c * d[..., 0] - s * d[..., 1]
+    y = p[..., 1] + s * d[..., 0] + c * d[..., 1]
+    th = wrap_angle(np.asarray(p[..., 2] + d[..., 2]))
+    return np.stack([x, y, th], axis=-1)
+
+
+def inverse(pose) -> np.ndarray:
+    """⊖pose: the inverse transform, so that compose(pose, inverse(pose)) = 0."""
+    p = np.asarray(pose, dtype=float)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    x = -(c * p[..., 0] + s * p[..., 1])
+    y = -(-s * p[..., 0] + c * p[..., 1])
+    return np.stack([x, y, wrap_angle(np.asarray(-p[..., 2]))], axis=-1)
+
+
+def relative(pose_a, pose_b) -> np.ndarray:
+    """Body-frame increment from pose_a to pose_b: ⊖pose_a ⊕ pose_b = (dx, dy, dθ).
+
+    For two odometry poses this is the motion the base measured between them, expressed in the
+    body frame at pose_a. Accepts (3,) or (N, 3) (broadcast)."""
+    a = np.asarray(pose_a, dtype=float)
+    b = np.asarray(pose_b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    ex = b[..., 0] - a[..., 0]
+    ey = b[..., 1] - a[..., 1]
+    return np.stack([c * ex + s * ey, -s * ex + c * ey,
+                     wrap_angle(np.asarray(b[..., 2] - a[..., 2]))], axis=-1)
+
+
+def compose_jacobians(pose, inc) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of compose(pose, inc) w.r.t. pose (F) and w.r.t. inc (G), each (3, 3)."""
+    th = float(pose[2])
+    dx, dy = float(inc[0]), float(inc[1])
+    c, s = math.cos(th), math.sin(th)
+    F = np.array([[1.0, 0.0, -s * dx - c * dy],
+                  [0.0, 1.0, c * dx - s * dy],
+                  [0.0, 0.0, 1.0]])
+    G = np.array([[c, -s, 0.0],
+                  [s, c, 0.0],
+                  [0.0, 0.0, 1.0]])
+    return F, G
+
+
+def interpolate_pose(t: float, t0: float, p0, t1: float, p1) -> np.ndarray:
+    """Linear interpolation of a pose at t between (t0, p0) and (t1, p1) [s], yaw along the
+    short arc."""
+    if t1 == t0:
+        return np.asarray(p1, dtype=float).copy()
+    u = (t - t0) / (t1 - t0)
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    dth = wrap_angle(float(p1[2] - p0[2]))
+    return np.array([p0[0] + u * (p1[0] - p0[0]), p0[1] + u * (p1[1] - p0[1]),
+                     wrap_angle(float(p0[2] + u * dth))])
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Motion-proportional noise of a body-frame odometry increment (see the module doc).
+
+    alpha1 [rad²/rad]: heading variance per radian turned; alpha2 [rad²/m]: heading variance per
+    metre driven; alpha3 [m²/m]: along-track variance per metre; alpha4 [m²/rad]: along-track
+    variance per radian; alpha5 [m²/m]: cross-track (slip) variance per metre;
+    q_xy [m²/s], q_theta [rad²/s]: time floor (per second, also when standing still)."""
+
+    alpha1: float = 1e-4
+    alpha2: float = 1e-5
+    alpha3: float = 1e-5
+    alpha4: float = 1e-6
+    alpha5: float = 1e-6
+    q_xy: float = 1e-8
+    q_theta: float = 1e-8
+
+    def __post_init__(self) -> None:
+        for name in ('alpha1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'q_xy', 'q_theta'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'OdometryNoise.{name} must be finite and >= 0, got {v!r}')
+
+    def _components(self, inc, dt: float) -> tuple[float, float, float, float, float]:
+        dx, dy, dth = float(inc[0]), float(inc[1]), float(inc[2])
+        ds = math.hypot(dx, dy)
+        rot = abs(dth)
+        dt = max(float(dt), 0.0)
+        v_long = self.alpha3 * ds + self.alpha4 * rot + self.q_xy * dt
+        v_lat = self.alpha5 * ds + self.q_xy * dt
+        v_th = self.alpha1 * rot + self.alpha2 * ds + self.q_theta * dt
+        if ds > 0.0:
+            c, s = dx / ds, dy / ds  # direction of the increment in the body frame
+        else:
+            c, s = 1.0, 0.0
+        return c, s, v_long, v_lat, v_th
+
+    def increment_covariance(self, inc, dt: float = 0.0) -> np.ndarray:
+        """(3, 3) covariance [m², rad²] of the body-frame increment inc = (dx, dy, dθ) that
+        took dt [s]."""
+        c, s, v_long, v_lat, v_th = self._components(inc, dt)
+        cxx = c * c * v_long + s * s * v_lat
+        cyy = s * s * v_long + c * c * v_lat
+        cxy = c * s * (v_long - v_lat)
+        return np.array([[cxx, cxy, 0.0], [cxy, cyy, 0.0], [0.0, 0.0, v_th]])
+
+    def sample(self, inc, dt: float, rng: np.random.Generator) -> np.ndarray:
+        """Draw a noisy version of inc from this model (for simulation and tests)."""
+        c, s, v_long, v_lat, v_th = self._components(inc, dt)
+        n_long, n_lat, n_th = rng.standard_normal(3) * np.sqrt([v_long, v_lat, v_th])
+        return np.asarray(inc, dtype=float) + np.array([c * n_long - s * n_lat,
+                                                        s * n_long + c * n_lat, n_th])

@@ -1,0 +1,232 @@
+"""Emitter position from range differences (IR-LPS DPOA → TDOA), 2-D with a known height.
+
+IR-LPS (seed 002) measures, for each receiver i and the main (reference) receiver, the differential
+phase of arrival, i.e. the range difference d_i = |p − r_i| − |p − r_ref| (Δd = Δφ·c/(360·f0));
+the paper positions the emitter "by nonlinear least squares (Gauss–Newton)". Here:
+
+- closed-form start, Chan & Ho stage 1 specialised to 2-D with the emitter height z known: from
+  r_i = d_i + r_ref, squaring and subtracting the reference equation gives one equation linear in
+  (x, y, r_ref) per pair,
+      −2(X_i − X_ref)·x − 2(Y_i − Y_ref)·y − 2·d_i·r_ref
+          = d_i² − |r_i|² + |r_ref|² + 2(Z_i − Z_ref)·z,
+  solved by weighted least squares with Chan's weighting (B·Q·B)⁻¹, B = diag(|p − r_i|), refined
+  once from the first (Q⁻¹-weighted) solution;
+- weighted Gauss–Newton on h_i(p) = |p − r_i| − |p − r_ref| with W = Q⁻¹, Q the covariance of the
+  range differences. With a common reference, Q = diag(σ_i²) + σ_ref²·11ᵀ (σ²(I + 11ᵀ) for equal
+  noise), not diagonal: the reference's noise is in every difference.
+- covariance of the solution (JᵀWJ)⁻¹ (the CRLB at the solution for Gaussian noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['TdoaFix', 'SingularGeometryError', 'range_difference_covariance', 'chan_start',
+           'solve', 'solve_full', 'crlb']
+
+
+class SingularGeometryError(ValueError):
+    """The receiver geometry does not determine the position (singular normal matrix)."""
+
+
+@dataclass(frozen=True)
+class TdoaFix:
+    """Result of solve_full: xy [m] (2,), cov [m²] (2, 2), chi2 (rᵀWr), dof (pairs − 2),
+    iterations, used (indices of the receivers whose range difference was used)."""
+
+    xy: np.ndarray
+    cov: np.ndarray
+    chi2: float
+    dof: int
+    iterations: int
+    used: np.ndarray
+
+
+def range_difference_covariance(range_variances, ref: int) -> np.ndarray:
+    """Covariance (N, N) of d_i = ρ_i − ρ_ref from independent per-receiver range variances.
+
+    range_variances: (N,) σ_i² [m²] of each receiver's range (the ref entry is σ_ref²).
+    Q_ij = σ_i²·δ_ij + σ_ref² (the ref row/column is meaningless and set to zero)."""
+    v = np.asarray(range_variances, dtype=float).reshape(-1)
+    q = np.diag(v) + v[ref]
+    q[ref, :] = 0.0
+    q[:, ref] = 0.0
+    return q
+
+
+def _check(receivers, ref, range_diffs, z):
+    r = np.asarray(receivers, dtype=float)
+    if r.ndim != 2 or r.shape[1] != 3:
+        raise ValueError(f'receivers must have shape (N, 3) [m], got {r.shape}')
+    n = r.shape[0]
+    if not np.all(np.isfinite(r)):
+        raise ValueError('receivers must be finite')
+    if not (isinstance(ref, (int, np.integer)) and 0 <= int(ref) < n):
+        raise ValueError(f'ref must be an integer index in [0, {n}), got {ref!r}')
+    d = np.asarray(range_diffs, dtype=float).reshape(-1)
+    if d.shape != (n,):
+        raise ValueError(f'range_diffs must have shape ({n},) [m], got {d.shape}')
+    if not np.isfinite(float(z)):
+        raise ValueError(f'z must be finite [m], got {z!r}')
+    used = np.array([i for i in range(n) if i != int(ref) and np.isfinite(d[i])], dtype=int)
+    if used.size < 3:
+        raise ValueError(f'range_diffs: need at least 3 usable receiver pairs (finite entries '
+                         f'other than ref), got {used.size}')
+    return r, int(ref), d, float(z), used
+
+
+def _pair_covariance(cov, n: int, ref: int, used: np.ndarray) -> np.ndarray | None:
+    """Covariance of the used range differences, or None (unit σ, unknown scale)."""
+    if cov is None:
+        return None
+    c = np.asarray(cov, dtype=float)
+    if c.ndim == 0:
+        s2 = float(c)
+        if not (np.isfinite(s2) and s2 > 0):
+            raise ValueError(f'cov: a scalar must be a range variance > 0 [m²], got {s2!r}')
+        m = used.size
+        return s2 * (np.eye(m) + np.ones((m, m)))
+    if c.shape == (n,):
+        if not (np.all(np.isfinite(c[used])) and np.all(c[used] > 0) and np.isfinite(c[ref])
+                and c[ref] >= 0):
+            raise ValueError('cov: per-receiver range variances must be finite and > 0 [m²]')
+        q = range_difference_covariance(c, ref)
+        return q[np.ix_(used, used)]
+    if c.shape == (n, n):
+        q = c[np.ix_(used, used)]
+        if not np.all(np.isfinite(q)):
+            raise ValueError('cov: the covariance of the usable range differences must be finite')
+        q = 0.5 * (q + q.T)
+        if np.min(np.linalg.eigvalsh(q)) <= 0.0:
+            raise ValueError('cov: the covariance of the usable range differences is not '
+                             'positive definite')
+        return q
+    raise ValueError(f'cov must be None, a scalar, ({n},) or ({n}, {n}), got shape {c.shape}')
+
+
+def chan_start(receivers, ref: int, range_diffs, z: float, cov=None) -> np.ndarray:
+    """Closed-form 2-D start (Chan stage 1 with known height z). Returns xy (2,) [m].
+
+    Raises SingularGeometryError if the linear system is rank deficient."""
+    r, ref, d, z, used = _check(receivers, ref, range_diffs, z)
+    q = _pair_covariance(cov, r.shape[0], ref, used)
+    m = used.size
+    if q is None:
+        q = np.eye(m) + np.ones((m, m))
+    r0 = r[ref]
+    ri = r[used]
+    di = d[used]
+    A = np.column_stack([-2.0 * (ri[:, 0] - r0[0]), -2.0 * (ri[:, 1] - r0[1]), -2.0 * di])
+    b = di * di - np.sum(ri * ri, axis=1) + float(r0 @ r0) + 2.0 * (ri[:, 2] - r0[2]) * z
+    W = np.linalg.inv(q)
+    theta = None
+    for _ in range(2):  # pass 1: W = Q⁻¹; pass 2: Chan's W = (B Q B)⁻¹ with B from pass 1
+        N = A.T @ W @ A
+        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
+            raise SingularGeometryError('TDOA closed-form start: singular receiver geometry '
+                                        '(receivers collinear in the plane?)')
+        theta = np.linalg.solve(N, A.T @ W @ b)
+        p = np.array([theta[0], theta[1], z])
+        rho = np.linalg.norm(p[None, :] - ri, axis=1)
+        B = np.diag(np.maximum(rho, 1e-9))
+        W = np.linalg.inv(B @ q @ B)
+    return theta[:2]
+
+
+def _model(xy, z, r, ref, used):
+    p = np.array([xy[0], xy[1], z])
+    e_i = p[None, :] - r[used]
+    e_0 = p - r[ref]
+    rho_i = np.linalg.norm(e_i, axis=1)
+    rho_0 = float(np.linalg.norm(e_0))
+    if rho_0 == 0.0 or np.any(rho_i == 0.0):
+        raise SingularGeometryError('TDOA: the emitter is at a receiver position')
+    h = rho_i - rho_0
+    J = e_i[:, :2] / rho_i[:, None] - e_0[None, :2] / rho_0
+    return h, J
+
+
+def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
+               max_iter: int = 30, tol: float = 1e-10) -> TdoaFix:
+    """Weighted Gauss–Newton TDOA fix with diagnostics (see solve for the arguments)."""
+    r, ref, d, z, used = _check(receivers, ref, range_diffs, z)
+    q = _pair_covariance(cov, r.shape[0], ref, used)
+    m = used.size
+    known_scale = q is not None
+    if q is None:
+        q = np.eye(m) + np.ones((m, m))
+    W = np.linalg.inv(q)
+    if x0 is None:
+        try:
+            xy = chan_start(r, ref, d, z, cov if known_scale else None)
+        except SingularGeometryError:
+            xy = np.mean(r[np.append(used, ref), :2], axis=0)  # let Gauss–Newton decide
+    else:
+        xy = np.asarray(x0, dtype=float).reshape(-1)[:2].copy()
+        if not np.all(np.isfinite(xy)):
+            raise ValueError('x0 must be finite [m]')
+    dm = d[used]
+
+    def cost_at(p):
+        h, J = _model(p, z, r, ref, used)
+        res = dm - h
+        return float(res @ W @ res), res, J
+
+    cost, res, J = cost_at(xy)
+    it = 0
+    for it in range(1, max_iter + 1):
+        N = J.T @ W @ J
+        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
+            raise SingularGeometryError('TDOA: singular geometry (normal matrix not invertible)')
+        step_v = np.linalg.solve(N, J.T @ W @ res)
+        step = 1.0
+        for _ in range(30):
+            xn = xy + step * step_v
+            cn, rn, Jn = cost_at(xn)
+            if cn <= cost * (1.0 + 1e-12) + 1e-300:
+                break
+            step *= 0.5
+        xy, cost, res, J = xn, cn, rn, Jn
+        if float(np.max(np.abs(step * step_v))) < tol or step < 1e-9:
+            break
+    N = J.T @ W @ J
+    if np.linalg.cond(N) > 1e12:
+        raise SingularGeometryError('TDOA: singular geometry at the solution')
+    C = np.linalg.inv(N)
+    dof = m - 2
+    if not known_scale:
+        # no covariance given: unit-weight σ² estimated from the residuals (a-posteriori factor)
+        C = C * (cost / dof if dof > 0 else 0.0)
+    return TdoaFix(xy=xy, cov=0.5 * (C + C.T), chi2=cost, dof=dof, iterations=it, used=used)
+
+
+def solve(receivers, ref: int, range_diffs, z: float, x0=None, cov=None) -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+    """2-D emitter position from range differences by weighted Gauss–Newton NLLS.
+
+    receivers: (N, 3) receiver positions [m, map]; ref: index of the main receiver;
+    range_diffs: (N,) [m] |p − r_i| − |p − r_ref| (the ref entry is ignored, NaN = unusable);
+    z: known emitter height [m, map]; x0: optional start (x, y) [m] (else Chan stage-1);
+    cov: covariance of range_diffs — None (equal, unknown σ: the returned covariance uses the
+    residual-estimated σ²), a scalar σ² of each range [m²] (→ σ²(I + 11ᵀ)), (N,) per-receiver
+    range variances (the ref entry is σ_ref²) or a full (N, N) matrix of the range differences.
+    Returns (xy (2,) [m], cov (2, 2) [m²]). Raises ValueError for fewer than 3 usable pairs and
+    SingularGeometryError (a ValueError) when the geometry does not determine the position.
+    """
+    fix = solve_full(receivers, ref, range_diffs, z, x0=x0, cov=cov)
+    return fix.xy, fix.cov
+
+
+def crlb(receivers, ref: int, xy, z: float, cov) -> np.ndarray:
+    """Cramér–Rao bound (2, 2) [m²] of the 2-D position at xy for range-difference covariance cov
+    (same forms as solve, except None). All receivers other than ref are used."""
+    r = np.asarray(receivers, dtype=float)
+    n = r.shape[0]
+    used = np.array([i for i in range(n) if i != ref], dtype=int)
+    q = _pair_covariance(cov, n, ref, used)
+    if q is None:
+        raise ValueError('crlb: cov is required')
+    _, J = _model(np.asarray(xy, dtype=float), float(z), r, ref, used)
+    return np.linalg.inv(J.T @ np.linalg.inv(q) @ J)
