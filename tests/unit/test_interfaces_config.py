@@ -115,3 +115,31 @@ def test_reject_unknown_names_the_typo(ros_context):
                                           r'Known parameters: rate_hz'):
         reject_unknown(n)
     n.destroy_node()
+
+
+def test_multi_robot_section_and_slots(tmp_path):
+    def mutate(d):
+        d['robots'] = {
+            '/robot1': {'initial_pose': {'x': 0.5, 'y': 0.5, 'yaw': 0.0},
+                        'trajectory': {'speed_mps': 0.5, 'waypoints': [[0.5, 0.5], [2.5, 0.5]]}},
+            '/robot2': {'initial_pose': {'x': 2.5, 'y': 1.5, 'yaw': 3.14},
+                        'emitter_offset': {'x': 0.05, 'y': 0.0, 'z': 0.45},
+                        'trajectory': {'speed_mps': 0.4, 'waypoints': [[2.5, 1.5], [0.5, 1.5]]}},
+        }
+        d['irlps_slots'] = {'slot_s': 0.05, 'order': ['/robot1', '/robot2']}
+    sc = load_scenario(_write(tmp_path, mutate))
+    assert sc.robot('/robot2').trajectory.speed_mps == 0.4
+    assert sc.robot('robot2').emitter_offset.z == 0.45
+    assert sc.robot('/robot1').turret_offset.z == 0.35       # inherited from robot:
+    assert sc.irlps_slots.order == ('/robot1', '/robot2')
+    with pytest.raises(ConfigError, match='no robot for namespace /robot3'):
+        sc.robot('/robot3')
+    # a single-robot scenario serves any namespace with its top-level robot
+    assert load_scenario(DEFAULT).robot('/').trajectory.speed_mps == 0.5
+
+
+def test_slot_order_must_name_robots(tmp_path):
+    def mutate(d):
+        d['irlps_slots'] = {'slot_s': 0.05, 'order': ['/robotX']}
+    with pytest.raises(ConfigError, match=r"irlps_slots.order\[0\]: '/robotX' is not a robot"):
+        load_scenario(_write(tmp_path, mutate))

@@ -53,6 +53,26 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class RobotSpec:
+    """One robot of the scenario: where it starts, how its sensors are mounted, where it drives."""
+
+    namespace: str
+    initial_pose: tuple[float, float, float]
+    turret_offset: Offset
+    emitter_offset: Offset
+    trajectory: Trajectory
+
+
+@dataclass(frozen=True)
+class IrlpsSlots:
+    """IR-LPS time slots: emitters share the 4 MHz carrier, so the receivers measure one robot's
+    emitter per slot, in this order, each slot lasting slot_s."""
+
+    slot_s: float
+    order: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -68,6 +88,21 @@ class Scenario:
     trajectory: Trajectory
     noise: dict[str, dict[str, float]] = field(default_factory=dict)
     sensors: dict[str, bool] = field(default_factory=dict)
+    robots: tuple[RobotSpec, ...] = ()
+    irlps_slots: IrlpsSlots | None = None
+
+    def robot(self, namespace: str = '/') -> RobotSpec:
+        """The robot running in ``namespace``: its entry of ``robots`` when the scenario has
+        one, else the top-level robot and trajectory (single-robot scenarios)."""
+        ns = '/' + namespace.strip('/') if namespace.strip('/') else '/'
+        for rb in self.robots:
+            if rb.namespace == ns:
+                return rb
+        if self.robots:
+            raise ConfigError(f'{self.path}: robots: no robot for namespace {ns} (have '
+                              f'{", ".join(r.namespace for r in self.robots)})')
+        return RobotSpec(ns, self.initial_pose, self.turret_offset, self.emitter_offset,
+                         self.trajectory)
 
     def beacon(self, beacon_id: int) -> BeaconSpec:
         for b in self.beacons:
@@ -169,7 +204,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from exc
     r = _Reader(path)
     top = r.mapping(doc, '', {'name', 'table', 'beams', 'beacons', 'receivers', 'robot',
-                              'trajectory', 'noise', 'sensors'},
+                              'trajectory', 'noise', 'sensors', 'robots', 'irlps_slots'},
                     {'beacons', 'receivers', 'trajectory'})
     name = top.get('name', path.stem)
     if not isinstance(name, str):
@@ -216,39 +251,41 @@ def load_scenario(path: str | Path) -> Scenario:
                                       r.number(rc, 'y', key), r.number(rc, 'z', key, gt=0.0)))
     _unique(r, 'receivers', [rc.id for rc in receivers], 'id')
 
-    robot = r.mapping(top.get('robot', {}), 'robot', {'initial_pose', 'turret_offset',
-                                                       'emitter_offset'})
-    ip = r.mapping(robot.get('initial_pose', {}), 'robot.initial_pose', {'x', 'y', 'yaw'})
-    initial = (r.number(ip, 'x', 'robot.initial_pose', 0.5),
-               r.number(ip, 'y', 'robot.initial_pose', 0.5),
-               r.number(ip, 'yaw', 'robot.initial_pose', 0.0))
-    turret = r.offset(robot, 'turret_offset', 'robot', beacon_z)
-    emitter = r.offset(robot, 'emitter_offset', 'robot', 0.5)  # Table I: MR emitter at 0.5 m
+    initial, turret, emitter = _robot_section(r, top.get('robot', {}), 'robot', beacon_z,
+                                              receivers)
+    table_box = (x_min, x_max, y_min, y_max)
+    trajectory = _trajectory(r, top['trajectory'], 'trajectory', table_box)
     emitter_height = emitter.z
-    if receivers and any(rc.z <= emitter_height for rc in receivers):
-        r.fail('robot.emitter_offset.z', f'emitter at {emitter_height} m must be below every '
-                                         f'receiver')
 
-    traj = r.mapping(top['trajectory'], 'trajectory',
-                     {'speed_mps', 'waypoints', 'loop', 'max_yaw_rate_rps'},
-                     {'speed_mps', 'waypoints'})
-    speed = r.number(traj, 'speed_mps', 'trajectory', gt=0.0, le=5.0)
-    yaw_rate = r.number(traj, 'max_yaw_rate_rps', 'trajectory', 2.0, gt=0.0)
-    wps = traj['waypoints']
-    if not isinstance(wps, list) or len(wps) < 2:
-        r.fail('trajectory.waypoints', 'must be a list of at least two [x, y] points')
-    waypoints = []
-    for i, wp in enumerate(wps):
-        if not (isinstance(wp, list) and len(wp) == 2
-                and all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                        and math.isfinite(c) for c in wp)):
-            r.fail(f'trajectory.waypoints[{i}]', f'must be [x, y] numbers, got {wp!r}')
-        if not (x_min <= wp[0] <= x_max and y_min <= wp[1] <= y_max):
-            r.fail(f'trajectory.waypoints[{i}]', f'{wp} is outside the table '
-                                                 f'[{x_min}, {x_max}] x [{y_min}, {y_max}]')
-        waypoints.append((float(wp[0]), float(wp[1])))
-    trajectory = Trajectory(speed, tuple(waypoints), r.boolean(traj, 'loop', 'trajectory', True),
-                            yaw_rate)
+    robots = []
+    robots_doc = top.get('robots', {})
+    if not isinstance(robots_doc, dict):
+        r.fail('robots', 'must be a mapping of namespace: {initial_pose, trajectory, ...}')
+    for ns, rd in robots_doc.items():
+        key = f'robots.{ns}'
+        if not isinstance(ns, str) or not ns.startswith('/') or len(ns) < 2:
+            r.fail(key, 'a robot is keyed by its namespace, like /robot1')
+        r.mapping(rd, key, {'initial_pose', 'turret_offset', 'emitter_offset', 'trajectory'},
+                  {'initial_pose', 'trajectory'})
+        sub = {k: rd[k] for k in ('initial_pose', 'turret_offset', 'emitter_offset') if k in rd}
+        sub.setdefault('turret_offset', top.get('robot', {}).get('turret_offset', {}))
+        sub.setdefault('emitter_offset', top.get('robot', {}).get('emitter_offset', {}))
+        rinit, rturret, remitter = _robot_section(r, sub, key, beacon_z, receivers)
+        robots.append(RobotSpec(ns, rinit, rturret, remitter,
+                                _trajectory(r, rd['trajectory'], f'{key}.trajectory', table_box)))
+
+    slots = None
+    if 'irlps_slots' in top:
+        sd = r.mapping(top['irlps_slots'], 'irlps_slots', {'slot_s', 'order'}, {'slot_s', 'order'})
+        order = sd['order']
+        names = {rb.namespace for rb in robots}
+        if not isinstance(order, list) or not order or not all(isinstance(o, str) for o in order):
+            r.fail('irlps_slots.order', 'must be a non-empty list of robot namespaces')
+        for i, o in enumerate(order):
+            if o not in names:
+                r.fail(f'irlps_slots.order[{i}]', f'{o!r} is not a robot of robots: '
+                                                  f'{", ".join(sorted(names)) or "(none)"}')
+        slots = IrlpsSlots(r.number(sd, 'slot_s', 'irlps_slots', gt=0.0, le=10.0), tuple(order))
 
     noise_doc = r.mapping(top.get('noise', {}), 'noise', set(NOISE_DEFAULTS))
     noise: dict[str, dict[str, float]] = {}
@@ -262,7 +299,43 @@ def load_scenario(path: str | Path) -> Scenario:
 
     return Scenario(path, name, (x_min, x_max, y_min, y_max), n_codes, bit_period,
                     tuple(beacons), tuple(receivers), emitter_height, initial, turret, emitter,
-                    trajectory, noise, sensors)
+                    trajectory, noise, sensors, tuple(robots), slots)
+
+
+def _robot_section(r: _Reader, robot: Any, key: str, beacon_z: float, receivers):
+    robot = r.mapping(robot, key, {'initial_pose', 'turret_offset', 'emitter_offset'})
+    ip = r.mapping(robot.get('initial_pose', {}), f'{key}.initial_pose', {'x', 'y', 'yaw'})
+    initial = (r.number(ip, 'x', f'{key}.initial_pose', 0.5),
+               r.number(ip, 'y', f'{key}.initial_pose', 0.5),
+               r.number(ip, 'yaw', f'{key}.initial_pose', 0.0))
+    turret = r.offset(robot, 'turret_offset', key, beacon_z)
+    emitter = r.offset(robot, 'emitter_offset', key, 0.5)  # Table I: MR emitter at 0.5 m
+    if receivers and any(rc.z <= emitter.z for rc in receivers):
+        r.fail(f'{key}.emitter_offset.z', f'emitter at {emitter.z} m must be below every '
+                                          f'receiver')
+    return initial, turret, emitter
+
+
+def _trajectory(r: _Reader, traj: Any, key: str, table) -> Trajectory:
+    x_min, x_max, y_min, y_max = table
+    traj = r.mapping(traj, key, {'speed_mps', 'waypoints', 'loop', 'max_yaw_rate_rps'},
+                     {'speed_mps', 'waypoints'})
+    speed = r.number(traj, 'speed_mps', key, gt=0.0, le=5.0)
+    yaw_rate = r.number(traj, 'max_yaw_rate_rps', key, 2.0, gt=0.0)
+    wps = traj['waypoints']
+    if not isinstance(wps, list) or len(wps) < 2:
+        r.fail(f'{key}.waypoints', 'must be a list of at least two [x, y] points')
+    waypoints = []
+    for i, wp in enumerate(wps):
+        if not (isinstance(wp, list) and len(wp) == 2
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                        and math.isfinite(c) for c in wp)):
+            r.fail(f'{key}.waypoints[{i}]', f'must be [x, y] numbers, got {wp!r}')
+        if not (x_min <= wp[0] <= x_max and y_min <= wp[1] <= y_max):
+            r.fail(f'{key}.waypoints[{i}]', f'{wp} is outside the table '
+                                            f'[{x_min}, {x_max}] x [{y_min}, {y_max}]')
+        waypoints.append((float(wp[0]), float(wp[1])))
+    return Trajectory(speed, tuple(waypoints), r.boolean(traj, 'loop', key, True), yaw_rate)
 
 
 def _unique(r: _Reader, key: str, values: list, what: str) -> None:

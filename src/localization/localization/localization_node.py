@@ -98,8 +98,9 @@ class LocalizationNode(Node):
         reject_unknown(self)
         if scenario_file:
             sc = load_scenario(scenario_file)
-            turret = [sc.turret_offset.x, sc.turret_offset.y, 0.0]
-            emitter = [sc.emitter_offset.x, sc.emitter_offset.y, sc.emitter_offset.z]
+            robot = sc.robot(self.get_namespace())
+            turret = [robot.turret_offset.x, robot.turret_offset.y, 0.0]
+            emitter = [robot.emitter_offset.x, robot.emitter_offset.y, robot.emitter_offset.z]
             self.use_beams = self.use_beams and sc.sensors['beams']
             self.use_irlps = self.use_irlps and sc.sensors['irlps']
         for name, value, n in (('turret_offset', turret, 3), ('emitter_offset', emitter, 3),

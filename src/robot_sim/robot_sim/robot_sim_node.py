@@ -44,10 +44,11 @@ class RobotSimNode(Node):
             raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
                               f'required (the trajectory and noise come from the scenario)')
         sc = load_scenario(scenario_file)
-        t = sc.trajectory
+        robot = sc.robot(self.get_namespace())
+        t = robot.trajectory
         self.follower = PurePursuit(t.waypoints, t.speed_mps, t.loop,
                                     max_yaw_rate_rps=t.max_yaw_rate_rps)
-        x0, y0, yaw0 = sc.initial_pose
+        x0, y0, yaw0 = robot.initial_pose
         self.state = State(x0, y0, yaw0)
         self.odometry = WheelOdometry(OdometryNoise(**sc.noise['odometry']),
                                       np.random.default_rng(None if seed < 0 else seed))
