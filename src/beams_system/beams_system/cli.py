@@ -25,6 +25,24 @@ def default_system_file() -> Path:
     return Path('config/system_default.yaml')
 
 
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """``['localization.use_beams=false']`` -> ``{'localization': {'use_beams': False}}``."""
+    import yaml
+
+    out: dict[str, dict] = {}
+    for item in items:
+        target, sep, value = item.partition('=')
+        node, dot, name = target.partition('.')
+        if not sep or not dot or not node or not name:
+            raise ConfigError(f'--param {item!r}: expected NODE.NAME=VALUE, e.g. '
+                              f'localization.use_beams=false')
+        try:
+            out.setdefault(node, {})[name] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f'--param {item!r}: value is not valid YAML: {exc}') from exc
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='beams-system', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,13 +55,17 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument('--report', default=None, help='write the run report JSON here')
     run.add_argument('--plot', default=None, help='write the run plot PNG here')
     run.add_argument('--log-dir', default=None, help='ROS_LOG_DIR of the nodes and system.log')
+    run.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
+                     help='override a node parameter (YAML value), e.g. '
+                          'localization.use_beams=false; repeatable')
     check = sub.add_parser('check', help='validate a system file and exit')
     check.add_argument('--system', type=Path, default=None)
     args = parser.parse_args(argv)
 
     path = args.system or default_system_file()
     try:
-        spec = load_system(path)
+        overrides = parse_overrides(getattr(args, 'param', []))
+        spec = load_system(path, overrides)
     except ConfigError as exc:
         print(f'beams-system: {exc}', file=sys.stderr)
         print('beams-system: nothing was started', file=sys.stderr)

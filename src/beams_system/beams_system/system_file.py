@@ -323,6 +323,12 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
                 nodes.append(NodeSpec(node_name, str(package), str(exe), command, node_ns,
                                       tuple(resolved), dict(params), restart, required,
                                       robot or ''))
+    if overrides:
+        names = {nd.get('name') for nd in nodes_doc if isinstance(nd, dict)}
+        for target in overrides:
+            if target not in names:
+                raise ConfigError(f'{path}: parameter override for unknown node {target!r} '
+                                  f'(nodes: {", ".join(sorted(str(n) for n in names))})')
     seen: dict[str, int] = {}
     for i, n in enumerate(nodes):
         if n.fqn in seen:
