@@ -26,3 +26,14 @@ class Collector:
 
     def __len__(self) -> int:
         return len(self.messages)
+
+
+def params_from_file(path, node_key: str) -> dict:
+    """The ``ros__parameters`` of ``node_key`` (e.g. '/**/localization') in a ROS params file,
+    merged over its ``/**`` section, so in-process tests run a node with its shipped config."""
+    import yaml
+
+    doc = yaml.safe_load(open(path))
+    params = dict((doc.get('/**') or {}).get('ros__parameters', {}))
+    params.update((doc.get(node_key) or {}).get('ros__parameters', {}))
+    return params
