@@ -32,6 +32,9 @@ class SystemMonitor(Node):
         super().__init__('beams_system_monitor', **kwargs)
         self.robots = robots or ('/',)
         self.tracks = {r: TrackEvaluator(warmup_s=warmup_s) for r in self.robots}
+        # Stand-alone per-sensor fixes, scored like the fused pose (position only for TDOA).
+        self.fix_tracks = {r: {'triangulated': TrackEvaluator(warmup_s=warmup_s),
+                               'irlps': TrackEvaluator(warmup_s=warmup_s)} for r in self.robots}
         self.bearings_received = {r: 0 for r in self.robots}
         self.bearing_messages = {r: 0 for r in self.robots}
         self.dpoa_received = {r: 0 for r in self.robots}
@@ -46,6 +49,10 @@ class SystemMonitor(Node):
                                      lambda m, r=r: self._truth(r, m), qos.RELIABLE)
             self.create_subscription(PoseWithCovarianceStamped, _join(r, topics.POSE),
                                      lambda m, r=r: self._pose(r, m), qos.RELIABLE)
+            self.create_subscription(PoseWithCovarianceStamped, _join(r, topics.TRIANGULATED_POSE),
+                                     lambda m, r=r: self._fix(r, 'triangulated', m), qos.RELIABLE)
+            self.create_subscription(PoseWithCovarianceStamped, _join(r, topics.IRLPS_POSITION),
+                                     lambda m, r=r: self._fix(r, 'irlps', m), qos.RELIABLE)
             self.create_subscription(PointCloud2, _join(r, topics.BEARINGS),
                                      lambda m, r=r: self._bearings(r, m), qos.SENSOR_SUB)
             self.create_subscription(PointCloud2, _join(r, topics.DPOA),
@@ -60,6 +67,8 @@ class SystemMonitor(Node):
             self.malformed += 1
             return
         self.tracks[robot].add_truth(p.t, p.x, p.y, p.yaw)
+        for track in self.fix_tracks[robot].values():
+            track.add_truth(p.t, p.x, p.y, p.yaw)
         self.truth_path[robot].append((p.t, p.x, p.y))
 
     def _pose(self, robot: str, msg: PoseWithCovarianceStamped) -> None:
@@ -70,6 +79,14 @@ class SystemMonitor(Node):
             return
         self.tracks[robot].add_estimate(p.t, p.x, p.y, p.yaw, p.cov, time.monotonic())
         self.estimate_path[robot].append((p.t, p.x, p.y))
+
+    def _fix(self, robot: str, kind: str, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            p = pose_with_covariance_to_pose2d(msg)
+        except LayoutError:
+            self.malformed += 1
+            return
+        self.fix_tracks[robot][kind].add_estimate(p.t, p.x, p.y, p.yaw, p.cov, time.monotonic())
 
     def _bearings(self, robot: str, msg: PointCloud2) -> None:
         try:

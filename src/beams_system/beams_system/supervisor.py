@@ -176,6 +176,13 @@ class Supervisor:
         per_robot = {}
         for robot in monitor.robots:
             s = monitor.tracks[robot].summary(run_s)
+            for kind, track in monitor.fix_tracks[robot].items():
+                fs = track.summary(run_s)
+                s[f'{kind}_fix'] = {'count': fs['poses_received'],
+                                    'position_rmse_m': fs.get('position_rmse_m'),
+                                    'position_max_error_m': fs.get('position_max_error_m')}
+                if kind == 'triangulated':
+                    s[f'{kind}_fix']['heading_rmse_rad'] = fs.get('heading_rmse_rad')
             s['bearings_received'] = monitor.bearings_received[robot]
             s['bearing_messages'] = monitor.bearing_messages[robot]
             s['dpoa_received'] = monitor.dpoa_received[robot]
@@ -197,7 +204,7 @@ class Supervisor:
         }
         for key in ('position_rmse_m', 'heading_rmse_rad', 'position_max_error_m',
                     'pose_rate_hz', 'seconds_without_pose', 'bearings_received',
-                    'dpoa_received', 'within_3sigma_fraction'):
+                    'dpoa_received', 'within_3sigma_fraction', 'triangulated_fix', 'irlps_fix'):
             report[key] = first.get(key)
         report['robots'] = {r: {k: v for k, v in s.items()
                                 if k not in ('truth_path', 'estimate_path', 'error_series')}
@@ -235,6 +242,10 @@ class Supervisor:
                      f'{fmt(s.get("heading_rmse_rad"), 57.29577951308232, " deg")}, pose rate '
                      f'{fmt(s.get("pose_rate_hz"), 1, " Hz")}, bearings '
                      f'{s.get("bearings_received")}, dpoa {s.get("dpoa_received")}')
+            for kind in ('triangulated_fix', 'irlps_fix'):
+                f = s.get(kind) or {}
+                self.say(f'    {kind.replace("_", " ")}es alone: {f.get("count", 0)}, position '
+                         f'RMSE {fmt(f.get("position_rmse_m"), 100, " cm")}')
         for name, n in report['nodes'].items():
             self.say(f'  node {name}: exit {n["exit_code"]}, restarts {n["restarts"]}')
         self.say(f'  duration {report["duration_s"]:.1f} s, ok={report["ok"]}'
