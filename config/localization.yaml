@@ -13,9 +13,9 @@
     turret_offset: [0.0, 0.0, 0.0]        # x [m], y [m], yaw [rad]
     emitter_offset: [0.0, 0.0, 0.5]       # x, y, z [m]
     # Odometry increment noise (alpha1..alpha5: rad^2/rad, rad^2/m, m^2/m, m^2/rad, m^2/m),
-    # matched to robot_sim's noise.odometry of the default scenario (std 1 cm/m, 0.02 rad/rad,
+    # matched to robot_sim's noise.odometry of the default scenario (std 1 cm/m, 0.01 rad/rad,
     # 0.005 rad/m) with a 1.5x margin.
-    process_noise_alphas: [6.0e-4, 3.75e-5, 1.5e-4, 1.0e-6, 1.5e-6]
+    process_noise_alphas: [1.5e-4, 3.75e-5, 1.5e-4, 1.0e-6, 1.5e-6]
     process_noise_floor: [1.0e-8, 1.0e-8]  # q_xy [m^2/s], q_theta [rad^2/s]
     mahalanobis_gate_probability: 0.999
     history_length: 2.0                    # s of rewind/replay for late measurements

@@ -38,7 +38,7 @@ trajectory:
 noise:
   odometry:
     linear_std_per_m: 0.01       # 1 cm after 1 m travelled (random walk)
-    angular_std_per_rad: 0.02
+    angular_std_per_rad: 0.01     # 0.01 rad per sqrt(rad) turned (1 %; 0.02 gives 0.35 deg heading RMSE)
     angular_std_per_m: 0.005
     wheel_radius_error: 0.0
     slip_probability: 0.0

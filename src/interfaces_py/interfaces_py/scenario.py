@@ -115,7 +115,7 @@ class Scenario:
 NOISE_DEFAULTS: dict[str, dict[str, float]] = {
     'odometry': {
         'linear_std_per_m': 0.01,        # metres of error per metre travelled (1 sigma)
-        'angular_std_per_rad': 0.02,     # radians of error per radian turned
+        'angular_std_per_rad': 0.01,     # radians of error per sqrt(radian) turned
         'angular_std_per_m': 0.005,      # radians of heading error per metre travelled
         'wheel_radius_error': 0.0,       # relative systematic error of the wheel radius
         'slip_probability': 0.0,         # chance per update of a wheel slip event

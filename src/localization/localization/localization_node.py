@@ -20,6 +20,8 @@ running.
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -70,7 +72,7 @@ class LocalizationNode(Node):
                    'yaw [rad]')
         emitter = d('emitter_offset', [0.0, 0.0, 0.5], 'IR emitter position on base_link: '
                     'x, y, z [m] (z = height above the floor)')
-        alphas = d('process_noise_alphas', [4e-4, 2.5e-5, 1e-4, 1e-6, 1e-6],
+        alphas = d('process_noise_alphas', [1.5e-4, 3.75e-5, 1.5e-4, 1e-6, 1.5e-6],
                    'odometry increment noise alpha1..alpha5: rad²/rad, rad²/m, m²/m, m²/rad, '
                    'm²/m', min_value=0.0)
         q = d('process_noise_floor', [1e-8, 1e-8], 'time floor of the process noise: '
@@ -124,6 +126,11 @@ class LocalizationNode(Node):
         self.received = {k: 0 for k in self.drops}
         self.last_published_t = -math.inf
         self.published = 0
+        # End-to-end latency: DDS source timestamp of a sensor message (when the driver published
+        # it) to the publication of the pose that fused it, on the same machine clock.
+        # A fused message whose pose is not out yet waits in _pending (the next pose includes it).
+        self.latency_ms = {'bearings': deque(maxlen=2000), 'dpoa': deque(maxlen=2000)}
+        self._pending: list[tuple[str, int]] = []
 
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, topics.POSE,
                                               qos.RELIABLE)
@@ -214,7 +221,13 @@ class LocalizationNode(Node):
             beacons[int(rec['beacon_id'])] = (float(rec['x']), float(rec['y']))
         self.core.set_beacon_map(beacons)
 
-    def _on_bearings(self, msg: PointCloud2) -> None:
+    def _fused(self, source: str, info) -> None:
+        """Note that a message of ``source`` was fused; its latency ends at the next pose."""
+        sent = info.get('source_timestamp') if isinstance(info, dict) else None
+        if sent:
+            self._pending.append((source, sent))
+
+    def _on_bearings(self, msg: PointCloud2, info) -> None:
         self.received['bearings'] += 1
         batch = self._decode('bearings', layouts.BEARINGS, msg)
         if batch is None or not self._frame_ok('bearings', msg.header.frame_id,
@@ -237,9 +250,10 @@ class LocalizationNode(Node):
         if result.fix is not None:
             f = result.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
+        self._fused('bearings', info)
         self._publish_pose(None)
 
-    def _on_dpoa(self, msg: PointCloud2) -> None:
+    def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
         batch = self._decode('dpoa', layouts.DPOA, msg)
         if batch is None or not self._frame_ok('dpoa', msg.header.frame_id, self.map_frame):
@@ -271,6 +285,7 @@ class LocalizationNode(Node):
             yaw = f.pose[2] if math.isfinite(f.pose[2]) else 0.0
             self.tdoa_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, f.pose[0],
                                                            f.pose[1], yaw, cov))
+        self._fused('dpoa', info)
         self._publish_pose(None)
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
@@ -292,13 +307,16 @@ class LocalizationNode(Node):
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
 
     # -- outputs -------------------------------------------------------------------------------
-    def _publish_pose(self, twist) -> None:
+    def _publish_pose(self, twist) -> bool:
+        """Publish the current estimate; False when there is nothing new to publish."""
         pose = self.core.pose()
         if pose is None:
-            return
+            return False
         t, x, P = pose
-        if t <= self.last_published_t:
-            return
+        # Equal stamps are allowed: a bearing fused after the odometry of the same instant
+        # refines that instant's estimate, and waiting for the next odometry would add latency.
+        if t < self.last_published_t:
+            return False
         self.last_published_t = t
         self.published += 1
         msg = pose_with_covariance_msg(t, self.map_frame, x[0], x[1], x[2], P)
@@ -315,6 +333,12 @@ class LocalizationNode(Node):
             odom.twist.twist.linear.x = twist.linear.x
             odom.twist.twist.angular.z = twist.angular.z
         self.odometry_pub.publish(odom)
+        if self._pending:
+            now = time.time_ns()
+            for source, sent in self._pending:
+                self.latency_ms[source].append((now - sent) * 1e-6)
+            self._pending.clear()
+        return True
 
     def _publish_diagnostics(self) -> None:
         status = self.core.status
@@ -324,6 +348,12 @@ class LocalizationNode(Node):
             values[f'{source}.received'] = self.received[source]
             values.update(counter.as_values(f'{source}.dropped'))
         values['beacons_known'] = len(self.core.beacon_map)
+        for source, lat in self.latency_ms.items():
+            if lat:
+                arr = np.fromiter(lat, dtype=float)
+                values[f'{source}_to_pose_latency_ms.median'] = float(np.median(arr))
+                values[f'{source}_to_pose_latency_ms.p95'] = float(np.percentile(arr, 95))
+                values[f'{source}_to_pose_latency_ms.samples'] = arr.size
         message = _STATUS_TEXT.get(status, status)
         if status == 'dead_reckoning' and 'last_absolute_age_s' in values:
             message += f' (last absolute fix {values["last_absolute_age_s"]:.1f} s ago)'
