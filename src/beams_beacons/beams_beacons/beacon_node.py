@@ -1,0 +1,190 @@
+"""Beacon node: one process per BeAMS beacon (Section III-B).
+
+A real beacon is a PIC looping over its OOK code; this node is its description on the ROS graph:
+where it is, what it emits and the state of its free-running clock. It publishes one BEACONS
+record on ``/beams/beacons`` (latched: a sensor started later still gets it) and a marker on
+``/markers``. The turret simulator and the localization read that record; a real installation runs
+the same node with the beacon's measured position and code (drift 0).
+
+Start-up refuses, with a ConfigError (the process exits 2): an invalid code (validate_codes), or an
+id already used by another beacon. For the latter the node listens on ``/beams/beacons`` for
+``startup_check_s`` before publishing; if two start together, the one with the later stamp gives
+way.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import Marker, MarkerArray
+
+from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.conversions import stamp_to_seconds
+from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.params import declare, reject_unknown
+from interfaces_py.pointcloud import pack, unpack
+from interfaces_py.runner import run_node
+
+from .codes import BIT_PERIOD_S, MAX_CODE_BITS, beams_code, code_to_bits, validate_codes
+
+
+class BeaconNode(Node):
+    """Publishes one beacon's emission description (BEACONS layout) and its marker."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('beacon_node', **kwargs)
+        self.beacon_id = declare(self, 'id', 1, 'unique beacon id', min_value=0,
+                                 max_value=2 ** 31 - 1)
+        position = declare(self, 'position', [0.0, 0.0, 0.35], 'beacon x, y, z in map [m]')
+        code = declare(self, 'code', '', "OOK code as a '0'/'1' string; empty: use code_index")
+        code_index = declare(self, 'code_index', 0, 'i of C_i = 1^i 0 1^(2Nc-i) 0 (eq. 6); 0: '
+                             'the beacon id', min_value=0, max_value=MAX_CODE_BITS)
+        n_codes = declare(self, 'n_codes', 5, 'Nc, number of codes of the family', min_value=1,
+                          max_value=(MAX_CODE_BITS - 2) // 2)
+        self.bit_period_s = declare(self, 'bit_period_s', BIT_PERIOD_S, 'bit duration T_b [s]',
+                                    min_value=1e-6, max_value=1e-3)
+        self.power = declare(self, 'power', 0.04, 'peak radiant intensity [W/sr]',
+                             min_value=1e-6, max_value=100.0)
+        self.drift_ppm = declare(self, 'clock_drift_ppm', 0.0, 'beacon clock drift [ppm] '
+                                 '(simulation; 0 for a real beacon)', min_value=-1000.0,
+                                 max_value=1000.0)
+        phase = declare(self, 'initial_phase', -1.0, 'emission phase at start [s], in [0, code '
+                        'period); negative: random (beacons are not synchronised)')
+        self.startup_check_s = declare(self, 'startup_check_s', 0.5, 'listen this long for a '
+                                       'beacon with the same id before publishing [s]',
+                                       min_value=0.0, max_value=30.0)
+        seed = declare(self, 'seed', -1, 'seed of the random initial phase; negative: entropy')
+        reject_unknown(self)
+
+        if len(position) != 3 or not all(math.isfinite(v) for v in position):
+            raise ConfigError(f'parameter {self.get_name()}.position must be 3 finite numbers '
+                              f'[x, y, z], got {position}')
+        self.position = tuple(float(v) for v in position)
+        if code:
+            reasons = validate_codes([code], self.bit_period_s)
+            where = f'parameter {self.get_name()}.code'
+        else:
+            i = code_index or self.beacon_id
+            if not 1 <= i <= n_codes:
+                raise ConfigError(f'parameter {self.get_name()}.code_index: C_{i} does not exist '
+                                  f'in a family of n_codes={n_codes} (1..{n_codes}); set '
+                                  f'code_index or code')
+            family = [beams_code(k, n_codes) for k in range(1, n_codes + 1)]
+            code = family[i - 1]
+            reasons = validate_codes(family, self.bit_period_s)
+            where = f'parameters {self.get_name()}.code_index/n_codes (family C_1..C_{n_codes})'
+        if reasons:
+            raise ConfigError(f'{where}: code {code} is unusable: ' + '; '.join(reasons))
+        self.code = code
+        self.code_bits, self.code_length = code_to_bits(code)
+        period = len(code) * self.bit_period_s
+        if phase < 0:
+            rng = np.random.default_rng(seed if seed >= 0 else None)
+            phase = float(rng.uniform(0.0, period))
+        elif phase >= period:
+            raise ConfigError(f'parameter {self.get_name()}.initial_phase: {phase} s is not in '
+                              f'[0, code period {period:.6g} s)')
+        self.phase = float(phase)
+        self.stamp = self.get_clock().now().to_msg()   # the phase is given at this instant
+        self.published = False
+
+        self._pub = self.create_publisher(PointCloud2, topics.BEACONS, qos.LATCHED)
+        self._markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
+        self.create_subscription(PointCloud2, topics.BEACONS, self._on_beacons, qos.LATCHED_SUB)
+        if self.startup_check_s > 0:
+            self._check_timer = self.create_timer(self.startup_check_s, self._after_check)
+        else:
+            self._check_timer = None
+            self._publish()
+        self.get_logger().info(f'beacon {self.beacon_id} at {self.position} code {self.code} '
+                               f'(T_b {self.bit_period_s * 1e6:.1f} us, {self.power} W/sr, '
+                               f'drift {self.drift_ppm} ppm, phase {self.phase * 1e6:.2f} us)')
+
+    def record(self) -> np.ndarray:
+        rec = layouts.BEACONS.empty(1)
+        rec['x'], rec['y'], rec['z'] = self.position
+        rec['beacon_id'] = self.beacon_id
+        rec['code_bits'] = self.code_bits
+        rec['code_length'] = self.code_length
+        rec['bit_period'] = self.bit_period_s
+        rec['power'] = self.power
+        rec['phase'] = self.phase
+        rec['drift_ppm'] = self.drift_ppm
+        return rec
+
+    def _after_check(self) -> None:
+        self._check_timer.cancel()
+        self.destroy_timer(self._check_timer)
+        self._check_timer = None
+        self._publish()
+
+    def _publish(self) -> None:
+        self._pub.publish(pack(layouts.BEACONS, self.record(), stamp=self.stamp,
+                               frame_id=frames.MAP))
+        self._markers.publish(self._marker_array())
+        self.published = True
+
+    def _on_beacons(self, msg: PointCloud2) -> None:
+        try:
+            recs = unpack(layouts.BEACONS, msg)
+        except LayoutError as exc:
+            self.get_logger().warning(f'ignoring a malformed {topics.BEACONS} message: {exc}',
+                                      throttle_duration_sec=5.0)
+            return
+        mine = (msg.header.stamp.sec, msg.header.stamp.nanosec) == \
+            (self.stamp.sec, self.stamp.nanosec)
+        for rec in recs[recs['beacon_id'] == self.beacon_id]:
+            same = mine and np.isclose(rec['phase'], self.phase, rtol=0, atol=1e-15) and \
+                (float(rec['x']), float(rec['y']), float(rec['z'])) == self.position
+            if same:
+                continue   # our own latched sample
+            other = (f'beacon id {self.beacon_id} is already used by another beacon at '
+                     f'({rec["x"]:.3f}, {rec["y"]:.3f}, {rec["z"]:.3f})')
+            if not self.published:
+                raise ConfigError(f'parameter {self.get_name()}.id: {other}; refusing to start')
+            theirs = stamp_to_seconds(msg.header.stamp)
+            ours = stamp_to_seconds(self.stamp)
+            if theirs < ours or (theirs == ours and (float(rec['phase']), float(rec['x']))
+                                 < (self.phase, self.position[0])):
+                raise ConfigError(f'parameter {self.get_name()}.id: {other} (started first); '
+                                  f'refusing to run')
+            self.get_logger().error(f'{other}, which started after this one and will stop',
+                                    throttle_duration_sec=5.0)
+
+    def _marker_array(self) -> MarkerArray:
+        x, y, z = self.position
+        body = Marker()
+        body.header.frame_id = frames.MAP
+        body.header.stamp = self.stamp
+        body.ns = 'beams_beacons'
+        body.id = int(self.beacon_id)
+        body.type = Marker.CYLINDER
+        body.action = Marker.ADD
+        body.pose.position.x, body.pose.position.y, body.pose.position.z = x, y, z / 2.0
+        body.pose.orientation.w = 1.0
+        body.scale.x = body.scale.y = 0.08
+        body.scale.z = max(z, 0.02)
+        body.color.r, body.color.g, body.color.b, body.color.a = 0.9, 0.2, 0.1, 1.0
+        label = Marker()
+        label.header = body.header
+        label.ns = 'beams_beacons_labels'
+        label.id = int(self.beacon_id)
+        label.type = Marker.TEXT_VIEW_FACING
+        label.action = Marker.ADD
+        label.pose.position.x, label.pose.position.y, label.pose.position.z = x, y, z + 0.1
+        label.pose.orientation.w = 1.0
+        label.scale.z = 0.08
+        label.color.r = label.color.g = label.color.b = label.color.a = 1.0
+        label.text = f'B{self.beacon_id} {self.code}'
+        return MarkerArray(markers=[body, label])
+
+
+def main(args=None) -> None:
+    run_node(BeaconNode, args)
+
+
+if __name__ == '__main__':
+    main()

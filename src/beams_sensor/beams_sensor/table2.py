@@ -1,0 +1,261 @@
+"""``beams-table2``: reproduce Table II and Fig. 14 (Section VII-C), Fig. 17 with --natural-noise.
+
+The simulator the paper describes: one beacon, a sweep of angular windows, N turns each, for the
+codes C_k, C5, C5b, C5c. Every turn goes through the same turret physics (code AND window, capture
+latch) and the same decoder as the sensor node, through their vectorised batch entry points
+(:func:`beams_sensor.turret.simulate_static_turns`, :func:`beams_sensor.decoder.decode_batch`);
+only detections the decoder accepts (status ok) enter the statistics. For each code it prints
+the theoretical and simulated bias of Φ_w (eq. 24) and maximum over the sweep of var(Φ_b) (eq. 22).
+
+Phase models: ``random`` (default) draws an independent emission phase each turn — the
+stationarity assumption under which eq. 10-24 are derived; ``continuous`` lets the beacon emit
+continuously with a drifting clock while the turret turns, so consecutive turns see phases that
+advance by T_rev mod T_code. Near a resonance (T_rev·(1+drift) close to a small-denominator
+fraction of the code period) the continuous model samples only a few phases for thousands of
+turns and the per-window variance wanders far from the stationary value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from beams_beacons.codes import TABLE2_CODES
+
+from .decoder import decode_batch
+from .turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel, TurretTiming, simulate_static_turns
+from .variance import effective_statistics, natural_bearing_variance
+
+# Paper's Table II (simulation and experiment columns), degrees and degrees².
+PAPER_SIM = {'C_k': (0.0, 0.0), 'C5': (-1.78e-2, 3.36e-4), 'C5b': (-6.33e-2, 2.35e-3),
+             'C5c': (-1.22e-1, 6.80e-3)}
+PAPER_EXP = {'C_k': (0.0, 3.93e-3), 'C5': (-4.85e-2, 5.49e-3), 'C5b': (-9.53e-2, 1.00e-2),
+             'C5c': (-1.56e-1, 1.82e-2)}
+#: Natural variance of Φ_b measured with C_k (Table II, experiments), used by --natural-noise.
+PAPER_NATURAL_VAR_DEG2 = 3.93e-3
+#: Jitter of the edges after the first one (AGC settled) in the natural-noise mode [s].
+SETTLED_EDGE_SIGMA_S = 1.5e-6
+
+
+@dataclass
+class CodeResult:
+    """Sweep results of one code (angles in radians)."""
+
+    windows: np.ndarray        # true angular window φ_W of each sweep point
+    mean_window: np.ndarray    # mean Φ_w
+    var_bearing: np.ndarray    # var Φ_b
+    rejected: int              # turns the decoder did not accept
+    theory_bias: float
+    theory_max_var: float
+    p0: float = 0.0            # p0, φ0 the receiver experiences (AND-adjusted when it is on)
+    phi0: float = 0.0
+
+    @property
+    def bias(self) -> float:
+        return float(np.nanmean(self.mean_window - self.windows))
+
+    @property
+    def max_var(self) -> float:
+        return float(np.nanmax(self.var_bearing))
+
+
+def default_window_range(receiver: ReceiverModel | None = None, intensity_w_sr: float = 0.04
+                         ) -> tuple[float, float]:
+    """The paper's sweep: windows of a beacon from 6 m (≈20 bits) to 1 m (Section VII-B) [rad]."""
+    rx = receiver or ReceiverModel()
+    return 2 * rx.half_window(intensity_w_sr, 6.0), 2 * rx.half_window(intensity_w_sr, 1.0)
+
+
+def natural_receiver(natural_var_rad2: float, *, timing: TurretTiming) -> ReceiverModel:
+    """Receiver with the AND hypothesis and the natural noise of the Fig. 17 simulation: a noisy
+    first edge (AGC) whose sigma reproduces ``natural_var_rad2`` for C_k, sharp later edges."""
+    w = timing.omega
+    first = 4.0 * natural_var_rad2 - (SETTLED_EDGE_SIGMA_S * w) ** 2
+    if first <= 0:
+        raise ValueError(f'natural variance {natural_var_rad2} rad² is below the settled-edge '
+                         f'jitter floor')
+    return ReceiverModel(and_hypothesis=True, first_edge_sigma_s=math.sqrt(first) / w,
+                         edge_sigma_s=SETTLED_EDGE_SIGMA_S)
+
+
+def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: ReceiverModel,
+                  timing: TurretTiming, rng: np.random.Generator, phase_model: str = 'random',
+                  drift_ppm: float = 30.0, bit_period_s: float = BIT_PERIOD_S) -> CodeResult:
+    """Sweep the windows for one code; n_turns turns per window."""
+    if phase_model not in ('random', 'continuous'):
+        raise ValueError(f'phase_model must be random or continuous, got {phase_model!r}')
+    period = len(code) * bit_period_s
+    M = len(windows)
+    mean_w = np.full(M, np.nan)
+    var_b = np.full(M, np.nan)
+    rejected = 0
+    turns = np.arange(n_turns)
+    for m, w in enumerate(windows):
+        bearing = rng.uniform(0.0, 2 * math.pi)
+        drift = rng.uniform(-drift_ppm, drift_ppm) if phase_model == 'continuous' else 0.0
+        beacon = BeaconEmitter(0, math.cos(bearing), math.sin(bearing), 0.0, code,
+                               bit_period_s=bit_period_s, phase_s=rng.uniform(0.0, period),
+                               drift_ppm=drift)
+        offsets = rng.uniform(0.0, period, n_turns) if phase_model == 'random' else None
+        edges = simulate_static_turns(beacon, float(w), bearing, turns, timing=timing,
+                                      receiver=receiver, rng=rng, phase_offsets_s=offsets)
+        rise, fall = edges.ticks()
+        res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
+                                         timer_hz=timing.timer_hz,
+                                         ticks_per_turn=timing.ticks_per_turn,
+                                         bit_period_s=bit_period_s)
+        ok = res.status == 0
+        rejected += int(np.sum(~ok))
+        if np.sum(ok) < 2:
+            continue
+        err = (phi_b[ok] - bearing + math.pi) % (2 * math.pi) - math.pi
+        mean_w[m] = np.mean(phi_w[ok])
+        var_b[m] = np.var(err, ddof=1)
+    stats = effective_statistics(code, receiver, bit_period_s=bit_period_s,
+                                 timer_hz=timing.timer_hz, ticks_per_turn=timing.ticks_per_turn)
+    natural = natural_bearing_variance(receiver, timer_hz=timing.timer_hz,
+                                       ticks_per_turn=timing.ticks_per_turn)
+    return CodeResult(np.asarray(windows, dtype=float), mean_w, var_b, rejected,
+                      stats.window_bias, stats.max_bearing_variance + natural, stats.p0,
+                      stats.phi0)
+
+
+def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = False,
+        natural_var_deg2: float = PAPER_NATURAL_VAR_DEG2, phase_model: str = 'random',
+        drift_ppm: float = 30.0, seed: int = 0, wmin_deg: float | None = None,
+        wmax_deg: float | None = None) -> dict[str, CodeResult]:
+    """Run the whole sweep for the four codes of Table II."""
+    if n_turns < 2:
+        raise ValueError(f'--turns must be >= 2, got {n_turns}')
+    if n_windows < 1:
+        raise ValueError(f'--windows must be >= 1, got {n_windows}')
+    timing = TurretTiming()
+    receiver = (natural_receiver(math.radians(math.radians(natural_var_deg2)), timing=timing)
+                if natural_noise else ReceiverModel.ideal())
+    lo, hi = default_window_range()
+    lo = math.radians(wmin_deg) if wmin_deg is not None else lo
+    hi = math.radians(wmax_deg) if wmax_deg is not None else hi
+    if not 0 < lo <= hi:
+        raise ValueError(f'window range must satisfy 0 < wmin <= wmax, got {lo} .. {hi} rad')
+    windows = np.linspace(lo, hi, n_windows)
+    rng = np.random.default_rng(seed)
+    return {name: simulate_code(code, windows, n_turns, receiver=receiver, timing=timing, rng=rng,
+                                phase_model=phase_model, drift_ppm=drift_ppm)
+            for name, code in TABLE2_CODES.items()}
+
+
+def to_json(results: dict[str, CodeResult]) -> dict:
+    """The issue's JSON shape (degrees, degrees²)."""
+    d = math.degrees
+    return {name: {'window_bias_deg': {'theory': d(r.theory_bias) + 0.0,  # no -0.0
+                                       'simulated': d(r.bias)},
+                   'max_variance_deg2': {'theory': d(d(r.theory_max_var)),
+                                         'simulated': d(d(r.max_var))}}
+            for name, r in results.items()}
+
+
+def _rel(sim: float, theory: float) -> str:
+    return f'{100 * (sim - theory) / theory:+.1f}%' if theory else ('0' if sim == 0 else 'n/a')
+
+
+def format_table(results: dict[str, CodeResult], *, natural_noise: bool, n_turns: int,
+                 elapsed_s: float) -> str:
+    d = math.degrees
+    mode = ('natural noise + AND hypothesis (Fig. 17)' if natural_noise
+            else 'ideal receiver (Table II / Fig. 14)')
+    n_windows = len(next(iter(results.values())).windows)
+    lines = [f'BeAMS Table II, {mode}, {n_turns} turns x {n_windows} windows per code, '
+             f'{elapsed_s:.1f} s',
+             f'{"code":5} {"p0":>6} {"phi0":>7} | {"bias theory":>12} {"simulated":>11} {"rel":>7}'
+             f' {"paper sim":>10} {"paper exp":>10} | {"maxvar theory":>13} {"simulated":>10}'
+             f' {"rel":>7} {"paper sim":>10} {"paper exp":>10} | rejected']
+    for name, r in results.items():
+        bt, bs = d(r.theory_bias) + 0.0, d(r.bias)
+        vt, vs = d(d(r.theory_max_var)), d(d(r.max_var))
+        ps, pe = PAPER_SIM[name], PAPER_EXP[name]
+        lines.append(f'{name:5} {r.p0:6.4f} {d(r.phi0):7.4f} | {bt:12.4e} {bs:11.4e} '
+                     f'{_rel(bs, bt):>7} {ps[0]:10.3e} {pe[0]:10.3e} | {vt:13.4e} {vs:10.4e} '
+                     f'{_rel(vs, vt):>7} {ps[1]:10.3e} {pe[1]:10.3e} | {r.rejected}')
+    lines.append('phi0 and bias in deg, variance in deg²; theory = eq. 24 / eq. 22'
+                 + (' with the AND-adjusted p0, phi0 shown, plus the natural variance'
+                    if natural_noise else ''))
+    return '\n'.join(lines)
+
+
+def plot(results: dict[str, CodeResult], path: str, *, natural_noise: bool) -> None:
+    """Fig. 14 (or Fig. 17): mean Φ_w and var Φ_b against the angular window."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    d = np.degrees
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 8), sharex=True)
+    for name, r in results.items():
+        line, = ax1.plot(d(r.windows), d(r.mean_window), label=name)
+        ax2.plot(d(r.windows), d(d(r.var_bearing)), color=line.get_color(), label=name)
+        ax2.axhline(d(d(r.theory_max_var)), color=line.get_color(), ls='--', lw=0.8)
+    ax1.set_ylabel('mean of Φ_w (deg)')
+    ax1.legend()
+    ax1.grid(alpha=0.3)
+    ax2.set_xlabel('angular window φ_W (deg)')
+    ax2.set_ylabel('variance of Φ_b (deg²)')
+    ax2.grid(alpha=0.3)
+    ax2.set_title('dashed: model maximum' + (' (natural + AND bound)' if natural_noise
+                                             else ' p0·φ0²/6 (eq. 22)'), fontsize=9)
+    fig.suptitle('BeAMS simulation: ' + ('Fig. 17 (natural noise + AND hypothesis)'
+                                         if natural_noise else 'Fig. 14 (ideal receiver)'))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog='beams-table2', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--json', action='store_true', help='print one JSON object only')
+    ap.add_argument('--turns', type=int, default=1000, help='turns per window (default 1000)')
+    ap.add_argument('--windows', type=int, default=100, help='windows in the sweep (default 100)')
+    ap.add_argument('--plot', metavar='FILE.png', help='draw the two panels of Fig. 14 (or 17)')
+    ap.add_argument('--natural-noise', action='store_true',
+                    help='Fig. 17 mode: AND hypothesis and natural edge noise')
+    ap.add_argument('--natural-variance-deg2', type=float, default=PAPER_NATURAL_VAR_DEG2,
+                    help='natural var(Φ_b) of C_k in deg² for --natural-noise (paper: 3.93e-3)')
+    ap.add_argument('--phase-model', choices=('random', 'continuous'), default='random',
+                    help='independent phase per turn (theory) or continuous drifting emission')
+    ap.add_argument('--drift-ppm', type=float, default=30.0,
+                    help='beacon clock drift drawn in ±this for --phase-model continuous')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--wmin-deg', type=float, default=None,
+                    help='smallest window (default: beacon at 6 m, ~20 bits)')
+    ap.add_argument('--wmax-deg', type=float, default=None,
+                    help='largest window (default: beacon at 1 m)')
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        results = run(args.turns, args.windows, natural_noise=args.natural_noise,
+                      natural_var_deg2=args.natural_variance_deg2, phase_model=args.phase_model,
+                      drift_ppm=args.drift_ppm, seed=args.seed, wmin_deg=args.wmin_deg,
+                      wmax_deg=args.wmax_deg)
+    except ValueError as exc:
+        print(f'beams-table2: {exc}', file=sys.stderr)
+        return 2
+    elapsed = time.perf_counter() - t0
+    if args.plot:
+        plot(results, args.plot, natural_noise=args.natural_noise)
+    if args.json:
+        print(json.dumps(to_json(results)))
+    else:
+        print(format_table(results, natural_noise=args.natural_noise, n_turns=args.turns,
+                           elapsed_s=elapsed))
+        if args.plot:
+            print(f'plot written to {args.plot}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,733 @@
+"""BeAMS turret physics: what the PIC's capture module latches while the turret turns.
+
+Pure module (numpy only, no rclpy). It models, following the paper (Sections III-IV, VI, VII-E):
+
+* the common timer (625 kHz) driving the stepper motor at 62 400 virtual steps per turn, so the
+  turret angle is proportional to the timer count (eq. 1) and the optical switch gives the zero
+  reference once per turn;
+* the infrared power collected from a beacon, maximal at the beacon bearing and symmetric around
+  it (eq. 2-3), proportional to the emitted radiant intensity over d²; the receiver output R_0 is 1
+  while that power exceeds the threshold P_th (eq. 4), which defines the angular window;
+* each beacon's unsynchronised, drifting OOK emission E_i; the receiver output is E_i AND R_0
+  (Section VI-A), optionally with the "AND hypothesis" of Section VII-E (bursts shorter than 56 % of
+  T_0 do not trigger the receiver);
+* Gaussian edge jitter, the first edge after a silence being noisier because of the receiver's AGC
+  (Section VII-E);
+* the robot's own translation and rotation during the revolution, with the turret mounted at an
+  offset on base_link.
+
+Units: seconds, metres, radians; timer counts are continuous ("count") until latched, when they
+become integer "ticks" (the integer part of the count, as a capture module latches it).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence, Union
+
+import numpy as np
+
+from beams_beacons.codes import beams_code, cyclic_runs
+
+TIMER_HZ = 625_000.0            # common timer clock [Hz] (Section IV-B)
+TICKS_PER_TURN = 62_400         # 200 steps x 2 half-steps x 156 timer periods per half-step
+BIT_PERIOD_S = 30.8e-6          # T_b = T_0 = 14 periods of the 455 kHz carrier
+AND_MIN_BURST_FRACTION = 0.56   # "AND hypothesis": shortest burst that triggers, in T_0 (VII-E)
+SEPARATION_BITS = 4             # edge-group timeout (Section IV-D): 4 bits = 0.44 deg
+
+PoseFunction = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+# --------------------------------------------------------------------------------------------
+# Timer / turret kinematics
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TurretTiming:
+    """The common timer and the turret it drives.
+
+    ``t0_s`` is the sensor time [s] at timer count 0; ``zero_tick`` the latched timer value of one
+    optical-switch zero reference (the others follow every ``ticks_per_turn`` ticks exactly, since
+    the same timer steps the motor). The switch is modelled as tripping half-way through that tick,
+    so the latched reference carries no systematic sub-tick offset.
+    """
+
+    timer_hz: float = TIMER_HZ
+    ticks_per_turn: int = TICKS_PER_TURN
+    t0_s: float = 0.0
+    zero_tick: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.timer_hz > 0:
+            raise ValueError(f'timer_hz must be > 0 Hz, got {self.timer_hz}')
+        if int(self.ticks_per_turn) != self.ticks_per_turn or self.ticks_per_turn < 16:
+            raise ValueError(f'ticks_per_turn must be an integer >= 16, got {self.ticks_per_turn}')
+        if int(self.zero_tick) != self.zero_tick or self.zero_tick < 0:
+            raise ValueError(f'zero_tick must be a non-negative integer, got {self.zero_tick}')
+
+    @property
+    def turn_period_s(self) -> float:
+        """Duration of one revolution [s] (62 400 / 625 000 = 99.84 ms)."""
+        return self.ticks_per_turn / self.timer_hz
+
+    @property
+    def omega(self) -> float:
+        """Turret angular speed ω [rad/s] (10.016 turn/s)."""
+        return 2.0 * math.pi * self.timer_hz / self.ticks_per_turn
+
+    @property
+    def zero_count(self) -> float:
+        """Continuous timer count at which the turret is at angle 0 (mid-tick of zero_tick)."""
+        return self.zero_tick + 0.5
+
+    def count_at(self, t):
+        """Continuous timer count at sensor time ``t`` [s]."""
+        return (np.asarray(t, dtype=float) - self.t0_s) * self.timer_hz
+
+    def time_at(self, c):
+        """Sensor time [s] of continuous timer count ``c``."""
+        return self.t0_s + np.asarray(c, dtype=float) / self.timer_hz
+
+    def turret_angle(self, c):
+        """Unwrapped turret angle [rad] relative to base_link at continuous count ``c`` (eq. 1)."""
+        return 2.0 * math.pi * (np.asarray(c, dtype=float) - self.zero_count) / self.ticks_per_turn
+
+    def zero_references(self, c0: float, c1: float) -> np.ndarray:
+        """Latched ticks of the zero references whose switch instant lies in counts [c0, c1)."""
+        T = self.ticks_per_turn
+        # tolerance: interval limits often come back from a time round trip (count -> s -> count)
+        k0 = math.ceil((c0 - self.zero_count) / T - 1e-9)
+        k1 = math.ceil((c1 - self.zero_count) / T - 1e-9)
+        return self.zero_tick + T * np.arange(k0, k1, dtype=np.int64)
+
+    def revolution_start_count(self, k: int) -> float:
+        """Continuous count at which revolution ``k`` (between zero references k and k+1) starts."""
+        return self.zero_count + k * self.ticks_per_turn
+
+
+# --------------------------------------------------------------------------------------------
+# Receiver: power curve, threshold, AND hypothesis, jitter
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReceiverModel:
+    """Optics + TSOP7000 receiver.
+
+    Power curve (eq. 2-3): P_IR(δ) = I / d² · exp(−δ² / (2 σ²)), δ the angle between the turret
+    direction and the beacon, I the beacon radiant intensity [W/sr], d the distance [m]. The shape
+    only needs to be unimodal and symmetric (Section IV-C); a Gaussian is the blur spot of the lens.
+    The window is where P_IR ≥ P_th (eq. 4), half-width h = σ·sqrt(2 ln(I / (d² P_th))).
+    Defaults: σ = 1°, P_th = 5.9e-4 W/m², so a 40 mW/sr beacon gives a 20-bit (2.25°) window at 6 m
+    (Section V-A: "a minimum of 20 bits at the maximum range") and 5.8° at 1 m.
+    """
+
+    fov_sigma_rad: float = math.radians(1.0)
+    threshold_w_m2: float = 5.9e-4
+    and_hypothesis: bool = True
+    min_burst_s: float = AND_MIN_BURST_FRACTION * BIT_PERIOD_S
+    first_edge_sigma_s: float = 25e-6    # AGC: first rising edge after a silence is noisy
+    edge_sigma_s: float = 1.5e-6         # other edges (AGC settled): sharp
+    first_edge_delay_s: float = 0.0      # mean extra delay of that first edge (AGC bias)
+    agc_silence_s: float = SEPARATION_BITS * BIT_PERIOD_S
+    max_half_window_rad: float = math.radians(20.0)
+    noise_burst_rate_hz: float = 0.0     # spurious IR bursts (other sources), Poisson rate
+    noise_burst_max_s: float = 100e-6
+
+    def __post_init__(self) -> None:
+        for name in ('fov_sigma_rad', 'threshold_w_m2', 'max_half_window_rad'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'receiver {name} must be > 0, got {getattr(self, name)}')
+        for name in ('min_burst_s', 'first_edge_sigma_s', 'edge_sigma_s', 'agc_silence_s',
+                     'noise_burst_rate_hz', 'noise_burst_max_s'):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f'receiver {name} must be finite and >= 0, got {v}')
+        if not math.isfinite(self.first_edge_delay_s):
+            raise ValueError(f'receiver first_edge_delay_s must be finite, got '
+                             f'{self.first_edge_delay_s}')
+
+    @classmethod
+    def ideal(cls, **kw) -> 'ReceiverModel':
+        """The receiver of the paper's theory and Table II simulation: pure AND, no jitter."""
+        kw.setdefault('and_hypothesis', False)
+        kw.setdefault('first_edge_sigma_s', 0.0)
+        kw.setdefault('edge_sigma_s', 0.0)
+        return cls(**kw)
+
+    def relative_power(self, delta):
+        """Normalised angular response g(δ) ∈ (0, 1], g(0) = 1, symmetric (eq. 2-3)."""
+        d = np.asarray(delta, dtype=float)
+        return np.exp(-0.5 * (d / self.fov_sigma_rad) ** 2)
+
+    def received_power(self, intensity_w_sr, distance_m, delta):
+        """P_IR [W/m²] collected for a beacon of intensity I at distance d, turret offset δ."""
+        return (np.asarray(intensity_w_sr, dtype=float) / np.asarray(distance_m, dtype=float) ** 2
+                * self.relative_power(delta))
+
+    def half_window(self, intensity_w_sr, distance_m):
+        """Half angular window h [rad] where P_IR(±h) = P_th (eq. 4); NaN when out of range."""
+        ratio = (np.asarray(intensity_w_sr, dtype=float)
+                 / (np.asarray(distance_m, dtype=float) ** 2 * self.threshold_w_m2))
+        with np.errstate(invalid='ignore', divide='ignore'):
+            h = self.fov_sigma_rad * np.sqrt(2.0 * np.log(ratio))
+        h = np.where(ratio > 1.0, np.minimum(h, self.max_half_window_rad), np.nan)
+        return h if h.ndim else float(h)
+
+    def intensity_for_window(self, window_rad: float, distance_m: float) -> float:
+        """Radiant intensity [W/sr] giving the angular window ``window_rad`` at ``distance_m``."""
+        h = 0.5 * window_rad
+        if not 0 < h < self.max_half_window_rad:
+            raise ValueError(f'window {window_rad} rad outside (0, {2 * self.max_half_window_rad})')
+        return distance_m ** 2 * self.threshold_w_m2 * math.exp(0.5 * (h / self.fov_sigma_rad) ** 2)
+
+    def max_range(self, intensity_w_sr: float, min_window_rad: float) -> float:
+        """Largest distance [m] at which the window is still ``min_window_rad`` wide."""
+        h = 0.5 * min_window_rad
+        return math.sqrt(intensity_w_sr / (self.threshold_w_m2
+                                           * math.exp(0.5 * (h / self.fov_sigma_rad) ** 2)))
+
+
+# --------------------------------------------------------------------------------------------
+# Beacons and their OOK emission
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BeaconEmitter:
+    """One beacon: position in map [m], code, bit period [s], radiant intensity [W/sr], and its
+    free-running clock: at time ``ref_time_s`` it is ``phase_s`` seconds into its code period and
+    its clock runs (1 + drift_ppm·1e-6) times too fast."""
+
+    beacon_id: int
+    x: float
+    y: float
+    z: float = 0.0
+    code: str = field(default_factory=lambda: beams_code(1, 5))
+    bit_period_s: float = BIT_PERIOD_S
+    power_w_sr: float = 0.04
+    phase_s: float = 0.0
+    drift_ppm: float = 0.0
+    ref_time_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.code or set(self.code) - {'0', '1'}:
+            raise ValueError(f'beacon {self.beacon_id}: code must be a non-empty 0/1 string, '
+                             f'got {self.code!r}')
+        if not self.bit_period_s > 0:
+            raise ValueError(f'beacon {self.beacon_id}: bit_period_s must be > 0, got '
+                             f'{self.bit_period_s}')
+        if not self.power_w_sr > 0:
+            raise ValueError(f'beacon {self.beacon_id}: power_w_sr must be > 0, got '
+                             f'{self.power_w_sr}')
+        for name in ('x', 'y', 'z', 'phase_s', 'drift_ppm', 'ref_time_s'):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f'beacon {self.beacon_id}: {name} must be finite')
+
+    @property
+    def code_period_s(self) -> float:
+        return len(self.code) * self.bit_period_s
+
+    def bit_position(self, dt_from_ref):
+        """Emission position [bits, unwrapped] ``dt_from_ref`` seconds after ``ref_time_s``."""
+        dt = np.asarray(dt_from_ref, dtype=float)
+        return (self.phase_s + dt * (1.0 + 1e-6 * self.drift_ppm)) / self.bit_period_s
+
+    def emitting(self, dt_from_ref) -> np.ndarray:
+        """Whether the carrier is on (symbol 1) ``dt_from_ref`` seconds after ``ref_time_s``."""
+        k = np.floor(self.bit_position(dt_from_ref)).astype(np.int64) % len(self.code)
+        return np.frombuffer(self.code.encode(), dtype=np.uint8)[k] == ord('1')
+
+
+@dataclass(frozen=True)
+class CodeRuns:
+    """ON runs of a code in one period, in bits: [on_start, on_end) (on_end may exceed length)."""
+
+    length: int
+    on_start: np.ndarray
+    on_end: np.ndarray
+    constant: bool  # carrier always on (no OFF symbol), e.g. the test code C_k
+
+    @property
+    def off_bits(self) -> int:
+        return int(self.length - np.sum(self.on_end - self.on_start)) if not self.constant else 0
+
+
+@functools.lru_cache(maxsize=256)
+def code_runs(code: str) -> CodeRuns:
+    """ON intervals of ``code`` emitted in a loop (cached)."""
+    if '1' not in code:
+        raise ValueError(f'code {code!r} never emits: it has no 1')
+    if '0' not in code:
+        return CodeRuns(len(code), np.zeros(1), np.full(1, float(len(code))), True)
+    runs = sorted((r for r in cyclic_runs(code) if r.level == 1), key=lambda r: r.start)
+    s = np.array([r.start for r in runs], dtype=float)
+    return CodeRuns(len(code), s, s + np.array([r.length for r in runs], dtype=float), False)
+
+
+# --------------------------------------------------------------------------------------------
+# Robot trajectory during a revolution
+# --------------------------------------------------------------------------------------------
+
+class Trajectory:
+    """A sampled planar trajectory (t [s], x, y [m, map], yaw [rad]) usable as a pose function.
+
+    Linear interpolation between samples (yaw unwrapped first), linear extrapolation with the end
+    segments' velocity, constant for a single sample. Calling it with an array of times returns
+    (x, y, yaw) arrays.
+    """
+
+    def __init__(self, t: Sequence[float], x: Sequence[float], y: Sequence[float],
+                 yaw: Sequence[float]) -> None:
+        t = np.asarray(t, dtype=float).reshape(-1)
+        arrays = [np.asarray(a, dtype=float).reshape(-1) for a in (x, y, yaw)]
+        if t.size == 0 or any(a.size != t.size for a in arrays):
+            raise ValueError('trajectory: t, x, y and yaw must be non-empty and of equal length')
+        if not all(np.all(np.isfinite(a)) for a in (t, *arrays)):
+            raise ValueError('trajectory: samples must be finite')
+        if np.any(np.diff(t) <= 0):
+            raise ValueError('trajectory: times must be strictly increasing')
+        self.t = t
+        self.x, self.y = arrays[0], arrays[1]
+        self.yaw = np.unwrap(arrays[2])
+
+    @classmethod
+    def static(cls, x: float, y: float, yaw: float) -> 'Trajectory':
+        return cls([0.0], [x], [y], [yaw])
+
+    def _interp(self, t: np.ndarray, v: np.ndarray) -> np.ndarray:
+        if self.t.size == 1:
+            return np.full_like(t, v[0])
+        out = np.interp(t, self.t, v)
+        lo, hi = t < self.t[0], t > self.t[-1]
+        if np.any(lo):
+            out[lo] = v[0] + (t[lo] - self.t[0]) * (v[1] - v[0]) / (self.t[1] - self.t[0])
+        if np.any(hi):
+            out[hi] = v[-1] + (t[hi] - self.t[-1]) * (v[-1] - v[-2]) / (self.t[-1] - self.t[-2])
+        return out
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        flat = t.reshape(-1)
+        return tuple(self._interp(flat, v).reshape(t.shape) for v in (self.x, self.y, self.yaw))
+
+
+class PoseHistory:
+    """Pose function built from timestamped odometry (ground truth) as it arrives.
+
+    Between samples: linear interpolation (yaw unwrapped). After the last sample: extrapolation
+    with its twist (body-frame vx, vy [m/s], yaw rate wz [rad/s]), so a revolution that ends after
+    the latest message is still simulated with the robot moving. Before the first sample: that
+    sample's pose. Keeps ``max_age_s`` of history.
+    """
+
+    def __init__(self, max_age_s: float = 2.0) -> None:
+        if not max_age_s > 0:
+            raise ValueError(f'max_age_s must be > 0, got {max_age_s}')
+        self.max_age_s = float(max_age_s)
+        self._rows: list[tuple[float, float, float, float, float, float, float]] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def last_time(self) -> float | None:
+        return self._rows[-1][0] if self._rows else None
+
+    def add(self, t: float, x: float, y: float, yaw: float, vx: float = 0.0, vy: float = 0.0,
+            wz: float = 0.0) -> None:
+        """Append a sample; one older than the newest is ignored (returns without change)."""
+        vals = (t, x, y, yaw, vx, vy, wz)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError('pose sample must be finite')
+        if self._rows and t <= self._rows[-1][0]:
+            return
+        if self._rows:   # unwrap yaw against the previous sample
+            prev = self._rows[-1][3]
+            yaw = prev + ((yaw - prev + math.pi) % (2 * math.pi) - math.pi)
+        self._rows.append((t, x, y, yaw, vx, vy, wz))
+        while len(self._rows) > 2 and self._rows[0][0] < t - self.max_age_s:
+            self._rows.pop(0)
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self._rows:
+            raise ValueError('pose history is empty')
+        t = np.asarray(t, dtype=float)
+        a = np.asarray(self._rows)
+        x = np.interp(t, a[:, 0], a[:, 1])
+        y = np.interp(t, a[:, 0], a[:, 2])
+        yaw = np.interp(t, a[:, 0], a[:, 3])
+        t1, x1, y1, th1, vx, vy, wz = self._rows[-1]
+        late = t > t1
+        if np.any(late):
+            dt = t[late] - t1
+            th = th1 + wz * dt
+            # exact integration of a constant body twist (arc), straight line when wz ~ 0
+            if abs(wz) > 1e-9:
+                sx = (np.sin(th) - math.sin(th1)) / wz
+                cx = (np.cos(th1) - np.cos(th)) / wz
+            else:
+                sx = dt * math.cos(th1)
+                cx = dt * math.sin(th1)
+            # body (vx, vy) rotated by the heading along the arc
+            x[late] = x1 + vx * sx - vy * cx
+            y[late] = y1 + vx * cx + vy * sx
+            yaw[late] = th
+        return x, y, yaw
+
+
+# --------------------------------------------------------------------------------------------
+# The receiver output: code AND window, AND hypothesis, jitter, capture
+# --------------------------------------------------------------------------------------------
+
+def _compact(keep: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Move the kept entries of each row to the left (order preserved), NaN elsewhere."""
+    if keep.size == 0:
+        return arrays
+    order = np.argsort(~keep, axis=1, kind='stable')
+    n = keep.sum(axis=1)
+    width = int(n.max()) if n.size else 0
+    order = order[:, :width]
+    pad = np.arange(width)[None, :] >= n[:, None]
+    out = []
+    for a in arrays:
+        b = np.take_along_axis(a, order, axis=1)
+        b[pad] = np.nan
+        out.append(b)
+    return tuple(out)
+
+
+def gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns) -> tuple[np.ndarray, np.ndarray]:
+    """Bursts of E AND R_0 (Section VI-A) for a batch of M windows of one beacon.
+
+    ``c_rise``/``c_fall`` are the window limits in continuous timer counts (where P_IR crosses
+    P_th), ``u_rise``/``u_fall`` the beacon's emission position [bits] at those instants. Returns
+    (start, end) counts of each burst, shape (M, K), NaN-padded, bursts in time order.
+    """
+    c_r = np.atleast_1d(np.asarray(c_rise, dtype=float))
+    c_f = np.atleast_1d(np.asarray(c_fall, dtype=float))
+    u_r = np.atleast_1d(np.asarray(u_rise, dtype=float))
+    u_f = np.atleast_1d(np.asarray(u_fall, dtype=float))
+    M = c_r.size
+    if M == 0:
+        return np.zeros((0, 0)), np.zeros((0, 0))
+    if runs.constant:
+        return c_r[:, None].copy(), c_f[:, None].copy()
+    L = runs.length
+    base = np.floor(u_r / L) * L          # reduce: precision does not depend on the absolute phase
+    ur, uf = u_r - base, u_f - base
+    n_rep = int(np.ceil(np.max(uf) / L)) + 2
+    reps = (np.arange(n_rep, dtype=float) - 1.0) * L                  # start one period early
+    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)[None, :]
+    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)[None, :]
+    s = np.maximum(S, ur[:, None])
+    e = np.minimum(E, uf[:, None])
+    valid = e > s                          # a contiguous block of each row (runs are sorted)
+    scale = (c_f - c_r) / (uf - ur)        # u and c are both linear in time over the window
+    s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
+    e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
+    return _compact(valid, s, e)
+
+
+def merge_bursts(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Union of carrier intervals seen at once (several beacons in one window): OR of signals."""
+    s, e = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    ok = np.isfinite(s) & np.isfinite(e)
+    s, e = s[ok], e[ok]
+    if s.size == 0:
+        return s, e
+    order = np.argsort(s, kind='stable')
+    s, e = s[order], e[order]
+    run_max = np.maximum.accumulate(e)
+    new = np.ones(s.size, dtype=bool)
+    new[1:] = s[1:] > run_max[:-1]
+    gid = np.cumsum(new) - 1
+    out_s = s[new]
+    out_e = np.full(out_s.size, -np.inf)
+    np.maximum.at(out_e, gid, e)
+    return out_s, out_e
+
+
+@dataclass
+class ReceiverEdges:
+    """Receiver output of a batch of rows: bursts as (rise, fall) continuous counts, NaN-padded,
+    and the nominal (noise-free, post-AND) counts they come from."""
+
+    rise: np.ndarray
+    fall: np.ndarray
+    nominal_rise: np.ndarray
+    nominal_fall: np.ndarray
+
+    @property
+    def n_bursts(self) -> np.ndarray:
+        return np.sum(np.isfinite(self.rise), axis=1)
+
+    def ticks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Latched ticks (integer part of the count), pads = −1."""
+        r = np.where(np.isfinite(self.rise), np.floor(self.rise), -1).astype(np.int64)
+        f = np.where(np.isfinite(self.fall), np.floor(self.fall), -1).astype(np.int64)
+        return r, f
+
+
+def receiver_response(start: np.ndarray, end: np.ndarray, *, receiver: ReceiverModel,
+                      timer_hz: float, rng: np.random.Generator | None = None) -> ReceiverEdges:
+    """Turn optical bursts (rows of time-ordered, disjoint intervals in counts) into receiver edges.
+
+    1. AND hypothesis (Section VII-E): a burst shorter than ``min_burst_s`` does not trigger.
+    2. Jitter: Gaussian on every edge; the first rising edge after a silence of at least
+       ``agc_silence_s`` uses the AGC's larger sigma (and optional mean delay).
+    3. Bursts that jitter turned inside out are lost; the edge stream is kept sorted.
+    """
+    s = np.atleast_2d(np.asarray(start, dtype=float)).copy()
+    e = np.atleast_2d(np.asarray(end, dtype=float)).copy()
+    if receiver.and_hypothesis and s.size:
+        keep = np.isfinite(s) & ((e - s) >= receiver.min_burst_s * timer_hz)
+        s, e = _compact(keep, s, e)
+    ns, ne = s.copy(), e.copy()
+    if s.size == 0:
+        return ReceiverEdges(s, e, ns, ne)
+    prev_end = np.concatenate([np.full((s.shape[0], 1), -np.inf), e[:, :-1]], axis=1)
+    first = (s - prev_end) >= receiver.agc_silence_s * timer_hz
+    jitter = (receiver.first_edge_sigma_s > 0 or receiver.edge_sigma_s > 0) and rng is not None
+    if receiver.first_edge_delay_s:
+        s = s + np.where(first, receiver.first_edge_delay_s * timer_hz, 0.0)
+    if jitter:
+        sig_r = np.where(first, receiver.first_edge_sigma_s, receiver.edge_sigma_s) * timer_hz
+        s = s + sig_r * rng.standard_normal(s.shape)
+        e = e + receiver.edge_sigma_s * timer_hz * rng.standard_normal(e.shape)
+    if jitter or receiver.first_edge_delay_s:
+        keep = np.isfinite(s) & (e > s)
+        s, e, ns, ne = _compact(keep, s, e, ns, ne)
+        # Keep the output a valid alternating signal even if jitter reordered neighbouring edges.
+        inter = np.empty((s.shape[0], 2 * s.shape[1]))
+        inter[:, 0::2], inter[:, 1::2] = s, e
+        inter = np.sort(inter, axis=1)     # NaN pads sort last; valid edges come in pairs
+        s, e = inter[:, 0::2].copy(), inter[:, 1::2].copy()
+    return ReceiverEdges(s, e, ns, ne)
+
+
+# --------------------------------------------------------------------------------------------
+# Batch path: one static beacon, many turns (Table II simulator)
+# --------------------------------------------------------------------------------------------
+
+def static_window_counts(window_rad: float, bearing_rad: float, turns: np.ndarray,
+                         timing: TurretTiming) -> tuple[np.ndarray, np.ndarray]:
+    """Window limits [counts] of a static beacon at ``bearing_rad`` seen with ``window_rad``
+    during the given turns (robot still: the window is centred on the bearing, eq. 3-5)."""
+    T = timing.ticks_per_turn
+    mid = timing.zero_count + np.asarray(turns, dtype=float) * T + bearing_rad * T / (2 * math.pi)
+    half = 0.5 * window_rad * T / (2 * math.pi)
+    return mid - half, mid + half
+
+
+def simulate_static_turns(beacon: BeaconEmitter, window_rad: float, bearing_rad: float,
+                          turns: np.ndarray, *, timing: TurretTiming, receiver: ReceiverModel,
+                          rng: np.random.Generator | None = None,
+                          phase_offsets_s: np.ndarray | None = None) -> ReceiverEdges:
+    """Vectorised batch path: one row of receiver edges per turn for a still robot and one beacon
+    whose window is ``window_rad`` wide (same gating and receiver code as :func:`simulate_counts`).
+
+    The beacon emits continuously, so the emission phase seen by consecutive turns advances by the
+    turn period modulo the code period (plus the clock drift). ``phase_offsets_s`` (one per turn)
+    adds an independent phase to each turn instead, the stationarity assumption of Section VI-C.
+    """
+    c_r, c_f = static_window_counts(window_rad, bearing_rad, turns, timing)
+    dt0 = timing.t0_s - beacon.ref_time_s
+    u_r = beacon.bit_position(dt0 + c_r / timing.timer_hz)
+    u_f = beacon.bit_position(dt0 + c_f / timing.timer_hz)
+    if phase_offsets_s is not None:
+        du = np.asarray(phase_offsets_s, dtype=float) / beacon.bit_period_s
+        u_r, u_f = u_r + du, u_f + du
+    s, e = gate_code(c_r, c_f, u_r, u_f, code_runs(beacon.code))
+    return receiver_response(s, e, receiver=receiver, timer_hz=timing.timer_hz, rng=rng)
+
+
+# --------------------------------------------------------------------------------------------
+# Per-interval path: several beacons, moving robot
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WindowTruth:
+    """Ground truth of one angular window (for evaluation, never seen by the decoder)."""
+
+    beacon_id: int
+    rise_count: float
+    fall_count: float
+    bearing: float      # rad, [0, 2π): true beacon direction in the turret frame at time_s
+    distance_m: float
+    time_s: float       # sensor time of the window centre
+
+
+@dataclass
+class Capture:
+    """What the capture module latched in an interval: edges and zero references."""
+
+    ticks: np.ndarray        # int64, absolute timer ticks, sorted
+    levels: np.ndarray       # uint8, receiver output after the edge
+    zero_ticks: np.ndarray   # int64, optical-switch zero references
+    windows: list[WindowTruth]
+    count_range: tuple[float, float]
+
+    def edges(self) -> list[tuple[int, int]]:
+        return list(zip(self.ticks.tolist(), self.levels.tolist()))
+
+
+def _as_pose_function(pose: Union[Trajectory, PoseFunction, tuple]) -> PoseFunction:
+    if isinstance(pose, tuple) and len(pose) == 3:
+        return Trajectory.static(*pose)
+    if callable(pose):
+        return pose
+    raise TypeError('pose must be a Trajectory, a callable t -> (x, y, yaw) or an (x, y, yaw) '
+                    'tuple')
+
+
+def _geometry(pose: PoseFunction, timing: TurretTiming, mount: tuple[float, float, float],
+              bx: np.ndarray, by: np.ndarray, bz: np.ndarray, power: np.ndarray,
+              receiver: ReceiverModel, c: np.ndarray, b: np.ndarray):
+    """Relative angle δ (turret direction − beacon direction, wrapped), half window h, true
+    relative bearing, distance and time, for beacon indices ``b`` at counts ``c``."""
+    t = timing.time_at(c)
+    x, y, yaw = pose(t)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    mx, my, mz = mount
+    tx, ty = x + cy * mx - sy * my, y + sy * mx + cy * my
+    dx, dy, dz = bx[b] - tx, by[b] - ty, bz[b] - mz
+    beta = np.arctan2(dy, dx)
+    dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+    psi = yaw + timing.turret_angle(c)
+    delta = (psi - beta + np.pi) % (2 * np.pi) - np.pi
+    h = receiver.half_window(power[b], dist)
+    return delta, np.asarray(h, dtype=float), (beta - yaw) % (2 * np.pi), dist, t
+
+
+def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: float, *,
+                 timing: TurretTiming, receiver: ReceiverModel,
+                 mount: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> list[WindowTruth]:
+    """Every angular window (P_IR ≥ P_th, eq. 4) that intersects counts [c_lo, c_hi].
+
+    The threshold crossings are bracketed on a grid of 1/64 turn, then refined by Newton's method
+    on δ(c) ± h(c) = 0, which accounts for the robot's rotation and translation and the change of
+    distance during the window.
+    """
+    pose = _as_pose_function(pose)
+    if not beacons:
+        return []
+    bx = np.array([b.x for b in beacons], dtype=float)
+    by = np.array([b.y for b in beacons], dtype=float)
+    bz = np.array([b.z for b in beacons], dtype=float)
+    pw = np.array([b.power_w_sr for b in beacons], dtype=float)
+    T = timing.ticks_per_turn
+    w_max = 2.0 * receiver.max_half_window_rad / (2 * math.pi) * T * 1.5
+    step = T / 64.0
+    grid = np.arange(c_lo - w_max - step, c_hi + step, step)
+    B = len(beacons)
+    bi = np.repeat(np.arange(B), grid.size).reshape(B, grid.size)
+    cg = np.broadcast_to(grid, (B, grid.size))
+    delta, h, _, _, _ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, cg, bi)
+    f = delta + h
+    d_delta = np.diff(delta, axis=1)
+    cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0) & (d_delta > 0) & (d_delta < np.pi)
+    b_idx, k_idx = np.nonzero(cross)
+    if b_idx.size == 0:
+        return []
+    f0, f1 = f[b_idx, k_idx], f[b_idx, k_idx + 1]
+    c = grid[k_idx] + step * (-f0) / (f1 - f0)
+
+    def newton(c: np.ndarray, sign: float) -> np.ndarray:
+        for _ in range(6):
+            d0, h0, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c, b_idx)
+            d1, h1, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c + 1.0, b_idx)
+            g0, g1 = d0 + sign * h0, d1 + sign * h1
+            c = c - g0 / (g1 - g0)
+        return c
+
+    c_r = newton(c, +1.0)
+    _, h_r, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c_r, b_idx)
+    c_f = newton(c_r + 2.0 * h_r / (2 * math.pi) * T, -1.0)
+    ok = np.isfinite(c_r) & np.isfinite(c_f) & (c_f > c_r) & (c_f >= c_lo) & (c_r <= c_hi)
+    b_idx, c_r, c_f = b_idx[ok], c_r[ok], c_f[ok]
+    c_m = 0.5 * (c_r + c_f)
+    _, _, bearing, dist, t_m = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c_m, b_idx)
+    out = [WindowTruth(beacons[i].beacon_id, float(r), float(fa), float(br), float(d), float(tm))
+           for i, r, fa, br, d, tm in zip(b_idx, c_r, c_f, bearing, dist, t_m)]
+    out.sort(key=lambda w: w.rise_count)
+    return out
+
+
+def simulate_interval(beacons: Sequence[BeaconEmitter], pose, t_start: float, t_end: float, *,
+                      timing: TurretTiming, receiver: ReceiverModel,
+                      mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                      rng: np.random.Generator | None = None) -> Capture:
+    """Capture stream of sensor times [t_start, t_end) (see :func:`simulate_counts`)."""
+    if not t_end > t_start:
+        raise ValueError(f't_end ({t_end}) must be after t_start ({t_start})')
+    return simulate_counts(beacons, pose, float(timing.count_at(t_start)),
+                           float(timing.count_at(t_end)), timing=timing, receiver=receiver,
+                           mount=mount, rng=rng)
+
+
+def simulate_revolution(beacons: Sequence[BeaconEmitter], pose, k: int, *, timing: TurretTiming,
+                        receiver: ReceiverModel,
+                        mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                        rng: np.random.Generator | None = None) -> Capture:
+    """Simulate revolution ``k``: from zero reference k (included) to zero reference k+1."""
+    c0 = timing.revolution_start_count(k)
+    return simulate_counts(beacons, pose, c0, c0 + timing.ticks_per_turn, timing=timing,
+                           receiver=receiver, mount=mount, rng=rng)
+
+
+def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float, *,
+                    timing: TurretTiming, receiver: ReceiverModel,
+                    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    rng: np.random.Generator | None = None) -> Capture:
+    """Simulate the capture stream of continuous timer counts [c0, c1).
+
+    ``pose`` gives the robot pose in map as a function of sensor time (a :class:`Trajectory`,
+    a :class:`PoseHistory`, any callable t -> (x, y, yaw), or a fixed (x, y, yaw)); ``mount`` is
+    the turret offset on base_link [m]. Consecutive intervals form one continuous stream: the
+    emission and the windows are deterministic functions of time, and each nominal edge belongs
+    to exactly one interval (windows straddling the limits are simulated whole, only their edges
+    inside the interval are returned).
+    """
+    if not c1 > c0:
+        raise ValueError(f'c1 ({c1}) must be after c0 ({c0})')
+    mount = tuple(float(v) for v in mount)
+    f_hz = timing.timer_hz
+    margin = max(receiver.agc_silence_s * f_hz, receiver.noise_burst_max_s * f_hz) + 64.0
+    windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
+                           receiver=receiver, mount=mount)
+    by_id = {b.beacon_id: b for b in beacons}
+    starts, ends = [], []
+    for bid in sorted({w.beacon_id for w in windows}):
+        b = by_id[bid]
+        ws = [w for w in windows if w.beacon_id == bid]
+        c_r = np.array([w.rise_count for w in ws])
+        c_f = np.array([w.fall_count for w in ws])
+        dt0 = timing.t0_s - b.ref_time_s
+        s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz),
+                         b.bit_position(dt0 + c_f / f_hz), code_runs(b.code))
+        starts.append(s.reshape(-1))
+        ends.append(e.reshape(-1))
+    if receiver.noise_burst_rate_hz > 0 and rng is not None:
+        lo, hi = c0 - margin, c1 + margin
+        n = rng.poisson(receiver.noise_burst_rate_hz * (hi - lo) / f_hz)
+        ns = rng.uniform(lo, hi, n)
+        starts.append(ns)
+        ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
+    if starts:
+        s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
+    else:
+        s, e = np.zeros(0), np.zeros(0)
+    resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
+    r_t, f_t = resp.ticks()
+    ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
+    edges_tick = np.concatenate([r_t[0][ok_r], f_t[0][ok_f]])
+    edges_level = np.concatenate([np.ones(ok_r.sum(), np.uint8), np.zeros(ok_f.sum(), np.uint8)])
+    nominal = np.concatenate([resp.nominal_rise[0][ok_r], resp.nominal_fall[0][ok_f]])
+    jittered = np.concatenate([resp.rise[0][ok_r], resp.fall[0][ok_f]])
+    order = np.argsort(jittered, kind='stable')
+    edges_tick, edges_level = edges_tick[order], edges_level[order]
+    nominal = np.sort(nominal)             # ownership by the nominal (noise-free) instant
+    own = (nominal >= c0) & (nominal < c1)
+    win = [w for w in windows if c0 <= w.rise_count < c1]
+    return Capture(edges_tick[own], edges_level[own], timing.zero_references(c0, c1), win, (c0, c1))

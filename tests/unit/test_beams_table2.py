@@ -1,0 +1,126 @@
+"""BeAMS error model (eq. 22, 24, AND hypothesis, natural noise) and the beams-table2 CLI."""
+
+import io
+import json
+import math
+from contextlib import redirect_stdout
+
+import numpy as np
+import pytest
+
+from beams_beacons.codes import TABLE2_CODES
+from beams_sensor import table2
+from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_static_turns
+from beams_sensor.variance import (bearing_variance, code_statistics, effective_statistics,
+                                   natural_bearing_variance)
+
+D = math.degrees
+TIMING = TurretTiming()
+BIT_RAD = TIMING.omega * 30.8e-6
+
+
+@pytest.mark.parametrize('name, p0, phi0_deg, bias_deg, var_deg2', [
+    ('C_k', 0.0, 0.0, 0.0, 0.0),
+    ('C5', 1 / 6, 0.11106, -1.851e-2, 3.426e-4),
+    ('C5b', 2 / 7, 0.22212, -6.346e-2, 2.349e-3),
+    ('C5c', 3 / 8, 0.33317, -1.249e-1, 6.938e-3),
+])
+def test_code_statistics_are_table2_theory(name, p0, phi0_deg, bias_deg, var_deg2):
+    st = code_statistics(TABLE2_CODES[name])
+    assert st.p0 == pytest.approx(p0, abs=1e-12)
+    assert D(st.phi0) == pytest.approx(phi0_deg, rel=1e-4, abs=1e-12)
+    assert D(st.window_bias) == pytest.approx(bias_deg, rel=1e-3, abs=1e-12)        # eq. 24
+    assert D(D(st.max_bearing_variance)) == pytest.approx(var_deg2, rel=1e-3, abs=1e-15)  # eq. 22
+
+
+def test_and_hypothesis_and_natural_noise_in_the_model():
+    rx = ReceiverModel()           # AND on, 25 us first edge, 1.5 us others
+    st = effective_statistics(TABLE2_CODES['C5'], rx)
+    # Each OFF period grows by 0.56 T0 = 17.248 us: p0' = 2 x 48.048 / 369.6, phi0' = 1.56 phi0.
+    assert st.p0 == pytest.approx(0.26, rel=1e-9)
+    assert D(st.phi0) == pytest.approx(1.56 * 0.1110577, rel=1e-6)
+    # Natural: ((25 us w)^2 + (1.5 us w)^2) / 4 with w = 3605.77 deg/s.
+    assert D(D(natural_bearing_variance(rx))) == pytest.approx(2.03881e-3, rel=1e-4)
+    total = bearing_variance(TABLE2_CODES['C5'], rx)
+    assert total == pytest.approx(natural_bearing_variance(rx) + st.max_bearing_variance)
+    assert bearing_variance('1', ReceiverModel.ideal()) == 0.0
+
+
+def _exact_phase_sweep(code: str, window_bits: float, bearing: float):
+    """Φ_b and Φ_w over a uniform grid of 6000 emission phases (no sampling noise)."""
+    n = 6000
+    period = len(code) * 30.8e-6
+    beacon = BeaconEmitter(0, 1.0, 0.0, 0.0, code)
+    out = simulate_static_turns(beacon, window_bits * BIT_RAD, bearing, np.zeros(n),
+                                timing=TIMING, receiver=ReceiverModel.ideal(),
+                                phase_offsets_s=(np.arange(n) + 0.5) / n * period)
+    last = out.n_bursts - 1
+    r = out.rise[:, 0]
+    f = np.take_along_axis(out.fall, last[:, None], axis=1)[:, 0]
+    ticks_r, ticks_f = out.ticks()
+    tf = np.take_along_axis(ticks_f, last[:, None], axis=1)[:, 0]
+    k = 2 * math.pi / TIMING.ticks_per_turn
+    return (0.5 * (r + f) * k, (f - r) * k, 0.5 * (ticks_r[:, 0] + tf) * k)
+
+
+def test_simulator_reaches_the_variance_bound_and_the_window_bias():
+    """Section VI-D: when an error on Φ_r and one on Φ_f cannot happen together (C5, W mod 6 bits
+    in [1, 5]), var Φ_b = p0 φ0²/6 exactly; when they can (W = 0 mod 6) they compensate."""
+    st = code_statistics(TABLE2_CODES['C5'])
+    phi_b, phi_w, phi_b_latched = _exact_phase_sweep(TABLE2_CODES['C5'], 27.3, 1.234)
+    assert np.var(phi_b) == pytest.approx(st.max_bearing_variance, rel=2e-3)
+    assert np.mean(phi_w) - 27.3 * BIT_RAD == pytest.approx(st.window_bias, rel=2e-3)
+    # The capture latch (integer ticks) moves it by a few per cent, depending on where the window
+    # limits fall inside a tick: the error term is ~ tick / phi0 = 1/19.25.
+    assert np.var(phi_b_latched) == pytest.approx(st.max_bearing_variance, rel=0.08)
+    # W = 24 bits = 0 mod 6: the window starts in a zero iff it ends in one; then
+    # e_r + e_f = (11 - 2 s) phi0 with s uniform in [5, 6): Φ_b error ~ U(-φ0/2, φ0/2) with
+    # probability p0, so var Φ_b = p0 φ0²/12, half the bound.
+    phi_b0, _, _ = _exact_phase_sweep(TABLE2_CODES['C5'], 24.0, 1.234)
+    assert np.var(phi_b0) == pytest.approx(0.5 * st.max_bearing_variance, rel=2e-3)
+
+
+def test_cli_json_has_the_issue_shape():
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--json', '--turns', '4000', '--windows', '4', '--seed', '1']) == 0
+    out = json.loads(buf.getvalue())
+    assert list(out) == ['C_k', 'C5', 'C5b', 'C5c']
+    for name, v in out.items():
+        assert set(v) == {'window_bias_deg', 'max_variance_deg2'}
+        assert set(v['window_bias_deg']) == set(v['max_variance_deg2']) == {'theory', 'simulated'}
+        st = code_statistics(TABLE2_CODES[name])
+        assert v['window_bias_deg']['theory'] == pytest.approx(D(st.window_bias))
+        assert v['max_variance_deg2']['theory'] == pytest.approx(D(D(st.max_bearing_variance)))
+    # C_k: no OFF symbol, no error but the timer quantisation (one tick = 0.00577 deg).
+    assert out['C_k']['max_variance_deg2']['simulated'] == 0.0
+    assert abs(out['C_k']['window_bias_deg']['simulated']) < 360 / 62_400
+    # 16 000 turns per code: the bias estimate has a ~1.5 % relative sd for C5, less for others.
+    for name in ('C5', 'C5b', 'C5c'):
+        b = out[name]['window_bias_deg']
+        assert b['simulated'] == pytest.approx(b['theory'], rel=0.06)
+
+
+def test_natural_noise_mode_and_plot(tmp_path):
+    res = table2.run(3000, 3, natural_noise=True, seed=2)
+    # C_k's variance is then the natural variance measured in the paper, 3.93e-3 deg².
+    ck = np.degrees(np.degrees(res['C_k'].var_bearing))
+    assert np.mean(ck) == pytest.approx(3.93e-3, rel=0.06)
+    assert res['C_k'].theory_max_var == pytest.approx(math.radians(math.radians(3.93e-3)))
+    # and every code adds its own (AND-enlarged) share on top: C5 < C5b < C5c.
+    means = [np.mean(res[n].var_bearing) for n in ('C_k', 'C5', 'C5b', 'C5c')]
+    assert means == sorted(means)
+    path = tmp_path / 'fig17.png'
+    table2.plot(res, str(path), natural_noise=True)
+    assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_default_sweep_and_errors():
+    lo, hi = table2.default_window_range()
+    assert D(lo) == pytest.approx(2.2503, rel=1e-4) and D(hi) == pytest.approx(5.8079, rel=1e-4)
+    with pytest.raises(ValueError, match='phase_model'):
+        table2.simulate_code('10', np.array([0.05]), 10, receiver=ReceiverModel.ideal(),
+                             timing=TIMING, rng=np.random.default_rng(0), phase_model='sync')
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--turns', '1']) == 2
