@@ -26,4 +26,5 @@
     kidnap_min_rejections: 10
     kidnap_reject_fraction: 0.8
     bearing_variance_floor: 0.0
+    stream_timeout_s: 1.0                  # an input silent for longer = degraded mode
     diagnostics_period_s: 1.0

@@ -120,6 +120,7 @@ class ManagedProcess:
             self._restart_at = None
             self.record.restarts += 1
             self.start()
+            self._emit(f'restarted (pid {self.pid}, restart {self.record.restarts})')
 
     def stop(self, sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 3.0) -> int | None:
         """SIGINT, then SIGTERM, then SIGKILL the process group; return the exit code."""

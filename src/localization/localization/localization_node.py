@@ -95,6 +95,8 @@ class LocalizationNode(Node):
                         'window that declares a kidnapping', min_value=0.01, max_value=1.0)
         var_floor = d('bearing_variance_floor', 0.0, 'lower bound of every bearing variance '
                       '[rad²]', min_value=0.0)
+        self.stream_timeout = d('stream_timeout_s', 1.0, 'an enabled input silent for longer '
+                                'is reported as degraded in diagnostics [s]', min_value=0.05)
         self.diag_period = d('diagnostics_period_s', 1.0, 'diagnostics publication period [s]',
                              min_value=0.05)
         reject_unknown(self)
@@ -124,6 +126,7 @@ class LocalizationNode(Node):
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
+        self.last_arrival = {k: None for k in self.drops}   # monotonic time of the last message
         self.last_published_t = -math.inf
         self.published = 0
         # End-to-end latency: DDS source timestamp of a sensor message (when the driver published
@@ -195,6 +198,7 @@ class LocalizationNode(Node):
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
+        self.last_arrival['odom'] = time.monotonic()
         try:
             p = odometry_to_pose2d(msg)
         except LayoutError as exc:
@@ -229,6 +233,7 @@ class LocalizationNode(Node):
 
     def _on_bearings(self, msg: PointCloud2, info) -> None:
         self.received['bearings'] += 1
+        self.last_arrival['bearings'] = time.monotonic()
         batch = self._decode('bearings', layouts.BEARINGS, msg)
         if batch is None or not self._frame_ok('bearings', msg.header.frame_id,
                                                self.turret_frame):
@@ -255,6 +260,7 @@ class LocalizationNode(Node):
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
+        self.last_arrival['dpoa'] = time.monotonic()
         batch = self._decode('dpoa', layouts.DPOA, msg)
         if batch is None or not self._frame_ok('dpoa', msg.header.frame_id, self.map_frame):
             return
@@ -359,9 +365,24 @@ class LocalizationNode(Node):
             message += f' (last absolute fix {values["last_absolute_age_s"]:.1f} s ago)'
         if not self.use_beams and not self.use_irlps:
             message = 'no absolute sensor enabled: odometry only, covariance growing'
+        # Degraded mode: an enabled input stream that fell silent (its driver died or hangs).
+        now = time.monotonic()
+        silent = []
+        for source, enabled in (('odom', True), ('bearings', self.use_beams),
+                                ('dpoa', self.use_irlps)):
+            last = self.last_arrival[source]
+            age = None if last is None else now - last
+            values[f'{source}.silent_for_s'] = -1.0 if age is None else age
+            if enabled and (age is None or age > self.stream_timeout):
+                silent.append(source)
+        level = _STATUS_LEVEL.get(status, WARN)
+        if silent:
+            message += f'; degraded: no {", ".join(silent)} for > {self.stream_timeout:g} s'
+            level = max(level, WARN)
+        values['degraded_inputs'] = ','.join(silent)
         stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(make_array(stamp, [make_status(
-            f'{self.get_fully_qualified_name()}: pose', _STATUS_LEVEL.get(status, WARN), message,
+            f'{self.get_fully_qualified_name()}: pose', level, message,
             values, hardware_id=self.base_frame)]))
 
 

@@ -1,0 +1,120 @@
+"""Fault row 7, node death: SIGKILL the turret sensor, the receivers and the localization node
+itself during a run of the full default system. The orchestrator restarts them per policy, cleans
+the FastDDS shared memory the dead processes left, localization re-initialises, and the report
+counts the restarts and the seconds without a pose. With restarts disabled, the localization's
+diagnostics report the degraded mode."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import psutil
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from helpers import Collector, spin_until
+
+REPO = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+SYSTEM = REPO / 'config' / 'system_default.yaml'
+
+
+class Run:
+    """beams-system run as a subprocess whose output lines are events to wait for."""
+
+    def __init__(self, tmp_path, *args, system=SYSTEM):
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        self.report = tmp_path / 'report.json'
+        self.proc = subprocess.Popen([str(BIN / 'beams-system'), 'run', '--system', str(system),
+                                      '--report', str(self.report), '--log-dir',
+                                      str(tmp_path / 'log'), *args], env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines, self.cond = [], threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            with self.cond:
+                self.lines.append(line)
+                self.cond.notify_all()
+
+    def wait_for(self, text, timeout_s, count=1):
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while sum(text in line for line in self.lines) < count:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    raise AssertionError(f'{text!r} x{count} not seen in {timeout_s} s:\n'
+                                         + ''.join(self.lines[-60:]))
+                self.cond.wait(min(left, 0.5))
+
+    def kill(self, node_name):
+        for child in psutil.Process(self.proc.pid).children(recursive=True):
+            if f'__node:={node_name}' in child.cmdline():
+                child.send_signal(signal.SIGKILL)
+                return child.pid
+        raise AssertionError(f'no process for node {node_name}')
+
+    def finish(self, timeout_s=90):
+        self.proc.wait(timeout=timeout_s)
+        return ''.join(self.lines)
+
+
+def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path):
+    run = Run(tmp_path, '--duration', '24')
+    run.wait_for('system up', 60)
+    run.wait_for('[localization]', 30)
+    for victim in ('turret_sensor_node', 'irlps_receivers', 'localization'):
+        run.kill(victim)
+        run.wait_for(f'[{victim}] restarted (pid', 30)
+    out = run.finish()
+    report = json.loads(run.report.read_text())
+    assert run.proc.returncode == 0, out[-4000:]
+    for victim in ('/turret_sensor_node', '/irlps_receivers', '/localization'):
+        node = report['nodes'][victim]
+        assert node['restarts'] == 1, (victim, node)
+        assert node['exit_codes'][0] == -signal.SIGKILL and node['exit_code'] == 0
+    assert report['fastdds_shm_cleanups'] >= 3
+    robot = report['robots']['/']
+    # The localization process was down (restart back-off + start-up + first fix): measured.
+    assert 0.3 < robot['seconds_without_pose'] < 10.0, robot
+    assert robot['max_pose_gap_s'] < 10.0
+    # It re-initialised from triangulation and tracks again: the run's RMSE stays small.
+    assert robot['position_rmse_m'] < 0.02, robot
+    print(f"\nnode death: seconds without pose {robot['seconds_without_pose']:.2f}, "
+          f"max gap {robot['max_pose_gap_s']:.2f} s, RMSE {robot['position_rmse_m'] * 100:.2f} cm, "
+          f"shm cleanups {report['fastdds_shm_cleanups']}")
+
+
+def test_without_restarts_diagnostics_report_degraded_mode(tmp_path, ros_context, executor):
+    system = tmp_path / 'system.yaml'
+    text = SYSTEM.read_text().replace('scenario: scenario_default.yaml',
+                                      f'scenario: {REPO / "config" / "scenario_default.yaml"}')
+    text = text.replace('params_files: [', f'params_files: [{REPO / "config"}/')
+    text = text.replace('restart: {policy: on-failure, max_restarts: 5, backoff_s: 0.5}',
+                        'restart: {policy: never}\n      required: false')
+    system.write_text(text)
+    run = Run(tmp_path, '--duration', '15', system=system)
+    listener = Node('degraded_listener', context=ros_context)
+    executor.add_node(listener)
+    diags = Collector()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diags, 50)
+    run.wait_for('system up', 60)
+    run.kill('turret_sensor_node')
+    run.wait_for('[turret_sensor_node] exited with code -9', 20)
+
+    def degraded():
+        return any(st.name.endswith('localization: pose') and 'degraded: no bearings' in st.message
+                   for arr in diags.messages[-20:] for st in arr.status)
+    spin_until(executor, degraded, 15.0, 'diagnostics reporting the degraded mode')
+    out = run.finish()
+    report = json.loads(run.report.read_text())
+    assert report['nodes']['/turret_sensor_node']['restarts'] == 0
+    assert report['nodes']['/turret_sensor_node']['gave_up'] is True
+    # The rest went on: IR-LPS + odometry still give a pose.
+    assert report['robots']['/']['position_rmse_m'] < 0.02, out[-3000:]
