@@ -65,13 +65,23 @@ class Run:
         return ''.join(self.lines)
 
 
-def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path):
+def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path, ros_context, executor):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    listener = Node('death_listener', context=ros_context)
+    executor.add_node(listener)
+    poses = Collector()
+    listener.create_subscription(PoseWithCovarianceStamped, '/localization/pose', poses, 50)
     run = Run(tmp_path, '--duration', '24')
     run.wait_for('system up', 60)
-    run.wait_for('[localization]', 30)
     for victim in ('turret_sensor_node', 'irlps_receivers', 'localization'):
+        # Kill only while the stack is localizing, so every death interrupts a running pose.
+        n = len(poses)
+        spin_until(executor, lambda: len(poses) >= n + 50, 30.0, f'poses before killing {victim}')
         run.kill(victim)
         run.wait_for(f'[{victim}] restarted (pid', 30)
+    n = len(poses)
+    spin_until(executor, lambda: len(poses) >= n + 50, 30.0, 'poses after the last restart')
     out = run.finish()
     report = json.loads(run.report.read_text())
     assert run.proc.returncode == 0, out[-4000:]
@@ -82,7 +92,7 @@ def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path):
     assert report['fastdds_shm_cleanups'] >= 3
     robot = report['robots']['/']
     # The localization process was down (restart back-off + start-up + first fix): measured.
-    assert 0.3 < robot['seconds_without_pose'] < 10.0, robot
+    assert 0.3 < robot["seconds_without_pose"] < 10.0, (robot, out[-6000:])
     assert robot['max_pose_gap_s'] < 10.0
     # It re-initialised from triangulation and tracks again: the run's RMSE stays small.
     assert robot['position_rmse_m'] < 0.02, robot
