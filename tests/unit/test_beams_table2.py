@@ -12,7 +12,7 @@ from beams_beacons.codes import TABLE2_CODES
 from beams_sensor import table2
 from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_static_turns
 from beams_sensor.variance import (bearing_variance, code_statistics, effective_statistics,
-                                   natural_bearing_variance)
+                                   latched_variance_ratio, natural_bearing_variance)
 
 D = math.degrees
 TIMING = TurretTiming()
@@ -70,14 +70,93 @@ def test_simulator_reaches_the_variance_bound_and_the_window_bias():
     phi_b, phi_w, phi_b_latched = _exact_phase_sweep(TABLE2_CODES['C5'], 27.3, 1.234)
     assert np.var(phi_b) == pytest.approx(st.max_bearing_variance, rel=2e-3)
     assert np.mean(phi_w) - 27.3 * BIT_RAD == pytest.approx(st.window_bias, rel=2e-3)
-    # The capture latch (integer ticks) moves it by a few per cent, depending on where the window
-    # limits fall inside a tick: the error term is ~ tick / phi0 = 1/19.25.
-    assert np.var(phi_b_latched) == pytest.approx(st.max_bearing_variance, rel=0.08)
+    # The capture latch (integer ticks) moves it by where the window limits fall inside a tick:
+    # counts 11992.9228 and 12518.4478 (a = 0.9228, b = 0.4478), so
+    # 1 + 1.5 (a - b) / 19.25 + (1.5 (0.4228² + 0.0522²) + 0.25 - 0.25 (0.3706)²) / 19.25² = 1.0383.
+    assert np.var(phi_b_latched) / st.max_bearing_variance == pytest.approx(1.0383, abs=2e-3)
     # W = 24 bits = 0 mod 6: the window starts in a zero iff it ends in one; then
     # e_r + e_f = (11 - 2 s) phi0 with s uniform in [5, 6): Φ_b error ~ U(-φ0/2, φ0/2) with
     # probability p0, so var Φ_b = p0 φ0²/12, half the bound.
     phi_b0, _, _ = _exact_phase_sweep(TABLE2_CODES['C5'], 24.0, 1.234)
     assert np.var(phi_b0) == pytest.approx(0.5 * st.max_bearing_variance, rel=2e-3)
+
+
+
+def _window_at_subtick(code: str, frac_rise: float, frac_fall: float, latched: bool) -> float:
+    """var Φ_b [tick²] over a uniform grid of 60 000 phases for a C5-family window of 520 ticks
+    (27.01 bits: 3 mod 6, no simultaneous errors) whose limits are at counts 1000 + frac_rise and
+    1520 + frac_fall."""
+    n = 60_000
+    c_r, c_f = 1000.0 + frac_rise, 1520.0 + frac_fall
+    k = 2 * math.pi / TIMING.ticks_per_turn
+    bearing = (0.5 * (c_r + c_f) - TIMING.zero_count) * k
+    out = simulate_static_turns(BeaconEmitter(0, 1.0, 0.0, 0.0, code), (c_f - c_r) * k, bearing,
+                                np.zeros(n), timing=TIMING, receiver=ReceiverModel.ideal(),
+                                phase_offsets_s=(np.arange(n) + 0.5) / n * len(code) * 30.8e-6)
+    assert np.min(out.rise[:, 0]) == pytest.approx(c_r, abs=1e-6)   # the window is where we say
+    last = (out.n_bursts - 1)[:, None]
+    if latched:
+        r, f = out.ticks()
+    else:
+        r, f = out.rise, out.fall
+    return float(np.var(0.5 * (r[:, 0] + np.take_along_axis(f, last, axis=1)[:, 0])))
+
+
+@pytest.mark.parametrize('frac_rise, frac_fall, ratio', [
+    # 1 + 1.5 (a - b)/19.25 + (1.5 (α² + β²) + 0.25 - 0.25 (α + β)²)/19.25², α = a - ½, β = b - ½
+    (0.95, 0.05, 1.07244),     # 1 + 0.070130 + 0.857500/370.5625
+    (0.05, 0.95, 0.93218),     # 1 - 0.070130 + 0.857500/370.5625
+    (0.50, 0.50, 1.00067),     # 1 + 0.25/370.5625
+])
+def test_capture_latch_moves_var_by_the_subtick_position_of_the_window_limits(
+        frac_rise, frac_fall, ratio):
+    """Why the Table II maximum overshoots eq. 22 with a noise-free receiver: an edge at a window
+    limit (beacon ON) is latched early by the same fraction of a tick every turn, an edge delayed
+    by an OFF period by ½ tick on average. Unlatched counts meet the bound; latched ticks move it
+    by 3(a - b)/(2·19.25) to first order, up to +8 % for C5 when a → 1, b → 0."""
+    code = TABLE2_CODES['C5']
+    bound = (1 / 6) * 19.25 ** 2 / 6                          # p0 φ0²/6 in tick² (eq. 22)
+    assert _window_at_subtick(code, frac_rise, frac_fall, False) / bound == \
+        pytest.approx(1.0, abs=1e-3)
+    assert _window_at_subtick(code, frac_rise, frac_fall, True) / bound == \
+        pytest.approx(ratio, abs=1e-3)
+    assert latched_variance_ratio(code, frac_rise, frac_fall) == pytest.approx(ratio, abs=1e-5)
+
+
+def test_latch_envelope_per_code_and_errors():
+    # a = 1, b = 0: 1 + 1.5/φ0 + 1/φ0², φ0 = 19.25, 38.5, 57.75 ticks
+    for name, hi in (('C5', 1.080621), ('C5b', 1.039636), ('C5c', 1.026274)):
+        assert latched_variance_ratio(TABLE2_CODES[name], 1.0, 0.0) == pytest.approx(hi, abs=1e-6)
+    with pytest.raises(ValueError, match='frac_fall'):
+        latched_variance_ratio(TABLE2_CODES['C5'], 0.5, 1.5)
+    with pytest.raises(ValueError, match='no OFF symbol'):
+        latched_variance_ratio('1', 0.5, 0.5)
+
+
+def test_continuous_capture_mode_feeds_the_decoder_unlatched_counts():
+    windows = np.radians([2.5, 4.0])
+    kw = dict(receiver=ReceiverModel.ideal(), timing=TIMING)
+    cont = table2.simulate_code('1', windows, 50, rng=np.random.default_rng(3),
+                                capture='continuous', **kw)
+    latched = table2.simulate_code('1', windows, 50, rng=np.random.default_rng(3), **kw)
+    # C_k: no OFF symbol. Unlatched, Φ_w is the true window (to float rounding of ~1e9 counts);
+    # latched, the same integer ticks every turn: zero variance, Φ_w within one tick.
+    assert np.allclose(cont.mean_window, windows, rtol=0, atol=1e-9)
+    assert np.all(cont.var_bearing < 1e-18)
+    assert np.all(latched.var_bearing == 0.0)
+    assert np.all(np.abs(latched.mean_window - windows) <= 2 * math.pi / 62_400)
+    assert not np.allclose(latched.mean_window, windows, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match='capture'):
+        table2.simulate_code('1', windows, 10, rng=np.random.default_rng(0), capture='rounded',
+                             **kw)
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--turns', '200', '--windows', '2', '--capture', 'continuous']) == 0
+    assert 'continuous counts' in buf.getvalue()
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--turns', '200', '--windows', '2', '--capture', 'latched']) == 0
+    assert 'latched integer ticks' in buf.getvalue() and 'timer latch alone' in buf.getvalue()
 
 
 def test_cli_json_has_the_issue_shape():
@@ -87,18 +166,31 @@ def test_cli_json_has_the_issue_shape():
     out = json.loads(buf.getvalue())
     assert list(out) == ['C_k', 'C5', 'C5b', 'C5c']
     for name, v in out.items():
-        assert set(v) == {'window_bias_deg', 'max_variance_deg2'}
+        assert set(v) == {'window_bias_deg', 'max_variance_deg2', 'capture'}
+        assert v['capture'] == 'continuous'   # the paper's simulator works in continuous angle
         assert set(v['window_bias_deg']) == set(v['max_variance_deg2']) == {'theory', 'simulated'}
         st = code_statistics(TABLE2_CODES[name])
         assert v['window_bias_deg']['theory'] == pytest.approx(D(st.window_bias))
         assert v['max_variance_deg2']['theory'] == pytest.approx(D(D(st.max_bearing_variance)))
-    # C_k: no OFF symbol, no error but the timer quantisation (one tick = 0.00577 deg).
-    assert out['C_k']['max_variance_deg2']['simulated'] == 0.0
-    assert abs(out['C_k']['window_bias_deg']['simulated']) < 360 / 62_400
+    # C_k: no OFF symbol, no error but float rounding of the counts.
+    assert out['C_k']['max_variance_deg2']['simulated'] < 1e-15
+    assert abs(out['C_k']['window_bias_deg']['simulated']) < 1e-9
     # 16 000 turns per code: the bias estimate has a ~1.5 % relative sd for C5, less for others.
     for name in ('C5', 'C5b', 'C5c'):
         b = out[name]['window_bias_deg']
         assert b['simulated'] == pytest.approx(b['theory'], rel=0.06)
+
+
+def test_cli_json_latched_capture_quantises_c_k_to_the_timer():
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--json', '--turns', '500', '--windows', '3', '--capture',
+                            'latched']) == 0
+    out = json.loads(buf.getvalue())
+    # C_k: the same integer ticks every turn -> zero variance, bias within one tick (0.00577 deg).
+    assert out['C_k']['max_variance_deg2']['simulated'] == 0.0
+    assert abs(out['C_k']['window_bias_deg']['simulated']) < 360 / 62_400
+    assert out['C5']['capture'] == 'latched'
 
 
 def test_natural_noise_mode_and_plot(tmp_path):

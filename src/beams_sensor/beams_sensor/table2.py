@@ -13,6 +13,14 @@ continuously with a drifting clock while the turret turns, so consecutive turns 
 advance by T_rev mod T_code. Near a resonance (T_rev·(1+drift) close to a small-denominator
 fraction of the code period) the continuous model samples only a few phases for thousands of
 turns and the per-window variance wanders far from the stationary value.
+
+Capture: ``continuous`` (default) feeds the decoder the unlatched timer counts -- the paper's
+simulator (VII-C: window, code, turret period and number of turns) and its theory (eq. 10-24) are
+in continuous angle; ``latched`` feeds the same decoder the integer ticks the PIC's capture module
+latches, as the sensor node does. With a noise-free receiver a window limit sits at the same sub-tick position
+every turn, so the latch moves that window's var(Φ_b) by up to ±3/(2·φ0[ticks]) around eq. 22
+(:func:`beams_sensor.variance.latched_variance_ratio`), and the maximum over the sweep picks the
+windows where it adds the most.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ from beams_beacons.codes import TABLE2_CODES
 
 from .decoder import decode_batch
 from .turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel, TurretTiming, simulate_static_turns
-from .variance import effective_statistics, natural_bearing_variance
+from .variance import effective_statistics, latched_variance_ratio, natural_bearing_variance
 
 # Paper's Table II (simulation and experiment columns), degrees and degrees².
 PAPER_SIM = {'C_k': (0.0, 0.0), 'C5': (-1.78e-2, 3.36e-4), 'C5b': (-6.33e-2, 2.35e-3),
@@ -41,6 +49,7 @@ PAPER_EXP = {'C_k': (0.0, 3.93e-3), 'C5': (-4.85e-2, 5.49e-3), 'C5b': (-9.53e-2,
 PAPER_NATURAL_VAR_DEG2 = 3.93e-3
 #: Jitter of the edges after the first one (AGC settled) in the natural-noise mode [s].
 SETTLED_EDGE_SIGMA_S = 1.5e-6
+CAPTURE_MODES = ('latched', 'continuous')
 
 
 @dataclass
@@ -86,10 +95,14 @@ def natural_receiver(natural_var_rad2: float, *, timing: TurretTiming) -> Receiv
 
 def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: ReceiverModel,
                   timing: TurretTiming, rng: np.random.Generator, phase_model: str = 'random',
-                  drift_ppm: float = 30.0, bit_period_s: float = BIT_PERIOD_S) -> CodeResult:
-    """Sweep the windows for one code; n_turns turns per window."""
+                  drift_ppm: float = 30.0, bit_period_s: float = BIT_PERIOD_S,
+                  capture: str = 'latched') -> CodeResult:
+    """Sweep the windows for one code; n_turns turns per window. ``capture`` = ``latched``
+    (integer ticks, what the PIC gives) or ``continuous`` (unlatched counts, diagnostic)."""
     if phase_model not in ('random', 'continuous'):
         raise ValueError(f'phase_model must be random or continuous, got {phase_model!r}')
+    if capture not in CAPTURE_MODES:
+        raise ValueError(f'capture must be latched or continuous, got {capture!r}')
     period = len(code) * bit_period_s
     M = len(windows)
     mean_w = np.full(M, np.nan)
@@ -105,7 +118,11 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
         offsets = rng.uniform(0.0, period, n_turns) if phase_model == 'random' else None
         edges = simulate_static_turns(beacon, float(w), bearing, turns, timing=timing,
                                       receiver=receiver, rng=rng, phase_offsets_s=offsets)
-        rise, fall = edges.ticks()
+        if capture == 'latched':
+            rise, fall = edges.ticks()
+        else:   # same decoder, fed the counts before the latch (pads -1 as in ticks())
+            rise = np.where(np.isfinite(edges.rise), edges.rise, -1.0)
+            fall = np.where(np.isfinite(edges.fall), edges.fall, -1.0)
         res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
                                          timer_hz=timing.timer_hz,
                                          ticks_per_turn=timing.ticks_per_turn,
@@ -129,7 +146,7 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
 def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = False,
         natural_var_deg2: float = PAPER_NATURAL_VAR_DEG2, phase_model: str = 'random',
         drift_ppm: float = 30.0, seed: int = 0, wmin_deg: float | None = None,
-        wmax_deg: float | None = None) -> dict[str, CodeResult]:
+        wmax_deg: float | None = None, capture: str = 'latched') -> dict[str, CodeResult]:
     """Run the whole sweep for the four codes of Table II."""
     if n_turns < 2:
         raise ValueError(f'--turns must be >= 2, got {n_turns}')
@@ -146,17 +163,18 @@ def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = Fals
     windows = np.linspace(lo, hi, n_windows)
     rng = np.random.default_rng(seed)
     return {name: simulate_code(code, windows, n_turns, receiver=receiver, timing=timing, rng=rng,
-                                phase_model=phase_model, drift_ppm=drift_ppm)
+                                phase_model=phase_model, drift_ppm=drift_ppm, capture=capture)
             for name, code in TABLE2_CODES.items()}
 
 
-def to_json(results: dict[str, CodeResult]) -> dict:
-    """The issue's JSON shape (degrees, degrees²)."""
+def to_json(results: dict[str, CodeResult], capture: str = 'continuous') -> dict:
+    """The issue's JSON shape (degrees, degrees²), each code also naming the capture mode."""
     d = math.degrees
     return {name: {'window_bias_deg': {'theory': d(r.theory_bias) + 0.0,  # no -0.0
                                        'simulated': d(r.bias)},
                    'max_variance_deg2': {'theory': d(d(r.theory_max_var)),
-                                         'simulated': d(d(r.max_var))}}
+                                         'simulated': d(d(r.max_var))},
+                   'capture': capture}
             for name, r in results.items()}
 
 
@@ -165,10 +183,11 @@ def _rel(sim: float, theory: float) -> str:
 
 
 def format_table(results: dict[str, CodeResult], *, natural_noise: bool, n_turns: int,
-                 elapsed_s: float) -> str:
+                 elapsed_s: float, capture: str = 'latched') -> str:
     d = math.degrees
     mode = ('natural noise + AND hypothesis (Fig. 17)' if natural_noise
             else 'ideal receiver (Table II / Fig. 14)')
+    mode += ', latched integer ticks' if capture == 'latched' else ', continuous counts'
     n_windows = len(next(iter(results.values())).windows)
     lines = [f'BeAMS Table II, {mode}, {n_turns} turns x {n_windows} windows per code, '
              f'{elapsed_s:.1f} s',
@@ -185,6 +204,14 @@ def format_table(results: dict[str, CodeResult], *, natural_noise: bool, n_turns
     lines.append('phi0 and bias in deg, variance in deg²; theory = eq. 24 / eq. 22'
                  + (' with the AND-adjusted p0, phi0 shown, plus the natural variance'
                     if natural_noise else ''))
+    if capture == 'latched' and not natural_noise:
+        # Noise-free edges at a fixed sub-tick position: the latch alone spans this range.
+        codes = {n: TABLE2_CODES[n] for n in results if '0' in TABLE2_CODES.get(n, '')}
+        span = ', '.join(f'{n} {100 * (latched_variance_ratio(c, 0, 1) - 1):+.1f}'
+                         f'..{100 * (latched_variance_ratio(c, 1, 0) - 1):+.1f}%'
+                         for n, c in codes.items())
+        lines.append(f'timer latch alone moves a window\'s var by {span} (sub-tick position of '
+                     f'its limits; docs/beams.md)')
     return '\n'.join(lines)
 
 
@@ -229,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
                     help='independent phase per turn (theory) or continuous drifting emission')
     ap.add_argument('--drift-ppm', type=float, default=30.0,
                     help='beacon clock drift drawn in ±this for --phase-model continuous')
+    ap.add_argument('--capture', choices=CAPTURE_MODES, default='continuous',
+                    help='decode the unlatched counts (default: the paper\'s simulator, '
+                         'continuous angle) or the integer ticks the PIC latches (the sensor '
+                         'node\'s path; with a noise-free receiver the latch moves a window\'s '
+                         'var(Φ_b) by up to ±8 %% for C5, see docs/beams.md)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--wmin-deg', type=float, default=None,
                     help='smallest window (default: beacon at 6 m, ~20 bits)')
@@ -240,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         results = run(args.turns, args.windows, natural_noise=args.natural_noise,
                       natural_var_deg2=args.natural_variance_deg2, phase_model=args.phase_model,
                       drift_ppm=args.drift_ppm, seed=args.seed, wmin_deg=args.wmin_deg,
-                      wmax_deg=args.wmax_deg)
+                      wmax_deg=args.wmax_deg, capture=args.capture)
     except ValueError as exc:
         print(f'beams-table2: {exc}', file=sys.stderr)
         return 2
@@ -248,10 +280,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot:
         plot(results, args.plot, natural_noise=args.natural_noise)
     if args.json:
-        print(json.dumps(to_json(results)))
+        print(json.dumps(to_json(results, args.capture)))
     else:
         print(format_table(results, natural_noise=args.natural_noise, n_turns=args.turns,
-                           elapsed_s=elapsed))
+                           elapsed_s=elapsed, capture=args.capture))
         if args.plot:
             print(f'plot written to {args.plot}')
     return 0

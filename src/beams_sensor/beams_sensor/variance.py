@@ -10,6 +10,9 @@ Pure module. Angles in radians unless a name says ``_deg``.
   reacts to, which changes the effective p0 and φ0 to use in eq. 22 and 24.
 * The natural noise (receiver jitter, AGC) adds to it (Section VII, independence assumption):
   σ²(Φ_b) = (σ²_r + σ²_f)/4 for independent edge jitters (eq. 17-18 with C = 0).
+* The capture latch (integer timer ticks) moves var(Φ_b) of a noise-free receiver around the
+  eq. 22 bound by up to ±3/(2·φ0[ticks]) depending on where the window limits fall inside a tick
+  (:func:`latched_variance_ratio`; docs/beams.md, "Table II").
 """
 
 from __future__ import annotations
@@ -92,3 +95,33 @@ def bearing_variance(code: str, receiver: ReceiverModel, *, bit_period_s: float 
                                  ticks_per_turn=ticks_per_turn)
     return stats.max_bearing_variance + natural_bearing_variance(
         receiver, timer_hz=timer_hz, ticks_per_turn=ticks_per_turn)
+
+
+def latched_variance_ratio(code: str, frac_rise: float, frac_fall: float, *,
+                           bit_period_s: float = BIT_PERIOD_S, timer_hz: float = TIMER_HZ) -> float:
+    """var(Φ_b) of latched ticks over the eq. 22 bound, noise-free receiver, for a window at the
+    bound (no simultaneous error on Φ_r and Φ_f) whose limits sit at sub-tick positions
+    ``frac_rise``, ``frac_fall`` ∈ [0, 1] [tick] (fractional part of the continuous count).
+
+    The capture latches floor(count). An edge at a window limit (beacon ON there, probability
+    1 − p0) is latched early by exactly frac, the same every turn, while an edge delayed by an OFF
+    period (eq. 10, 13) falls at a uniformly random sub-tick position: it is latched early by 1/2
+    on average with a variance of 1/12 tick². With α = frac_rise − ½, β = frac_fall − ½ and φ0 in
+    ticks, 2·(Φ_b error) is 0 (prob. 1 − 2p0), X + α + n_r or −X + β + n_f (prob. p0 each),
+    X ~ U(0, φ0), which gives (in units of p0·φ0²/6)
+
+        1 + 3(α − β)/(2φ0) + (3(α² + β²)/2 + 1/4 − 3·p0·(α + β)²/2)/φ0².
+
+    The first-order term is the whole effect: ±7.8 % for C5 (φ0 = 19.25 ticks), ±3.9 % for C5b,
+    ±2.6 % for C5c; averaged over uniform sub-tick positions it vanishes.
+    """
+    for name, v in (('frac_rise', frac_rise), ('frac_fall', frac_fall)):
+        if not 0.0 <= v <= 1.0:
+            raise ValueError(f'{name} must be in [0, 1] tick, got {v}')
+    stats = code_statistics(code, bit_period_s=bit_period_s, timer_hz=timer_hz)
+    if stats.p0 == 0.0:
+        raise ValueError(f'code {code!r} has no OFF symbol: its eq. 22 bound is 0, no ratio')
+    f0 = stats.phi0 / omega(timer_hz) * timer_hz       # φ0 in ticks: T0·timer_hz
+    a, b = frac_rise - 0.5, frac_fall - 0.5
+    return (1.0 + 1.5 * (a - b) / f0
+            + (1.5 * (a * a + b * b) + 0.25 - 1.5 * stats.p0 * (a + b) ** 2) / f0 ** 2)
