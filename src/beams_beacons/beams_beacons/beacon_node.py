@@ -25,7 +25,8 @@ from interfaces_py import frames, layouts, qos, topics
 from interfaces_py.conversions import stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
-from interfaces_py.pointcloud import pack, unpack
+from interfaces_py.diagnostics import DropCounter
+from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
 from .codes import BIT_PERIOD_S, MAX_CODE_BITS, beams_code, code_to_bits, validate_codes
@@ -90,6 +91,7 @@ class BeaconNode(Node):
         self.phase = float(phase)
         self.stamp = self.get_clock().now().to_msg()   # the phase is given at this instant
         self.published = False
+        self.drops = DropCounter()   # ignored /beams/beacons messages, by reason
 
         self._pub = self.create_publisher(PointCloud2, topics.BEACONS, qos.LATCHED)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
@@ -127,13 +129,37 @@ class BeaconNode(Node):
         self._markers.publish(self._marker_array())
         self.published = True
 
+    # A record stamped further ahead of this node's clock than this is not a beacon's start [s].
+    MAX_FUTURE_STAMP_S = 0.5
+
+    def _ignore(self, reason: str, detail: str) -> None:
+        self.drops.count(reason)
+        self.get_logger().warning(f'ignoring a {topics.BEACONS} message ({reason}): {detail}',
+                                  throttle_duration_sec=5.0)
+
     def _on_beacons(self, msg: PointCloud2) -> None:
+        """Watch the beacon map for another beacon using this id. Only a well-formed record (map
+        frame, finite values, a stamp not ahead of the clock) can make this beacon give way: a
+        malformed or corrupted message is ignored and counted, never a reason to stop."""
         try:
             recs = unpack(layouts.BEACONS, msg)
         except LayoutError as exc:
-            self.get_logger().warning(f'ignoring a malformed {topics.BEACONS} message: {exc}',
-                                      throttle_duration_sec=5.0)
+            self._ignore('malformed', str(exc))
             return
+        if msg.header.frame_id != frames.MAP:
+            self._ignore('wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
+                                        f'{frames.MAP!r}')
+            return
+        ahead = stamp_to_seconds(msg.header.stamp) - self.get_clock().now().nanoseconds * 1e-9
+        if ahead > self.MAX_FUTURE_STAMP_S:
+            self._ignore('future_stamp', f'stamp {ahead:.3f} s ahead of the clock')
+            return
+        finite = np.ones(len(recs), dtype=bool)
+        for name in nonfinite_fields(recs):
+            finite &= np.isfinite(recs[name])
+        if not np.all(finite):
+            self._ignore('nonfinite_record', f'{int(np.sum(~finite))} record(s) with NaN/Inf')
+            recs = recs[finite]
         mine = (msg.header.stamp.sec, msg.header.stamp.nanosec) == \
             (self.stamp.sec, self.stamp.nanosec)
         for rec in recs[recs['beacon_id'] == self.beacon_id]:

@@ -14,7 +14,11 @@ per-sensor fixes) and ``/diagnostics``.
 Every input is checked before it reaches the filter, the way robot_localization and AMCL do it: a
 message that does not decode, holds NaN/Inf, is in the wrong frame, or is stamped too far in the
 future or the past is dropped, logged (throttled) and counted in diagnostics; the node keeps
-running.
+running. Also refused: duplicated messages and odometry stamps, out-of-order odometry (a late
+odometry sample never resets the filter; only the node clock jumping back does), measurements
+older than the rewind window (``too_old``; younger late ones are fused by rewind and replay), a
+beacon id already mapped elsewhere, and DPOA records of receivers that are not in the known cell
+layout (``receiver_ids``/``receiver_positions_m``, or the scenario's receivers).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import time
 from collections import deque
 
 import numpy as np
+import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
@@ -95,13 +100,36 @@ class LocalizationNode(Node):
                         'window that declares a kidnapping', min_value=0.01, max_value=1.0)
         var_floor = d('bearing_variance_floor', 0.0, 'lower bound of every bearing variance '
                       '[rad²]', min_value=0.0)
+        rx_ids = d('receiver_ids', [], 'IR-LPS receiver ids of the cell, with '
+                   'receiver_positions_m: a DPOA record naming another receiver, or placing one '
+                   'elsewhere, is dropped (unknown_receiver). Empty: the scenario\'s receivers '
+                   'when scenario_file is set, else no check')
+        rx_pos = d('receiver_positions_m', [], 'x, y, z [m] in map of each receiver of '
+                   'receiver_ids (3 numbers per receiver)')
+        self.rx_tolerance = d('receiver_position_tolerance_m', 0.01, 'a DPOA record whose '
+                              'receiver or reference position differs from the known layout by '
+                              'more than this is dropped [m]', min_value=0.0, max_value=1.0)
         self.stream_timeout = d('stream_timeout_s', 1.0, 'an enabled input silent for longer '
                                 'is reported as degraded in diagnostics [s]', min_value=0.05)
         self.diag_period = d('diagnostics_period_s', 1.0, 'diagnostics publication period [s]',
                              min_value=0.05)
         reject_unknown(self)
+        for name, frame in (('map_frame', self.map_frame), ('odom_frame', self.odom_frame),
+                            ('base_link_frame', self.base_frame),
+                            ('turret_frame', self.turret_frame)):
+            if not frame or any(c.isspace() for c in frame) or frame.startswith('/'):
+                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: '
+                                  f'{frame!r} is not a frame id (non-empty, no spaces, no '
+                                  f'leading /)')
+        self.receiver_layout = self._receiver_layout(rx_ids, rx_pos)
         if scenario_file:
-            sc = load_scenario(scenario_file)
+            try:
+                sc = load_scenario(scenario_file)
+            except ConfigError as exc:
+                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
+                                  f'{exc}') from exc
+            if self.receiver_layout is None:
+                self.receiver_layout = {r.id: np.array([r.x, r.y, r.z]) for r in sc.receivers}
             robot = sc.robot(self.get_namespace())
             turret = [robot.turret_offset.x, robot.turret_offset.y, 0.0]
             emitter = [robot.emitter_offset.x, robot.emitter_offset.y, robot.emitter_offset.z]
@@ -129,6 +157,13 @@ class LocalizationNode(Node):
         self.last_arrival = {k: None for k in self.drops}   # monotonic time of the last message
         self.last_published_t = -math.inf
         self.published = 0
+        # Input bookkeeping of the checks below (see _drop / _on_odom / _seen_before).
+        self._drop_loggers: dict[tuple[str, str], object] = {}
+        self._last_odom_t = -math.inf          # stamp of the last odometry given to the core [s]
+        self._odom_stamps: deque[float] = deque(maxlen=256)   # recent fused odometry stamps
+        self._last_odom_clock = -math.inf      # node clock when it arrived [s]
+        self._recent = {'bearings': deque(maxlen=256), 'dpoa': deque(maxlen=256)}
+        self._beacon_xyz: dict[int, tuple[float, float, float]] = {}
         # End-to-end latency: DDS source timestamp of a sensor message (when the driver published
         # it) to the publication of the pose that fused it, on the same machine clock.
         # A fused message whose pose is not out yet waits in _pending (the next pose includes it).
@@ -158,13 +193,50 @@ class LocalizationNode(Node):
                                f'turret at {turret}, emitter at {emitter} on base_link')
 
     # -- input checks --------------------------------------------------------------------------
+    # Order of the checks of every message: structure (layout, NaN/Inf), frame, stamp against the
+    # node clock, then content (empty, ids, duplicates, order). The first failing check names the
+    # reason a message (or a record, for per-record reasons) is counted under in /diagnostics as
+    # '<source>.dropped.<reason>'; the node keeps running on whatever remains.
+    def _receiver_layout(self, ids: list, positions: list) -> dict[int, np.ndarray] | None:
+        """The receiver_ids / receiver_positions_m parameters as {id: (x, y, z)}, None if unset."""
+        where = f'parameter {self.get_fully_qualified_name()}'
+        if not ids and not positions:
+            return None
+        if not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < 2 ** 32
+                   for i in ids):
+            raise ConfigError(f'{where}.receiver_ids: expected a list of integers in '
+                              f'[0, 2^32), got {list(ids)!r}')
+        if len(set(ids)) != len(ids):
+            raise ConfigError(f'{where}.receiver_ids: ids must be unique, got {list(ids)}')
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in positions):
+            raise ConfigError(f'{where}.receiver_positions_m: expected finite numbers [m], got '
+                              f'{list(positions)!r}')
+        if len(positions) != 3 * len(ids) or not ids:
+            raise ConfigError(f'{where}.receiver_positions_m: expected 3 numbers (x, y, z) per '
+                              f'receiver of receiver_ids ({3 * len(ids)}), got {len(positions)}')
+        xyz = np.asarray(positions, dtype=float).reshape(-1, 3)
+        return {int(i): xyz[k] for k, i in enumerate(ids)}
+
     def _drop(self, source: str, reason: str, detail: str = '', n: int = 1) -> None:
+        """Count ``n`` dropped messages/records of ``source`` under ``reason`` and log it,
+        throttled per (source, reason) so that one fault cannot hide another in the log."""
         self.drops[source].count(reason, n)
-        self.get_logger().warn(f'{source}: dropped ({reason}){": " + detail if detail else ""}',
-                               throttle_duration_sec=2.0)
+        logger = self._drop_loggers.get((source, reason))
+        if logger is None:
+            # a logger object of its own (same name): rclpy throttles per object and call site
+            logger = rclpy.logging.get_logger(self.get_logger().name)
+            self._drop_loggers[(source, reason)] = logger
+        logger.warning(f'{source}: dropped {n} ({reason}){": " + detail if detail else ""}',
+                       throttle_duration_sec=2.0)
+
+    def _now(self) -> float:
+        return stamp_to_seconds(self.get_clock().now().to_msg())
 
     def _stamp_ok(self, source: str, t: float) -> bool:
-        now = stamp_to_seconds(self.get_clock().now().to_msg())
+        """robot_localization's rule: an input stamped ahead of the clock (beyond
+        max_future_stamp_s) or older than max_stamp_age_s is not fused."""
+        now = self._now()
         if t > now + self.max_future:
             self._drop(source, 'future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
             return False
@@ -180,10 +252,19 @@ class LocalizationNode(Node):
         return True
 
     def _decode(self, source: str, layout, msg):
+        """The batch of ``msg`` in ``layout``, or None (counted 'malformed': a missing or mistyped
+        field, truncated or oversized data; the LayoutError names the field)."""
         try:
-            batch = unpack(layout, msg)
+            return unpack(layout, msg)
         except LayoutError as exc:
             self._drop(source, 'malformed', str(exc))
+            return None
+
+    def _records(self, source: str, batch):
+        """Drop an empty batch ('empty_batch') and the records holding NaN/Inf
+        ('nonfinite_record', one count per record); None when nothing usable remains."""
+        if len(batch) == 0:
+            self._drop(source, 'empty_batch')
             return None
         bad = nonfinite_fields(batch)
         if bad:
@@ -193,7 +274,27 @@ class LocalizationNode(Node):
             self._drop(source, 'nonfinite_record', f'NaN/Inf in {", ".join(bad)}',
                        int(rows.sum()))
             batch = batch[~rows]
-        return batch
+        return batch if len(batch) else None
+
+    def _seen_before(self, source: str, msg) -> bool:
+        """A message identical to one already received (same stamp and bytes: re-sent by a
+        driver, a bridge or a bag) is counted 'duplicate' and not fused twice."""
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, hash(bytes(msg.data)))
+        if key in self._recent[source]:
+            self._drop(source, 'duplicate', f'stamp {stamp_to_seconds(msg.header.stamp):.6f}')
+            return True
+        self._recent[source].append(key)
+        return False
+
+    def _too_old(self, source: str, t: float) -> bool:
+        """Older than history_length behind the newest data: outside the rewind/replay window
+        (a measurement inside it is inserted in time order and the filter replays)."""
+        horizon = self.core.latest_time - self.core.config.history_s
+        if self.core.initialised and t < horizon:
+            self._drop(source, 'too_old', f'{horizon - t:.3f} s beyond the '
+                       f'{self.core.config.history_s:g} s history')
+            return True
+        return False
 
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
@@ -201,29 +302,81 @@ class LocalizationNode(Node):
         self.last_arrival['odom'] = time.monotonic()
         try:
             p = odometry_to_pose2d(msg)
+            tw = msg.twist.twist
+            if not all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.angular.z)):
+                raise LayoutError('odometry: twist is not finite', 'twist')
         except LayoutError as exc:
-            self._drop('odom', 'malformed', str(exc))
+            reason = 'malformed' if exc.field == 'pose.pose.orientation' else 'nonfinite'
+            self._drop('odom', reason, str(exc))
             return
-        if not (self._frame_ok('odom', p.frame_id, self.odom_frame)
-                and self._stamp_ok('odom', p.t)):
+        if not self._frame_ok('odom', p.frame_id, self.odom_frame):
+            return
+        if msg.child_frame_id not in ('', self.base_frame):
+            self._drop('odom', 'wrong_frame', f'child_frame_id {msg.child_frame_id!r}, expected '
+                       f'{self.base_frame!r}')
+            return
+        if not self._stamp_ok('odom', p.t):
+            return
+        now = self._now()
+        clock_jumped_back = now < self._last_odom_clock - 1.0   # a restarted sim / looping bag
+        self._last_odom_clock = now
+        if clock_jumped_back:
+            self._last_odom_t = -math.inf      # the core resets itself on the time jump
+            self._odom_stamps.clear()
+        if p.t <= self._last_odom_t:
+            # Odometry is the prediction input: it must arrive in time order. A late sample is
+            # not fused (robot_localization drops it too); it must never reset the filter.
+            if p.t in self._odom_stamps:
+                self._drop('odom', 'duplicate', f'stamp {p.t:.6f} already received')
+            else:
+                self._drop('odom', 'out_of_order', f'stamp {self._last_odom_t - p.t:.3f} s '
+                           f'older than the last odometry')
             return
         if not self.core.add_odometry(p.t, p.x, p.y, p.yaw):
-            self._drop('odom', 'out_of_order_or_duplicate', f'stamp {p.t:.6f}')
+            self._drop('odom', 'out_of_order', f'stamp {p.t:.6f}')
             return
+        self._last_odom_t = p.t
+        self._odom_stamps.append(p.t)
         self._publish_pose(msg.twist.twist)
 
     def _on_beacons(self, msg: PointCloud2) -> None:
+        """The beacon map. A latched record's stamp is the instant its emission phase refers to:
+        a beacon started long ago is normal, so only a stamp ahead of the clock is refused. An id
+        already mapped elsewhere keeps its first position ('conflicting_beacon_id')."""
         self.received['beacons'] += 1
         batch = self._decode('beacons', layouts.BEACONS, msg)
         if batch is None or not self._frame_ok('beacons', msg.header.frame_id, self.map_frame):
             return
-        if len(batch) == 0:
-            self._drop('beacons', 'empty_batch')
+        t = stamp_to_seconds(msg.header.stamp)
+        now = self._now()
+        if t > now + self.max_future:
+            self._drop('beacons', 'future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
+            return
+        batch = self._records('beacons', batch)
+        if batch is None:
             return
         beacons = self.core.beacon_map
+        changed = False
         for rec in batch:
-            beacons[int(rec['beacon_id'])] = (float(rec['x']), float(rec['y']))
-        self.core.set_beacon_map(beacons)
+            bid = int(rec['beacon_id'])
+            xyz = (float(rec['x']), float(rec['y']), float(rec['z']))
+            if bid > 2 ** 31 - 1:    # bearings carry an int32 id: this one could never match
+                self._drop('beacons', 'invalid_record', f'beacon id {bid} > 2^31-1')
+                continue
+            known = self._beacon_xyz.get(bid)
+            if known is not None:
+                if math.dist(known, xyz) > 1e-3:
+                    self.get_logger().error(
+                        f'beacon id {bid} announced at ({xyz[0]:.3f}, {xyz[1]:.3f}, {xyz[2]:.3f})'
+                        f' but mapped at ({known[0]:.3f}, {known[1]:.3f}, {known[2]:.3f}): '
+                        f'keeping the first position', throttle_duration_sec=5.0)
+                    self._drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
+                continue
+            self._beacon_xyz[bid] = xyz
+            beacons[bid] = xyz[:2]
+            changed = True
+        if changed:
+            self.core.set_beacon_map(beacons)
 
     def _fused(self, source: str, info) -> None:
         """Note that a message of ``source`` was fused; its latency ends at the next pose."""
@@ -241,22 +394,50 @@ class LocalizationNode(Node):
         t0 = stamp_to_seconds(msg.header.stamp)
         if not self._stamp_ok('bearings', t0):
             return
-        ok = batch[batch['status'] == layouts.STATUS_OK]
-        ok = ok[(ok['variance'] > 0) & (ok['bearing'] >= 0) & (ok['bearing'] < 2 * math.pi + 1e-9)]
-        if len(ok) == 0:
-            if len(batch) == 0:
-                self._drop('bearings', 'empty_batch')
+        batch = self._records('bearings', batch)
+        if batch is None or self._seen_before('bearings', msg):
+            return
+        ok = batch[batch['status'] == layouts.STATUS_OK]     # collisions/unknown: not bearings
+        valid = (ok['variance'] > 0) & (ok['bearing'] >= 0) \
+            & (ok['bearing'] < 2 * math.pi + 1e-9) \
+            & (np.abs(ok['time']) <= self.core.config.history_s)
+        if not np.all(valid):
+            self._drop('bearings', 'invalid_record', 'variance <= 0, bearing outside [0, 2pi) '
+                       'or time offset beyond history_length', int(np.sum(~valid)))
+            ok = ok[valid]
+        if len(ok) == 0 or self._too_old('bearings', t0 + float(np.max(ok['time']))):
             return
         result = self.core.add_bearings(t0, ok['time'], ok['beacon_id'], ok['bearing'],
                                         ok['variance'])
         unknown = sum(o == 'unknown_beacon' for o in result.outcomes)
         if unknown:
-            self._drop('bearings', 'unknown_beacon_id', f'{unknown} detection(s)', unknown)
+            self._drop('bearings', 'unknown_beacon_id',
+                       f'{unknown} detection(s) of beacon(s) '
+                       f'{sorted(set(ok["beacon_id"].tolist()) - set(self.core.beacon_map))}',
+                       unknown)
         if result.fix is not None:
             f = result.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
         self._fused('bearings', info)
         self._publish_pose(None)
+
+    def _known_receivers(self, batch) -> np.ndarray:
+        """Rows whose receiver (and reference) id and position match the known layout within
+        receiver_position_tolerance_m; all rows when no layout is known."""
+        layout = self.receiver_layout
+        if layout is None:
+            return np.ones(len(batch), dtype=bool)
+        nowhere = np.full(3, np.nan)
+
+        def match(ids, xyz) -> np.ndarray:
+            known = np.array([layout.get(int(i), nowhere) for i in ids]).reshape(-1, 3)
+            with np.errstate(invalid='ignore'):
+                return np.linalg.norm(known - xyz, axis=1) <= self.rx_tolerance
+
+        rx = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
+        ref = match(batch['reference_id'],
+                    np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
+        return rx & ref & (batch['receiver_id'] != batch['reference_id'])
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
@@ -267,18 +448,33 @@ class LocalizationNode(Node):
         t0 = stamp_to_seconds(msg.header.stamp)
         if not self._stamp_ok('dpoa', t0):
             return
-        if len(batch) == 0:
-            self._drop('dpoa', 'empty_batch')
+        batch = self._records('dpoa', batch)
+        if batch is None or self._seen_before('dpoa', msg):
             return
         refs = np.unique(batch['reference_id'])
         if len(refs) != 1:
             self._drop('dpoa', 'mixed_references', f'reference ids {refs.tolist()}')
             return
+        known = self._known_receivers(batch)
+        if not np.all(known):
+            bad = batch[~known]
+            ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
+            self._drop('dpoa', 'unknown_receiver', f'receiver/reference ids {ids} not in the '
+                       f'layout or misplaced by > {self.rx_tolerance:g} m', int(np.sum(~known)))
+            batch = batch[known]
+            if len(batch) == 0:
+                return
         own = batch['variance'] - batch['reference_variance']
         if np.any(own < 0) or np.any(batch['reference_variance'] < 0):
-            self._drop('dpoa', 'invalid_variance', 'variance < reference_variance')
+            self._drop('dpoa', 'invalid_variance', 'variance < reference_variance', len(batch))
             return
         t = t0 + float(np.mean(batch['time']))
+        if abs(t - t0) > self.core.config.history_s:
+            self._drop('dpoa', 'invalid_record', f'time offset {t - t0:.3f} s beyond '
+                       f'history_length', len(batch))
+            return
+        if self._too_old('dpoa', t):
+            return
         ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
         receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
         result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
@@ -299,16 +495,21 @@ class LocalizationNode(Node):
         try:
             p = pose_with_covariance_to_pose2d(msg)
         except LayoutError as exc:
-            self._drop('initialpose', 'malformed', str(exc))
+            reason = 'malformed' if exc.field == 'pose.pose.orientation' else 'nonfinite'
+            self._drop('initialpose', reason, str(exc))
             return
         # AMCL's rule: an initial pose in another frame is refused, not silently re-interpreted.
         if not self._frame_ok('initialpose', p.frame_id, self.map_frame):
             return
+        # Stamp 0 (tools that leave it unset) means "now"; a set stamp must be plausible: a pose
+        # stamped ahead of the clock would move the filter into the future, one older than
+        # max_stamp_age_s no longer says where the robot is.
+        if p.t > 0 and not self._stamp_ok('initialpose', p.t):
+            return
         if not np.all(np.linalg.eigvalsh(0.5 * (p.cov + p.cov.T)) > 0):
             self._drop('initialpose', 'covariance_not_positive_definite')
             return
-        t = p.t if p.t > 0 else max(self.core.latest_time,
-                                    stamp_to_seconds(self.get_clock().now().to_msg()))
+        t = p.t if p.t > 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
 
