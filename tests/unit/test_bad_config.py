@@ -275,8 +275,7 @@ def _system(tmp_path: Path, body: str, scenario: str = str(SCENARIO)) -> Path:
      r'system\.nodes\[0\]\.restart\.max_restarts: must be an integer >= 0'),
     ('  nodes:\n    - {name: sim, package: robot_sim, executable: robot_sim_node,\n'
      '       restart: {backof_s: 1.0}}\n',
-     r'system\.nodes\[0\]\.restart\.backof_s: unknown key\. Fix: allowed keys are '
-     r'backoff_max_s, backoff_s, max_restarts, policy'),
+     r"system\.nodes\[0\]\.restart\.backof_s: unknown key\. Fix: did you mean 'backoff_s'\?"),
     ('  nodes:\n    - {name: sim, package: robot_sim, executable: robot_sim_node,\n'
      '       params_files: [missing.yaml]}\n',
      r'system\.nodes\[0\]\.params_files\[0\]: parameter file .*missing\.yaml not found'),

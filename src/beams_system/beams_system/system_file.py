@@ -25,6 +25,7 @@ the key, and what to do about it.
 
 from __future__ import annotations
 
+import difflib
 import json
 import re
 from dataclasses import dataclass, field
@@ -137,7 +138,7 @@ class _Checker:
             self.fail(keypath, f'must be a mapping, got {type(value).__name__}')
         for k in value:
             if k not in allowed:
-                close = [a for a in allowed if _similar(str(k), a)]
+                close = difflib.get_close_matches(str(k), sorted(allowed), n=1, cutoff=0.6)
                 self.fail(keypath + (k,), 'unknown key',
                           f'did you mean {close[0]!r}?' if close else
                           f'allowed keys are {", ".join(sorted(allowed))}')
@@ -145,18 +146,6 @@ class _Checker:
             if k not in value:
                 self.fail(keypath, f'missing required key {k!r}')
         return value
-
-
-def _similar(a: str, b: str) -> bool:
-    """Cheap typo detector: same letters give or take one, or one an prefix of the other."""
-    if a == b:
-        return False
-    if a.startswith(b) or b.startswith(a):
-        return True
-    if abs(len(a) - len(b)) > 1:
-        return False
-    diff = sum(1 for x, y in zip(sorted(a), sorted(b)) if x != y)
-    return diff <= 2
 
 
 def resolve_executable(package: str, executable: str) -> tuple[str, ...] | None:

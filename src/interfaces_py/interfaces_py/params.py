@@ -91,8 +91,8 @@ def declare(node, name: str, default: Any, description: str, *, min_value: float
     numbers = value if isinstance(value, list) else [value]
     for v in numbers:
         if isinstance(v, (int, float)) and not isinstance(v, bool):
-            if v != v:
-                raise ConfigError(f'{where}: value is NaN')
+            if v != v or v in (float('inf'), float('-inf')):
+                raise ConfigError(f'{where}: value {v} is not a finite number')
             if min_value is not None and v < min_value:
                 raise ConfigError(f'{where}: {v} is below the minimum {min_value}')
             if max_value is not None and v > max_value:

@@ -154,7 +154,9 @@ class LocalizationNode(Node):
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
-        self.last_arrival = {k: None for k in self.drops}   # monotonic time of the last message
+        # monotonic time of the last *accepted* message of each input (degraded-mode check:
+        # a stream of garbage must not make a dead input look alive)
+        self.last_arrival = {k: None for k in self.drops}
         self.last_published_t = -math.inf
         self.published = 0
         # Input bookkeeping of the checks below (see _drop / _on_odom / _seen_before).
@@ -299,7 +301,6 @@ class LocalizationNode(Node):
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
-        self.last_arrival['odom'] = time.monotonic()
         try:
             p = odometry_to_pose2d(msg)
             tw = msg.twist.twist
@@ -336,6 +337,7 @@ class LocalizationNode(Node):
             self._drop('odom', 'out_of_order', f'stamp {p.t:.6f}')
             return
         self._last_odom_t = p.t
+        self.last_arrival['odom'] = time.monotonic()
         self._odom_stamps.append(p.t)
         self._publish_pose(msg.twist.twist)
 
@@ -380,13 +382,13 @@ class LocalizationNode(Node):
 
     def _fused(self, source: str, info) -> None:
         """Note that a message of ``source`` was fused; its latency ends at the next pose."""
+        self.last_arrival[source] = time.monotonic()
         sent = info.get('source_timestamp') if isinstance(info, dict) else None
         if sent:
             self._pending.append((source, sent))
 
     def _on_bearings(self, msg: PointCloud2, info) -> None:
         self.received['bearings'] += 1
-        self.last_arrival['bearings'] = time.monotonic()
         batch = self._decode('bearings', layouts.BEARINGS, msg)
         if batch is None or not self._frame_ok('bearings', msg.header.frame_id,
                                                self.turret_frame):
@@ -441,7 +443,6 @@ class LocalizationNode(Node):
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
-        self.last_arrival['dpoa'] = time.monotonic()
         batch = self._decode('dpoa', layouts.DPOA, msg)
         if batch is None or not self._frame_ok('dpoa', msg.header.frame_id, self.map_frame):
             return
