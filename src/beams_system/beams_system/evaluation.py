@@ -21,7 +21,10 @@ def _wrap(a):
 class TrackEvaluator:
     """Collects one robot's truth and estimates; ``summary()`` gives the report figures."""
 
-    warmup_s: float = 0.0                     # ignore estimates in the first seconds
+    # Ignore the estimates of the first seconds after both streams started (the later of the
+    # first truth and the first estimate: a localization process that starts late converges
+    # after its own start, not after the simulator's).
+    warmup_s: float = 0.0
     truth: list[tuple[float, float, float, float]] = field(default_factory=list)
     estimates: list[tuple[float, float, float, float, float, float, float]] = \
         field(default_factory=list)           # t, x, y, yaw, var_x, var_y, var_yaw
@@ -42,7 +45,7 @@ class TrackEvaluator:
             return np.zeros((0, 7))
         tr = np.array(sorted(self.truth))
         est = np.array(self.estimates)
-        t0 = tr[0, 0] + self.warmup_s
+        t0 = max(tr[0, 0], float(est[:, 0].min())) + self.warmup_s
         keep = (est[:, 0] >= max(t0, tr[0, 0])) & (est[:, 0] <= tr[-1, 0])
         est = est[keep]
         if est.size == 0:

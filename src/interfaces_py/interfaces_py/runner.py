@@ -2,8 +2,9 @@
 
 Measured on this machine (DESIGN.md section 1): rclpy's default signal handlers make a node exit 1
 or -2 with tracebacks; initialising with ``SignalHandlerOptions.NO`` and turning SIGINT/SIGTERM into
-KeyboardInterrupt gives a clean stop (exit 0) every time, provided the spin loop returns to Python
-regularly (a node with no timer would otherwise sleep in C through the signal). A ``ConfigError`` at start-up (or raised
+a stop request checked by the spin loop gives a clean stop (exit 0) every time, provided the spin
+loop returns to Python regularly (a node with no timer would otherwise sleep in C through the
+signal). A ``ConfigError`` at start-up (or raised
 from a callback) is reported as one clear line and the process exits 2, so the orchestrator can
 tell a configuration problem from a crash.
 """
@@ -18,8 +19,16 @@ from .errors import ConfigError
 EXIT_CONFIG_ERROR = 2
 
 
-def _interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
-    raise KeyboardInterrupt
+class _StopRequest:
+    """Set by SIGINT/SIGTERM, checked by the spin loop. The handler must not raise: an exception
+    thrown from a signal handler can land inside rclpy's message conversion (a RuntimeError in
+    take_message, exit 1) instead of in our loop."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+        self.signal = signum
 
 
 def run_node(node_cls, args=None, **node_kwargs) -> None:
@@ -29,8 +38,9 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     node = None
     code = 0
     try:
@@ -39,7 +49,7 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
         executor.add_node(node)
         # Wake up at least every 100 ms: with rclpy's own signal handling switched off, a wait
         # with no timer due blocks in C and a Python signal handler would never get to run.
-        while rclpy.ok():
+        while rclpy.ok() and stop.signal is None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

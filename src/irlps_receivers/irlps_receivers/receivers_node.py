@@ -1,25 +1,45 @@
 """Receivers node: a basic locating cell of IR-LPS ceiling receivers, simulated from the true pose.
 
-Subscribes ``ground_truth/odom`` (nav_msgs/Odometry, reliable) and publishes, at ``rate_hz`` and
-only when a new pose arrived, one ``irlps/dpoa`` batch (PointCloud2, layout ``layouts.DPOA``): one
-record per receiver pair (i vs main) with the noisy DPOA drawn from eq. (14) at the emitter's
+Single robot (``robot_namespaces`` empty, the default): subscribes ``ground_truth/odom``
+(nav_msgs/Odometry, reliable, relative: the node's namespace applies) and publishes, at ``rate_hz``
+and only when a new pose arrived, one ``irlps/dpoa`` batch (PointCloud2, layout ``layouts.DPOA``):
+one record per receiver pair (i vs main) with the noisy DPOA drawn from eq. (14) at the emitter's
 position, the range difference, SNR_eff and the variances. Only receivers above the SNR threshold
-appear; the main receiver is the best signal. The CI grid is published once on ``/irlps/coverage``
-(OccupancyGrid, latched, cell value = CI, -1 = excluded wall band) and the receivers/coverage as
-markers on ``/markers``; ``/diagnostics`` reports the CI at the robot, the main receiver, the rate
-and the malformed inputs dropped. All physics lives in the pure modules (``cell``, ``coverage``).
+appear; the main receiver is the best signal.
+
+Several robots (``robot_namespaces: [/robot1, /robot2, ...]``, the node in the root namespace as
+shared infrastructure): the emitters share the 4 MHz carrier, so the cell measures one robot per
+time slot (:mod:`irlps_receivers.slots`). The node subscribes ``<ns>/ground_truth/odom`` of every
+robot and, for each slot, publishes the slot's robot's batch on ``<ns>/irlps/dpoa`` with
+header.stamp = slot start and ``time`` = readout instant - slot start (the readout is at the end of
+the slot, after the F4 settled on this emitter; the F4 chain carries the previous robot's DPOAs
+into the slot and the robot's own motion lag, Section V-B). Per robot the DPOA rate is
+(slots of the robot per cycle) / (slots per cycle x slot_s). The plan comes from ``slot_s`` and
+``slot_order`` (default: ``robot_namespaces``), or from the scenario's ``irlps_slots``.
+
+``scenario_file`` (optional): the receivers (positions, ids), each robot's emitter offset and the
+slot plan are taken from the scenario instead of the parameters.
+
+The CI grid is published once on ``/irlps/coverage`` (OccupancyGrid, latched, cell value = CI,
+-1 = excluded wall band) and the receivers/coverage as markers on ``/markers``; ``/diagnostics``
+reports the CI at each robot, the main receiver, the planned and measured rates, the slot plan and
+the malformed inputs dropped. All physics lives in the pure modules (``cell``, ``coverage``,
+``slots``).
 """
 
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections import deque
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from nav_msgs.msg import OccupancyGrid, Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA
@@ -32,24 +52,82 @@ from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
+from interfaces_py.scenario import load_scenario
 
 from .cell import ReceiverCell, square_cell
 from .coverage import coverage_map
 from .frontend import F4Lag
 from .hardware import default_hardware_path, load_hardware
+from .slots import PoseTrack, SharedF4, SlotPlan, SlotScheduler, settle_residual
 
 NODE_NAME = 'irlps_receivers'
+_NS_RE = re.compile(r'^(/[A-Za-z][A-Za-z0-9_]*)+$')
+# Largest share of the previous robot's DPOA jump allowed at the readout (F4 not settled).
+MAX_SETTLE_RESIDUAL = 1e-3
+
+
+def _topic(ns: str, name: str) -> str:
+    """``name`` in namespace ``ns`` ('' = relative, the node's own namespace)."""
+    return name if not ns else ns.rstrip('/') + '/' + name
+
+
+class _Robot:
+    """One robot the cell serves: its emitter mounting, pose input, DPOA output and counters."""
+
+    def __init__(self, namespace: str, offset: np.ndarray, history_s: float) -> None:
+        self.namespace = namespace                 # '' in single-robot mode (relative topics)
+        self.offset = offset                       # emitter on base_link x, y, z [m]
+        self.drops = DropCounter()
+        self.track = PoseTrack(max_age_s=history_s)
+        self.latest = None                         # (stamp msg, t [s], emitter (3,))
+        self.arrival: float | None = None          # monotonic time of the last accepted pose
+        self.used = True                           # single mode: latest pose already measured
+        self.lag: F4Lag | None = None              # single mode: the F4 follows this robot only
+        self.last_state = None
+        self.publish_times: deque[float] = deque()
+        self.batches = 0
+        self.missed = DropCounter()                # slots of this robot without a usable pose
+        self.no_pair = 0                           # readouts with < 2 receivers above threshold
+        self.pub = None
+
+    @property
+    def label(self) -> str:
+        return self.namespace or 'robot'
+
+    def publish_rate_hz(self, window_s: float = 5.0) -> float:
+        now = time.monotonic()
+        times = self.publish_times
+        while times and now - times[0] > window_s:
+            times.popleft()
+        return (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 \
+            and times[-1] > times[0] else 0.0
 
 
 class ReceiversNode(Node):
-    """The IR-LPS cell: true pose in, DPOA batches, coverage grid, markers and diagnostics out."""
+    """The IR-LPS cell: true poses in; DPOA batches, coverage grid, markers, diagnostics out."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        where = f'parameter {self.get_fully_qualified_name()}'
         hw_file = declare(self, 'hardware_file', '', 'hardware YAML (units in key names); empty = '
                           'the package config/irlps_hardware.yaml')
-        self.rate_hz = declare(self, 'rate_hz', 10.0, 'DPOA batch rate [Hz]', min_value=0.1,
-                               max_value=1000.0)
+        scenario_file = declare(self, 'scenario_file', '', 'scenario YAML: receivers, emitter '
+                                'offsets and the IR-LPS slot plan are taken from it when set '
+                                '(empty = the parameters below)')
+        self.rate_hz = declare(self, 'rate_hz', 10.0, 'DPOA batch rate [Hz] (single robot; the '
+                               'slot plan sets it for several)', min_value=0.1, max_value=1000.0)
+        robot_ns = declare(self, 'robot_namespaces', [], 'robots served by this cell, one '
+                           'namespace each (e.g. [/robot1, /robot2]); empty = one robot, '
+                           'relative topics')
+        slot_s = declare(self, 'slot_s', 0.1, 'IR-LPS time slot length [s] (several robots)',
+                         min_value=1e-3, max_value=10.0)
+        slot_order = declare(self, 'slot_order', [], 'robot namespace of each slot of a cycle '
+                             '(may repeat a robot); empty = robot_namespaces')
+        guard_s = declare(self, 'slot_guard_s', 0.001, 'switch-over guard: the DPOAs of a slot '
+                          'are read this long before its end [s]', min_value=0.0, max_value=1.0)
+        self.pose_wait_s = declare(self, 'pose_wait_s', 0.25, 'several robots: how long to wait '
+                                   'for a pose after a slot\'s readout instant before giving '
+                                   'the slot up [s]', min_value=0.0, max_value=10.0)
         centre = declare(self, 'cell_center_m', [1.5, 1.0], 'cell centre x, y in map [m] (used '
                          'for the default receiver layout)')
         side = declare(self, 'cell_side_m', 3.0, 'separation of the corner receivers [m] (default '
@@ -57,28 +135,27 @@ class ReceiversNode(Node):
         ceiling = declare(self, 'ceiling_height_m', 3.0, 'receiver height [m] (default layout)',
                           min_value=0.1, max_value=100.0)
         if len(centre) != 2:
-            raise ConfigError(f'parameter {NODE_NAME}.cell_center_m: expected [x, y], got {centre}')
+            raise ConfigError(f'{where}.cell_center_m: expected [x, y], got {centre}')
         default_positions = square_cell(centre, side, ceiling).ravel().tolist()
         flat = declare(self, 'receiver_positions_m', default_positions,
                        'receiver positions in map, flat [x1, y1, z1, x2, ...] [m]; default: four '
                        'corners then the centre of the cell')
         if len(flat) < 3 or len(flat) % 3:
-            raise ConfigError(f'parameter {NODE_NAME}.receiver_positions_m: expected x, y, z '
-                              f'triples, got {len(flat)} numbers')
+            raise ConfigError(f'{where}.receiver_positions_m: expected x, y, z triples, got '
+                              f'{len(flat)} numbers')
         receivers = np.asarray(flat, dtype=float).reshape(-1, 3)
         if not np.all(np.isfinite(receivers)):
-            raise ConfigError(f'parameter {NODE_NAME}.receiver_positions_m: must be finite')
+            raise ConfigError(f'{where}.receiver_positions_m: must be finite')
         ids = declare(self, 'receiver_ids', list(range(1, receivers.shape[0] + 1)),
                       'receiver ids, one per receiver (default 1..N)', min_value=0,
                       max_value=2 ** 32 - 1)
         if len(ids) != receivers.shape[0] or len(set(ids)) != len(ids):
-            raise ConfigError(f'parameter {NODE_NAME}.receiver_ids: expected {receivers.shape[0]} '
-                              f'distinct ids, got {ids}')
+            raise ConfigError(f'{where}.receiver_ids: expected {receivers.shape[0]} distinct '
+                              f'ids, got {ids}')
         offset = declare(self, 'emitter_offset_m', [0.0, 0.0, 0.5],
                          'emitter position on base_link x, y, z [m] (Table I: 0.5 m high)')
         if len(offset) != 3:
-            raise ConfigError(f'parameter {NODE_NAME}.emitter_offset_m: expected [x, y, z], got '
-                              f'{offset}')
+            raise ConfigError(f'{where}.emitter_offset_m: expected [x, y, z], got {offset}')
         seed = declare(self, 'seed', -1, 'noise seed (-1 = random)', min_value=-1)
         self.frame_id = declare(self, 'frame_id', frames.MAP, 'map frame of poses and receivers')
         self.pose_timeout_s = declare(self, 'pose_timeout_s', 1.0, 'no pose for this long = stale '
@@ -93,89 +170,296 @@ class ReceiversNode(Node):
                                  'first-order F4 (Section V-B: movement error)')
         diag_period = declare(self, 'diagnostics_period_s', 1.0, 'diagnostics period [s]',
                               min_value=0.05)
+        # Fault injection (run time): every receiver loses the emitters (issue 6, row 3).
+        self.blackout = declare(self, 'blackout', False, 'fault injection, settable at run time: '
+                                'no receiver gets any emitter, no DPOA is published',
+                                read_only=False)
+        self.blacked_out = 0
         reject_unknown(self)
 
         path = hw_file or str(default_hardware_path())
         self.hw = load_hardware(path)
         self.hardware_path = path
-        if np.any(receivers[:, 2] <= offset[2]):
-            raise ConfigError(f'parameter {NODE_NAME}.emitter_offset_m: the emitter '
-                              f'({offset[2]} m) must be below every receiver')
+        namespaces = self._namespaces(where + '.robot_namespaces', robot_ns)
+        sc = load_scenario(scenario_file) if scenario_file else None
+        if sc is not None:
+            if not sc.receivers:
+                raise ConfigError(f'{sc.path}: receivers: the scenario has no IR-LPS receiver')
+            receivers = np.array([[rc.x, rc.y, rc.z] for rc in sc.receivers], dtype=float)
+            ids = [rc.id for rc in sc.receivers]
+
+        # Each robot's emitter offset: its scenario section, else emitter_offset_m.
+        def emitter_of(ns: str) -> np.ndarray:
+            if sc is None:
+                return np.asarray(offset, dtype=float)
+            e = sc.robot(ns or self.get_namespace()).emitter_offset
+            return np.array([e.x, e.y, e.z])
+
+        offsets = {ns: emitter_of(ns) for ns in (namespaces or [''])}   # each robot known?
+        self.plan: SlotPlan | None = None
+        if namespaces:
+            self.plan = self._slot_plan(where, sc, namespaces, slot_s, slot_order, guard_s)
+        elif sc is not None and sc.irlps_slots is not None:
+            self.get_logger().warn(f'{sc.path} has an IR-LPS slot plan but robot_namespaces is '
+                                   f'empty: serving one robot in {self.get_namespace()}')
+        history_s = 2.0 + (self.plan.cycle_s if self.plan else 0.0)
+        self.robots: dict[str, _Robot] = {
+            ns: _Robot(ns, off, history_s) for ns, off in offsets.items()}
+        for rb in self.robots.values():
+            if np.any(receivers[:, 2] <= rb.offset[2]):
+                raise ConfigError(f'{where}.emitter_offset_m: the emitter of {rb.label} '
+                                  f'({rb.offset[2]} m) must be below every receiver')
         self.cell = ReceiverCell(self.hw, receivers)
         self.receiver_ids = np.asarray(ids, dtype=np.uint32)
-        self.offset = np.asarray(offset, dtype=float)
         self.rng = np.random.default_rng(None if seed < 0 else seed)
         self.metres_per_rad = self.hw.metres_per_radian
-
-        self.drops = DropCounter()
-        self._pose = None           # (stamp msg, t [s], emitter position (3,))
-        self._pose_arrival = None   # monotonic time of the last accepted pose
-        self._pose_used = True
-        self.lag = F4Lag(self.hw.f4_cutoff_hz) if self.apply_lag else None
-        self._last_state = None
-        self._publish_times: deque[float] = deque()
+        self.drops = DropCounter()       # single mode: the robot's counter (kept for callers)
         self.batches = 0
+        self.pub_dpoa = None
+        self.f4: SharedF4 | None = None
+        self.scheduler: SlotScheduler | None = None
+        self.slots_measured = 0
 
-        self.pub_dpoa = self.create_publisher(PointCloud2, topics.DPOA, qos.SENSOR_PUB)
         self.pub_cov = self.create_publisher(OccupancyGrid, topics.COVERAGE, qos.LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.RELIABLE)
-        self.create_subscription(Odometry, topics.GROUND_TRUTH, self._on_pose, qos.RELIABLE)
+        for rb in self.robots.values():
+            rb.pub = self.create_publisher(PointCloud2, _topic(rb.namespace, topics.DPOA),
+                                           qos.SENSOR_PUB)
+            self.create_subscription(Odometry, _topic(rb.namespace, topics.GROUND_TRUTH),
+                                     lambda m, rb=rb: self._on_pose(rb, m), qos.RELIABLE)
+        if self.plan is None:
+            only = self.robots['']
+            only.drops = self.drops
+            only.lag = F4Lag(self.hw.f4_cutoff_hz) if self.apply_lag else None
+            self.pub_dpoa = only.pub
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        else:
+            self.f4 = SharedF4(self.hw.f4_cutoff_hz)
+            # The backlog kept covers the pose wait: a slot waiting for its pose is not dropped.
+            self.scheduler = SlotScheduler(self.plan, self.plan.n_slots + 1 + math.ceil(
+                self.pose_wait_s / self.plan.slot_s))
+            # The readouts are driven by the poses (a slot is measured as soon as a pose after
+            # its readout instant arrived); this timer only gives up slots whose pose is late.
+            self.create_timer(min(self.plan.slot_s, 0.05), self._on_slot_timer)
 
+        first = next(iter(self.robots.values()))
+        heights = {float(rb.offset[2]) for rb in self.robots.values()}
         lo, hi = receivers.min(axis=0), receivers.max(axis=0)
-        self.coverage = coverage_map(self.hw, receivers, emitter_height_m=float(offset[2]),
+        self.coverage = coverage_map(self.hw, receivers, emitter_height_m=float(first.offset[2]),
                                      grid_m=grid, wall_margin_m=wall,
                                      region=(lo[0] - margin, hi[0] + margin,
                                              lo[1] - margin, hi[1] + margin))
         self._publish_coverage()
-        self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(diag_period, self._on_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'{receivers.shape[0]} receivers, hardware {path}, threshold '
             f'{self.hw.snr_threshold_db:g} dB, CI areas '
-            + ', '.join(f'{k}: {a:.2f} m2' for k, a in self.coverage.area_by_ci_m2().items()))
+            + ', '.join(f'{k}: {a:.2f} m2' for k, a in self.coverage.area_by_ci_m2().items())
+            + (f' (emitter at {first.offset[2]:g} m)' if len(heights) > 1 else ''))
+        if self.plan is not None:
+            p = self.plan
+            residual = settle_residual(p.settle_s, self.hw.f4_cutoff_hz)
+            self.get_logger().info(
+                f'time slots: {p.n_slots} x {p.slot_s * 1e3:g} ms, order {", ".join(p.order)}; '
+                + ', '.join(f'{ns} {p.rate_hz(ns):.3g} Hz' for ns in p.robots)
+                + f'; F4 residual at readout {residual:.1e}'
+                + (f'; rate_hz ({self.rate_hz:g}) unused' if self.rate_hz != 10.0 else ''))
+
+    # ---- configuration ----
+    @staticmethod
+    def _namespaces(where: str, values: list) -> list[str]:
+        out = []
+        for i, v in enumerate(values):
+            ns = v.rstrip('/') if isinstance(v, str) else v
+            if not isinstance(ns, str) or not _NS_RE.match(ns):
+                raise ConfigError(f'{where}[{i}]: {v!r} is not a robot namespace (write e.g. '
+                                  f'/robot1)')
+            if ns in out:
+                raise ConfigError(f'{where}[{i}]: {ns} is listed twice')
+            out.append(ns)
+        return out
+
+    def _slot_plan(self, where: str, sc, namespaces: list[str], slot_s: float,
+                   slot_order: list, guard_s: float) -> SlotPlan:
+        if sc is not None and sc.irlps_slots is not None:
+            src_order, src_slot = f'{sc.path}: irlps_slots.order', f'{sc.path}: irlps_slots.slot_s'
+            order = [o.rstrip('/') for o in sc.irlps_slots.order]
+            slot_s = sc.irlps_slots.slot_s
+        else:
+            src_order, src_slot = f'{where}.slot_order', f'{where}.slot_s'
+            if not all(isinstance(o, str) for o in slot_order):
+                raise ConfigError(f'{src_order}: must be a list of robot namespaces, got '
+                                  f'{slot_order!r}')
+            order = [o.rstrip('/') for o in slot_order] or list(namespaces)
+        unknown = [o for o in order if o not in namespaces]
+        if unknown:
+            raise ConfigError(f'{src_order}: {", ".join(unknown)} not in {where}.robot_namespaces '
+                              f'({", ".join(namespaces)})')
+        idle = [ns for ns in namespaces if ns not in order]
+        if idle:
+            raise ConfigError(f'{src_order}: robot(s) {", ".join(idle)} have no slot: they '
+                              f'would never get a DPOA')
+        if guard_s >= slot_s:
+            raise ConfigError(f'{where}.slot_guard_s: {guard_s} s must be shorter than the slot '
+                              f'({src_slot} = {slot_s} s)')
+        plan = SlotPlan(slot_s, tuple(order), guard_s)
+        residual = settle_residual(plan.settle_s, self.hw.f4_cutoff_hz)
+        if residual > MAX_SETTLE_RESIDUAL:
+            tau = 1.0 / (2.0 * math.pi * self.hw.f4_cutoff_hz)
+            need = -math.log(MAX_SETTLE_RESIDUAL) * tau + guard_s
+            raise ConfigError(f'{src_slot}: {slot_s} s is too short for the F4 '
+                              f'({self.hw.f4_cutoff_hz:g} Hz, tau {tau * 1e3:.2f} ms) to settle '
+                              f'on a new emitter (residual {residual:.1e} > '
+                              f'{MAX_SETTLE_RESIDUAL:g}); use >= {need:.3f} s')
+        return plan
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run-time change of ``blackout``, the only dynamic parameter (rclpy refuses the
+        read-only ones before this callback)."""
+        for p in params:
+            if p.name == 'blackout' and not isinstance(p.value, bool):
+                return SetParametersResult(successful=False, reason=f'blackout: expected true '
+                                           f'or false, got {p.value!r}')
+        for p in params:
+            if p.name == 'blackout' and p.value != self.blackout:
+                self.blackout = p.value
+                self.get_logger().info(f'fault injection: blackout = {p.value}')
+                # With no light the I and Q outputs decay to zero: on reacquisition the filtered
+                # phasor has the new emitter's phase, i.e. the F4 restarts settled.
+                if self.f4 is not None:
+                    self.f4.reset()
+                for rb in self.robots.values():
+                    if rb.lag is not None:
+                        rb.lag = F4Lag(self.hw.f4_cutoff_hz)
+        return SetParametersResult(successful=True)
 
     # ---- input ----
-    def _on_pose(self, msg: Odometry) -> None:
+    def _on_pose(self, rb: _Robot, msg: Odometry) -> None:
         if msg.header.frame_id not in ('', self.frame_id):
-            self.drops.count('wrong_frame')
+            rb.drops.count('wrong_frame')
             return
         try:
             pose = odometry_to_pose2d(msg)
         except LayoutError as exc:
-            self.drops.count('bad_orientation' if exc.field == 'pose.pose.orientation'
-                             else 'nonfinite_pose')
+            rb.drops.count('bad_orientation' if exc.field == 'pose.pose.orientation'
+                           else 'nonfinite_pose')
             return
         z = msg.pose.pose.position.z
         if not math.isfinite(z):
-            self.drops.count('nonfinite_pose')
+            rb.drops.count('nonfinite_pose')
             return
-        if self._pose is not None and pose.t < self._pose[1]:
-            self.drops.count('stamp_backwards')
+        if rb.latest is not None and pose.t < rb.latest[1]:
+            rb.drops.count('stamp_backwards')
+            return
+        ahead = pose.t - self.get_clock().now().nanoseconds * 1e-9
+        if ahead > 0.5:   # s; accepted, it would make every later true pose 'stamp_backwards'
+            rb.drops.count('future_stamp')
+            self.get_logger().warning(f'ground truth stamped {ahead:.3f} s ahead of the clock: '
+                                      f'dropped', throttle_duration_sec=5.0)
             return
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        ox, oy, oz = self.offset
+        ox, oy, oz = rb.offset
         emitter = np.array([pose.x + c * ox - s * oy, pose.y + s * ox + c * oy, z + oz])
-        self._pose = (msg.header.stamp, pose.t, emitter)
-        self._pose_arrival = time.monotonic()
-        self._pose_used = False
+        rb.latest = (msg.header.stamp, pose.t, emitter)
+        rb.arrival = time.monotonic()
+        rb.used = False
+        rb.track.add(pose.t, emitter)
+        if self.plan is not None:
+            self._process_slots()
 
-    # ---- output ----
+    # ---- output: one robot ----
     def _on_timer(self) -> None:
-        if self._pose is None or self._pose_used:
+        rb = self.robots['']
+        if rb.latest is None or rb.used:
             return
-        stamp, t, emitter = self._pose
-        self._pose_used = True
+        stamp, t, emitter = rb.latest
+        rb.used = True
         state = self.cell.evaluate(emitter)
-        self._last_state = state
+        rb.last_state = state
         truth = None
-        if self.lag is not None:   # the F4 lag of a moving robot (Section V-B)
-            lagged = self.lag.update(t, state.ranges_m[0])
+        if rb.lag is not None:   # the F4 lag of a moving robot (Section V-B)
+            lagged = rb.lag.update(t, state.ranges_m[0])
             main = state.main_index[0]
             if main >= 0:
                 truth = (lagged - lagged[main])[None, :]
+        self._publish_batch(rb, state, truth, stamp, 0.0)
+
+    # ---- output: several robots, one per slot ----
+    def _on_slot_timer(self) -> None:
+        self._process_slots()
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _process_slots(self) -> None:
+        """Measure every slot whose readout instant has passed, in order (the F4 chain carries
+        state from slot to slot). A slot waits for its robot's first pose after the readout
+        instant (to interpolate the pose there), at most pose_wait_s."""
+        plan, sched = self.plan, self.scheduler
+        now = self._now_s()
+        for k in sched.pending(now):
+            rb = self.robots[plan.robot_of(k)]
+            t_m = plan.measure_time(k)
+            latest = rb.track.latest_time
+            if latest < t_m:
+                stale = latest < t_m - self.pose_timeout_s
+                if not stale and now - t_m < self.pose_wait_s:
+                    return                       # its pose is on the way: wait
+                rb.missed.count('no_pose' if stale else 'pose_late')
+                self.f4.reset()                  # this emitter's input is unknown
+                sched.done(k)
+                continue
+            if not self._measure_slot(k, rb):
+                rb.missed.count('no_pose_before_readout')
+                self.f4.reset()
+            sched.done(k)
+
+    def _measure_slot(self, k: int, rb: _Robot) -> bool:
+        t_start, _ = self.plan.bounds(k)
+        t_m = self.plan.measure_time(k)
+        p_m = rb.track.at(t_m)
+        if p_m is None:                          # no pose before the readout instant
+            return False
+        p_s = rb.track.at(t_start)
+        ts, ps = rb.track.between(t_start, t_m)
+        if p_s is None:
+            # The robot's first poses fall inside this slot: its input before them is unknown,
+            # so the F4 starts settled on its first sample.
+            self.f4.reset()
+            if ts.size == 0:
+                ts, ps = np.array([t_m]), p_m[None, :]
+            t_start, p_s = float(ts[0]), ps[0]
+            ts, ps = ts[1:], ps[1:]
+        times = np.concatenate([[t_start], ts, [t_m]])
+        positions = np.vstack([p_s[None, :], ps, p_m[None, :]])
+        if times[-1] <= times[-2]:               # readout on the first sample itself
+            times, positions = times[:-1], positions[:-1]
+        state = self.cell.evaluate(p_m)
+        rb.last_state = state
+        truth = None
+        if self.apply_lag:
+            ranges = np.linalg.norm(positions[:, None, :] - self.cell.receivers[None, :, :],
+                                    axis=2)
+            lagged = self.f4.measure(t_start, times, ranges)
+            main = state.main_index[0]
+            if main >= 0:
+                truth = (lagged - lagged[main])[None, :]
+        start_ns = self.plan.start_ns(k)
+        stamp = Time(sec=start_ns // 1_000_000_000, nanosec=start_ns % 1_000_000_000)
+        self._publish_batch(rb, state, truth, stamp, self.plan.settle_s)
+        self.slots_measured += 1
+        return True
+
+    def _publish_batch(self, rb: _Robot, state, truth, stamp, time_s: float) -> None:
+        """One DPOA batch of ``rb``: the pairs above threshold, eq. (14) noise, stamp + time."""
+        if self.blackout:                        # fault injection: no receiver gets the signal
+            self.blacked_out += 1
+            return
         pairs = np.flatnonzero(state.pair_mask[0])
-        if pairs.size == 0:
+        if pairs.size == 0:                      # CI < 2 at the robot: nothing to measure
+            rb.no_pair += 1
             return
         est = self.cell.draw_dpoa(state, self.rng, truth)[0]
         main = state.main_index[0]
@@ -190,16 +474,12 @@ class ReceiversNode(Node):
         rec['snr_eff_db'] = state.snr_eff_db[0, pairs]
         rec['variance'] = state.range_difference_var_m2[0, pairs]
         rec['reference_variance'] = state.reference_var_m2[0]
-        rec['time'] = 0.0
-        self.pub_dpoa.publish(pack(layouts.DPOA, rec, stamp=stamp, frame_id=self.frame_id))
+        rec['time'] = time_s
+        rb.pub.publish(pack(layouts.DPOA, rec, stamp=stamp, frame_id=self.frame_id))
+        rb.batches += 1
         self.batches += 1
-        self._publish_times.append(time.monotonic())
-        self._prune_publish_times()
-
-    def _prune_publish_times(self, window_s: float = 5.0) -> None:
-        now = time.monotonic()
-        while self._publish_times and now - self._publish_times[0] > window_s:
-            self._publish_times.popleft()
+        rb.publish_times.append(time.monotonic())
+        rb.publish_rate_hz()                     # prunes the window
 
     def _publish_coverage(self) -> None:
         cov = self.coverage
@@ -250,17 +530,12 @@ class ReceiversNode(Node):
         out.markers.append(m)
         return out
 
-    def _on_diagnostics(self) -> None:
-        values: dict = {'hardware_file': self.hardware_path,
-                        'snr_threshold_db': self.hw.snr_threshold_db,
-                        'batches_published': self.batches}
-        self._prune_publish_times()
-        times = self._publish_times
-        rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 \
-            and times[-1] > times[0] else 0.0
-        values['publish_rate_hz'] = rate
+    def _robot_values(self, rb: _Robot) -> tuple[int, str, dict]:
+        """Diagnostic values of one robot: CI at the robot, main receiver, rates, drops."""
+        values: dict = {'batches_published': rb.batches,
+                        'publish_rate_hz': rb.publish_rate_hz()}
         level, message = OK, 'ok'
-        state = self._last_state
+        state = rb.last_state
         if state is None:
             level, message = WARN, 'no pose received yet'
         else:
@@ -276,15 +551,51 @@ class ReceiversNode(Node):
                                        f'threshold (no 2-D fix)'
             else:
                 message = f'CI {ci} at the robot'
-        if self._pose_arrival is not None:
-            age = time.monotonic() - self._pose_arrival
+        if rb.arrival is not None:
+            age = time.monotonic() - rb.arrival
             values['pose_age_s'] = age
             if age > self.pose_timeout_s:
                 level, message = WARN, f'no pose for {age:.1f} s (stale)'
-        values.update(self.drops.as_values())
-        status = make_status(f'{NODE_NAME}: cell', level, message, values,
-                             hardware_id='irlps_cell')
-        self.pub_diag.publish(make_array(self.get_clock().now().to_msg(), [status]))
+        values.update(rb.drops.as_values())
+        values['blackout'] = self.blackout
+        values['batches_blacked_out'] = self.blacked_out
+        if self.blackout:
+            level, message = WARN, 'blackout: no receiver gets the emitter (fault injection)'
+        return level, message, values
+
+    def _on_diagnostics(self) -> None:
+        base = {'hardware_file': self.hardware_path,
+                'snr_threshold_db': self.hw.snr_threshold_db}
+        statuses = []
+        if self.plan is None:
+            level, message, values = self._robot_values(self.robots[''])
+            statuses.append(make_status(f'{NODE_NAME}: cell', level, message,
+                                        {**base, **values}, hardware_id='irlps_cell'))
+        else:
+            p = self.plan
+            values = {**base, 'mode': 'time_slots', 'slot_s': p.slot_s,
+                      'slot_order': ' '.join(p.order), 'cycle_s': p.cycle_s,
+                      'slot_guard_s': p.guard_s,
+                      'f4_settle_residual': settle_residual(p.settle_s, self.hw.f4_cutoff_hz),
+                      'slots_measured': self.slots_measured,
+                      'slots_skipped_late': self.scheduler.skipped,
+                      'slots_missed': sum(rb.missed.total for rb in self.robots.values()),
+                      'batches_published': self.batches}
+            for ns in p.robots:
+                values[f'planned_rate_hz.{ns}'] = p.rate_hz(ns)
+                values[f'publish_rate_hz.{ns}'] = self.robots[ns].publish_rate_hz()
+            statuses.append(make_status(
+                f'{NODE_NAME}: cell', OK, f'{len(p.robots)} robots in {p.n_slots} slots of '
+                f'{p.slot_s * 1e3:g} ms ({p.cycle_s * 1e3:g} ms cycle)', values,
+                hardware_id='irlps_cell'))
+            for ns, rb in self.robots.items():
+                level, message, values = self._robot_values(rb)
+                values.update(namespace=ns, planned_rate_hz=p.rate_hz(ns),
+                              slots_missed=rb.missed.total, slots_without_pair=rb.no_pair,
+                              **rb.missed.as_values('slots_missed'))
+                statuses.append(make_status(f'{NODE_NAME}: {ns}', level, message, values,
+                                            hardware_id='irlps_cell'))
+        self.pub_diag.publish(make_array(self.get_clock().now().to_msg(), statuses))
 
 
 def main(args=None) -> None:
