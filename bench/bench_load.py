@@ -1,5 +1,9 @@
 #!/usr/bin/env python3
-"""Load benchmark: several robots sharing the beacons and the IR-LPS cell on one machine.
+"""System and load benchmark: the running graph of any system file, one robot or several.
+
+``--system config/system_default.yaml`` measures the default single-robot system (issue 5's
+targets: latency, CPU of the whole system); the default four-robot file measures the load of
+several robots sharing the beacons and the IR-LPS cell on one machine.
 
 A script that prints figures, not a test. It runs ``beams-system run`` on a multi-robot system
 file (default ``config/four_robots.yaml``: 4 robots x (robot_sim, turret sensor, localization),
