@@ -1,7 +1,7 @@
 """Turret sensor node: BeAMS bearings from the simulated turret or from a real capture stream.
 
-``source: simulate`` — every turret revolution (62 400 ticks at 625 kHz = 99.84 ms) it simulates
-the capture stream with :mod:`beams_sensor.turret` from the beacons on ``/beams/beacons`` and the
+``source: simulate`` — every turret revolution (62 400 ticks at 625 kHz = 99.84 ms), as soon as
+the ground truth covers it, it simulates the capture stream with :mod:`beams_sensor.turret` from the beacons on ``/beams/beacons`` and the
 robot's ground truth on ``ground_truth/odom`` (pose and twist, in map), optionally publishes that
 stream on ``beams/edges`` (``publish_edges``), and decodes it.
 ``source: edges`` — it decodes ``beams/edges`` from a real turret driver (codes from
@@ -12,18 +12,29 @@ header.stamp = start of the revolution, per-detection ``time`` = instant of the 
 relative to it, variance from :mod:`beams_sensor.variance`). Diagnostics on ``/diagnostics``.
 A malformed input message is logged (throttled), counted and dropped.
 
+Angles (both sources): Φ_r, Φ_f are counted from the latest optical-switch zero reference with
+the ticks per turn *measured* between references (:mod:`beams_sensor.motor`), so a slipping motor
+(a turn longer or shorter than 62 400 ticks) does not bias the bearings; diagnostics report the
+measured turn rate and speed error (``turn_rate_correction: false`` uses the nominal count).
+Simulation faults (docs/faults_physics.md): ``occluded_beacons``, ``reflection_rate`` (mirror
+images in ``reflection_wall``), ``turret_speed_error`` (motor slip); the first two can be
+changed at run time with set_parameters.
+
 EDGES convention: ticks are absolute timer ticks; header.stamp is the time of the message's first
 zero reference (of its first event if it has none).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 
 import numpy as np
+import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
@@ -36,8 +47,8 @@ from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
 from .decoder import STATUS_COLLISION, STATUS_OK, Detection, EdgeStreamDecoder
-from .turret import (BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel, TurretTiming,
-                     simulate_revolution)
+from .motor import SlippingTurretTiming, TurnRateEstimator
+from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel, simulate_counts
 from .variance import bearing_variance
 
 _STATUS_CODE = {'ok': layouts.STATUS_OK, 'collision': layouts.STATUS_COLLISION,
@@ -97,13 +108,50 @@ class TurretSensorNode(Node):
                               'when late; older ones are skipped', min_value=1, max_value=100)
         diag_period = d('diagnostics_period_s', 1.0, 'diagnostics period [s]', min_value=0.05,
                         max_value=60.0)
+        # Fault injection (simulation only; the dynamic ones can be changed at run time with
+        # set_parameters) and the turn-rate correction (both sources).
+        self.fault = {
+            'occluded_beacons': self._check_fault(
+                'occluded_beacons', d('occluded_beacons', [], 'beacon ids whose light is blocked '
+                                      '(an obstacle between them and the turret); dynamic',
+                                      read_only=False)),
+            'reflection_rate': d('reflection_rate', 0.0, 'share of the detections that are '
+                                 'mirror images of a beacon in reflection_wall (a shiny wall: '
+                                 'valid code, wrong bearing); dynamic', min_value=0.0,
+                                 max_value=0.5, read_only=False),
+            'reflection_wall': self._check_fault(
+                'reflection_wall', d('reflection_wall', [0.0, 2.3, 3.0, 2.3], 'the mirror: two '
+                                     'points x1, y1, x2, y2 of its line in map [m]; dynamic',
+                                     read_only=False)),
+            'reflection_gain': d('reflection_gain', 0.5, 'radiant intensity of a mirror image '
+                                 'over its beacon\'s [-]; dynamic', min_value=1e-3,
+                                 max_value=1.0, read_only=False),
+            'turn_rate_correction': d('turn_rate_correction', True, 'angles from the ticks per '
+                                      'turn measured between optical-switch zero references '
+                                      '(false: the nominal ticks_per_turn); dynamic',
+                                      read_only=False),
+        }
+        speed_error = d('turret_speed_error', 0.0, 'simulation: relative error of the true turret '
+                        'speed (motor slip; 0.01 = 1 % fast) [-]', min_value=-0.1, max_value=0.1)
+        turn_window = d('turn_rate_window', 8, 'zero-reference periods averaged to measure the '
+                        'ticks per turn [turns]', min_value=1, max_value=1000)
+        self.gt_wait_s = d('ground_truth_wait_s', 0.05, 'simulation: a finished revolution waits '
+                           'at most this long for the ground truth covering it (then the pose is '
+                           'extrapolated with the last twist) [s]', min_value=0.0, max_value=1.0)
         reject_unknown(self)
 
         self.rng = np.random.default_rng(seed if seed >= 0 else None)
+        # Faults draw from their own stream so that switching one on leaves the physics' noise.
+        self.fault_rng = np.random.default_rng(seed + 1 if seed >= 0 else None)
         zero_tick = int(self.rng.integers(0, ticks_per_turn))   # timer value at the first switch
         self.t_start = self.get_clock().now().nanoseconds * 1e-9
-        self.timing = TurretTiming(timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
-                                   t0_s=self.t_start, zero_tick=zero_tick)
+        self.timing = SlippingTurretTiming(timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
+                                           t0_s=self.t_start, zero_tick=zero_tick,
+                                           speed_error=speed_error)
+        self.turn_rate = TurnRateEstimator(ticks_per_turn, timer_hz, window=turn_window)
+        self.fault_counts = {'reflections_injected': 0}
+        self._reflection_credit = 0.0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.decoder = EdgeStreamDecoder({}, timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
                                          bit_period_s=self.bit_period_s,
                                          separation_bits=separation_bits,
@@ -131,7 +179,9 @@ class TurretSensorNode(Node):
                                      qos.RELIABLE)
             self._edges_pub = (self.create_publisher(PointCloud2, topics.EDGES, qos.SENSOR_PUB)
                                if self.publish_edges else None)
-            self.create_timer(self.timing.turn_period_s, self._on_revolution_timer)
+            # Poll at 50 Hz: a revolution is simulated as soon as it is over and the ground
+            # truth covers it (at most ground_truth_wait_s later).
+            self.create_timer(min(self.timing.turn_period_s, 0.02), self._on_revolution_timer)
         else:
             if self.publish_edges:
                 raise ConfigError(f'parameter {self.get_name()}.publish_edges: only meaningful '
@@ -143,21 +193,68 @@ class TurretSensorNode(Node):
                                f'{ticks_per_turn} ticks/turn at {timer_hz:.0f} Hz')
 
     # ---------------------------------------------------------------- inputs
-    def _drop(self, reason: str, detail: str) -> None:
-        self.drops.count(reason)
-        self.get_logger().warning(f'dropped input ({reason}): {detail}',
-                                  throttle_duration_sec=5.0)
+    # Plausibility limits of the input checks (a message's stamp against this node's clock) [s].
+    MAX_FUTURE_STAMP_S = 0.5
+    MAX_STAMP_AGE_S = 5.0
+    # beams/edges: between consecutive messages the timer ticks must follow the stamps (625 kHz)
+    # within this much [s]; after EDGES_RESTART_S without an accepted message the stream is taken
+    # as restarted (a driver restart resets its timer) and decoding re-anchors.
+    EDGES_TICK_TOLERANCE_S = 0.25
+    EDGES_RESTART_S = 1.0
+    _edges_last_rx: float | None = None              # node clock of the last accepted message
+    _edges_anchor: tuple[float, int] | None = None   # (stamp, tick) of the last accepted message
+
+    def _drop(self, reason: str, detail: str, n: int = 1) -> None:
+        """Count ``n`` dropped inputs under ``reason`` (diagnostics 'dropped.<reason>') and log,
+        throttled per reason (a logger object per reason: rclpy throttles per object)."""
+        self.drops.count(reason, n)
+        loggers = self.__dict__.setdefault('_drop_loggers', {})
+        if reason not in loggers:
+            loggers[reason] = rclpy.logging.get_logger(self.get_logger().name)
+        loggers[reason].warning(f'dropped input ({reason}): {detail}', throttle_duration_sec=5.0)
+
+    def _clock_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _stamp_ok(self, prefix: str, t: float, *, check_age: bool = True) -> bool:
+        """False (and '<prefix>_future_stamp' / '<prefix>_stale_stamp' counted) for a stamp
+        ahead of the clock by more than MAX_FUTURE_STAMP_S or older than MAX_STAMP_AGE_S."""
+        now = self._clock_s()
+        if t > now + self.MAX_FUTURE_STAMP_S:
+            self._drop(f'{prefix}_future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
+            return False
+        if check_age and t < now - self.MAX_STAMP_AGE_S:
+            self._drop(f'{prefix}_stale_stamp', f'stamp {now - t:.3f} s old')
+            return False
+        return True
 
     def _on_beacons(self, msg: PointCloud2) -> None:
+        """Beacon records (latched). Their stamp is the instant the emission phase refers to, so
+        an old stamp is normal; a stamp ahead of the clock, another frame, NaN/Inf or an
+        impossible code is dropped. Two beacons claiming one id: the one that started first
+        stays (beacon_node's rule); the same beacon re-announced later (a restart) replaces it."""
         try:
             recs = unpack(layouts.BEACONS, msg)
-            bad = nonfinite_fields(recs)
-            if bad:
-                raise LayoutError(f'{topics.BEACONS}: non-finite values in {", ".join(bad)}')
         except LayoutError as exc:
             self._drop('beacons_malformed', str(exc))
             return
+        if msg.header.frame_id != frames.MAP:
+            self._drop('beacons_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
+                                              f'{frames.MAP!r}')
+            return
         stamp = stamp_to_seconds(msg.header.stamp)
+        if not self._stamp_ok('beacons', stamp, check_age=False):
+            return
+        if recs.size == 0:
+            self._drop('beacons_empty', 'no record')
+            return
+        finite = np.ones(recs.size, dtype=bool)
+        for name in nonfinite_fields(recs):
+            finite &= np.isfinite(recs[name])
+        if not np.all(finite):
+            self._drop('beacons_nonfinite', f'{int(np.sum(~finite))} record(s) with NaN/Inf',
+                       int(np.sum(~finite)))
+            recs = recs[finite]
         changed = False
         for rec in recs:
             bid = int(rec['beacon_id'])
@@ -172,12 +269,17 @@ class TurretSensorNode(Node):
                 self._drop('beacon_invalid', f'beacon {bid}: {exc}')
                 continue
             old = self.beacons.get(bid)
-            if old is not None and old[0] != stamp:
-                # Two beacons claim the id: the one that started first stays (beacon_node rule).
-                self.get_logger().error(f'two beacons publish id {bid}; keeping the older one',
-                                        throttle_duration_sec=5.0)
-                if old[0] < stamp:
-                    continue
+            if old is not None:
+                o = old[1]
+                same_beacon = o.code == emitter.code and math.dist(
+                    (o.x, o.y, o.z), (emitter.x, emitter.y, emitter.z)) <= 1e-3
+                if not same_beacon:
+                    self._drop('beacon_id_conflict', f'two beacons publish id {bid}; keeping '
+                                                     f'the one that started first')
+                    if old[0] <= stamp:
+                        continue
+                if same_beacon and old[0] > stamp:
+                    continue     # an older announcement of the beacon already known
             if abs(emitter.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
                 self.get_logger().warning(f'beacon {bid} bit period {emitter.bit_period_s} s '
                                           f'differs from the decoder bit_period_s '
@@ -192,35 +294,96 @@ class TurretSensorNode(Node):
             self.decoder.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
 
     def _on_ground_truth(self, msg: Odometry) -> None:
+        """The simulated robot's true pose and twist (map). NaN/Inf, a non-unit quaternion,
+        another frame, a stamp off the clock or older than the last sample: dropped and counted,
+        so that one bad message cannot freeze or teleport the simulated world."""
         try:
             p = odometry_to_pose2d(msg)
             tw = msg.twist.twist
             vals = (tw.linear.x, tw.linear.y, tw.angular.z)
             if not all(math.isfinite(v) for v in vals):
-                raise LayoutError('ground truth: twist is not finite')
-            if msg.header.frame_id not in ('', frames.MAP):
-                raise LayoutError(f'ground truth: frame_id {msg.header.frame_id!r}, expected '
-                                  f'{frames.MAP!r}')
+                raise LayoutError('ground truth: twist is not finite', 'twist')
+        except LayoutError as exc:
+            self._drop('ground_truth_malformed', str(exc))
+            return
+        if msg.header.frame_id not in ('', frames.MAP):
+            self._drop('ground_truth_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
+                                                   f'{frames.MAP!r}')
+            return
+        if not self._stamp_ok('ground_truth', p.t):
+            return
+        last = self.pose.last_time
+        if last is not None and p.t <= last:
+            self._drop('ground_truth_out_of_order', f'stamp {last - p.t:.3f} s before the last')
+            return
+        try:
             self.pose.add(p.t, p.x, p.y, p.yaw, *vals)
-        except (LayoutError, ValueError) as exc:
+        except ValueError as exc:
             self._drop('ground_truth_malformed', str(exc))
 
-    def _on_edges(self, msg: PointCloud2) -> None:
+    def _accept_edges(self, msg: PointCloud2) -> tuple[np.ndarray, np.ndarray] | None:
+        """Checks of one beams/edges message: (events, ticks as int64) or None (counted). Layout,
+        order and values ('edges_malformed': a NaN/Inf or fractional tick fails the codec's
+        integer check), frame, stamp, empty, ticks going back ('edges_out_of_order': a duplicated
+        or late message) and ticks that do not follow the stamps ('edges_tick_jump')."""
         try:
             ev = unpack(layouts.EDGES, msg)
+            if np.any(ev['tick'] >= 2.0 ** 53):    # beyond exact integers in FLOAT64
+                raise LayoutError(f'{topics.EDGES}: tick beyond 2^53', 'tick')
             ticks = ev['tick'].astype(np.int64)
             if np.any(np.diff(ticks) < 0):
                 raise LayoutError(f'{topics.EDGES}: ticks are not in increasing order', 'tick')
             if np.any(ev['level'] > 1) or np.any(ev['kind'] > 1):
                 raise LayoutError(f'{topics.EDGES}: level and kind must be 0 or 1', 'level')
-            if ev.size and self._last_edge_tick is not None and ticks[0] < self._last_edge_tick:
-                raise LayoutError(f'{topics.EDGES}: tick {ticks[0]} goes back before the previous '
-                                  f'message ({self._last_edge_tick})', 'tick')
         except LayoutError as exc:
             self._drop('edges_malformed', str(exc))
-            return
+            return None
+        if msg.header.frame_id != frames.TURRET:
+            self._drop('edges_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
+                                            f'{frames.TURRET!r}')
+            return None
+        stamp = stamp_to_seconds(msg.header.stamp)
+        if not self._stamp_ok('edges', stamp):
+            return None
         if ev.size == 0:
+            self._drop('edges_empty', 'no event')
+            return None
+        zeros = ticks[ev['kind'] == layouts.EDGE_ZERO_REFERENCE]
+        ref_tick = int(zeros[0] if zeros.size else ticks[0])   # the event header.stamp dates
+        now = self._clock_s()
+        restarted = self._edges_last_rx is None or now - self._edges_last_rx > self.EDGES_RESTART_S
+        if not restarted:
+            if self._last_edge_tick is not None and ticks[0] < self._last_edge_tick:
+                self._drop('edges_out_of_order', f'tick {ticks[0]} goes back before the previous '
+                                                 f'message ({self._last_edge_tick})')
+                return None
+            t_a, tick_a = self._edges_anchor
+            lag = (ref_tick - tick_a) / self.timing.timer_hz - (stamp - t_a)
+            if abs(lag) > self.EDGES_TICK_TOLERANCE_S:
+                self._drop('edges_tick_jump', f'ticks {lag:+.3f} s off the stamps')
+                return None
+        elif self._last_edge_tick is not None and ticks[0] < self._last_edge_tick:
+            self.get_logger().warning(f'{topics.EDGES}: stream restarted (ticks back from '
+                                      f'{self._last_edge_tick} to {ticks[0]}): re-anchoring')
+            self.counts['edges_stream_restarts'] = self.counts.get('edges_stream_restarts', 0) + 1
+            self._origin = None
+            self._last_edge_tick = None
+            d = self.decoder
+            self.decoder = EdgeStreamDecoder(
+                {bid: e.code for bid, (_, e) in self.beacons.items()},
+                timer_hz=self.timing.timer_hz, ticks_per_turn=self.timing.ticks_per_turn,
+                bit_period_s=self.bit_period_s, separation_bits=d.separation / d.bit_ticks,
+                tolerance_bits=d.tolerance_bits, max_bad=d.max_bad, min_votes=d.min_votes,
+                first_edge_slack_bits=d.first_edge_slack_bits)
+        self._edges_last_rx = now
+        self._edges_anchor = (stamp, ref_tick)
+        return ev, ticks
+
+    def _on_edges(self, msg: PointCloud2) -> None:
+        accepted = self._accept_edges(msg)
+        if accepted is None:
             return
+        ev, ticks = accepted
         self._last_edge_tick = int(ticks[-1])
         stamp = stamp_to_seconds(msg.header.stamp)
         zeros = ticks[ev['kind'] == layouts.EDGE_ZERO_REFERENCE]
@@ -241,17 +404,18 @@ class TurretSensorNode(Node):
         self._publish_bearings(dets, stamp)
 
     def _zero_reference(self, z: int) -> None:
-        if self._zero_history:
-            period = z - self._zero_history[-1]
-            if period > 0:
-                self.turn_rate_hz = self.timing.timer_hz / period
+        # Angles come from the latest reference and the measured ticks per turn (a slipping
+        # motor's turn is not 62 400 ticks, see _turret_angles); only a reference that fits no
+        # whole number of measured turns (the stream jumped) re-anchors the decoder.
         self._zero_history.append(z)
         T = self.timing.ticks_per_turn
-        if self._origin is None or (z - self._origin) % T != 0:
+        if self._origin is None:          # first reference, or the stream restarted
+            self.turn_rate.reset()
+        if self._origin is None or not self.turn_rate.fits(z):
             if self._origin is not None:
                 self.get_logger().warning(f'zero reference at tick {z} is not a whole number of '
-                                          f'turns after {self._origin}: re-anchoring the angle',
-                                          throttle_duration_sec=5.0)
+                                          f'turns after {self._zero_history[0]}: re-anchoring '
+                                          f'the angle', throttle_duration_sec=5.0)
                 self._publish_bearings(self.decoder.flush(), None)
                 self.decoder = EdgeStreamDecoder(
                     {bid: e.code for bid, (_, e) in self.beacons.items()},
@@ -262,25 +426,116 @@ class TurretSensorNode(Node):
                     min_votes=self.decoder.min_votes,
                     first_edge_slack_bits=self.decoder.first_edge_slack_bits)
             self._origin = z
+        self.turn_rate.add(z)
+        self.turn_rate_hz = self.turn_rate.turn_rate_hz
 
     # ---------------------------------------------------------------- simulation
+    def _check_fault(self, name: str, value):
+        """Validated value of a fault-injection / correction parameter; ConfigError naming it."""
+        where = f'parameter {self.get_fully_qualified_name()}.{name}'
+        if hasattr(value, 'tolist'):
+            value = value.tolist()
+
+        def number(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        if name == 'occluded_beacons':
+            items = list(value) if isinstance(value, (list, tuple)) else None
+            if items is None or not all(isinstance(i, int) and not isinstance(i, bool)
+                                        for i in items):
+                raise ConfigError(f'{where}: expected a list of beacon ids (integers), got '
+                                  f'{value!r}')
+            return frozenset(items)
+        if name == 'reflection_wall':
+            items = list(value) if isinstance(value, (list, tuple)) else []
+            if len(items) != 4 or not all(number(i) for i in items):
+                raise ConfigError(f'{where}: expected 4 finite numbers x1, y1, x2, y2 [m], got '
+                                  f'{value!r}')
+            x1, y1, x2, y2 = (float(i) for i in items)
+            if math.hypot(x2 - x1, y2 - y1) < 1e-6:
+                raise ConfigError(f'{where}: the two points of the mirror line must differ')
+            return (x1, y1, x2, y2)
+        if name == 'turn_rate_correction':
+            if not isinstance(value, bool):
+                raise ConfigError(f'{where}: expected a bool, got {value!r}')
+            return value
+        limits = {'reflection_rate': (0.0, 0.5), 'reflection_gain': (1e-3, 1.0)}[name]
+        if not number(value) or not limits[0] <= value <= limits[1]:
+            raise ConfigError(f'{where}: expected a number in [{limits[0]}, {limits[1]}], got '
+                              f'{value!r}')
+        return float(value)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run-time changes of the dynamic fault-injection parameters (all or nothing)."""
+        new = {}
+        for p in params:
+            if p.name in self.fault:
+                try:
+                    new[p.name] = self._check_fault(p.name, p.value)
+                except ConfigError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        if new:
+            self.get_logger().info('fault injection: ' + ', '.join(
+                f'{k} = {sorted(v) if isinstance(v, frozenset) else v}' for k, v in new.items()))
+        self.fault.update(new)
+        return SetParametersResult(successful=True)
+
+    def _simulated_emitters(self) -> list[BeaconEmitter]:
+        """What the turret can see this revolution: the beacons not occluded, plus mirror
+        images of some of them in the reflection wall: same code and clock (a valid identity),
+        position mirrored, intensity × reflection_gain, simulated with the same physics. For a
+        share r of the detections to be reflections, r / (1 − r) images per visible beacon are
+        due per revolution: the fraction accumulates and each whole image goes to a beacon drawn
+        at random (glints come and go; the count stays exact). Images carry the id −(id + 1) so
+        the capture's ground truth tells them apart."""
+        hidden = self.fault['occluded_beacons']
+        out = [e for bid, (_, e) in sorted(self.beacons.items()) if bid not in hidden]
+        rate = self.fault['reflection_rate']
+        if rate <= 0:
+            self._reflection_credit = 0.0
+        elif out:
+            self._reflection_credit += rate / (1.0 - rate) * len(out)
+            n = min(int(self._reflection_credit), len(out))
+            self._reflection_credit -= n
+            x1, y1, x2, y2 = self.fault['reflection_wall']
+            L = math.hypot(x2 - x1, y2 - y1)
+            nx, ny = -(y2 - y1) / L, (x2 - x1) / L          # unit normal of the mirror line
+            for i in self.fault_rng.choice(len(out), size=n, replace=False):
+                e = out[int(i)]
+                s = 2.0 * ((e.x - x1) * nx + (e.y - y1) * ny)
+                out.append(dataclasses.replace(
+                    e, beacon_id=-(e.beacon_id + 1), x=e.x - s * nx, y=e.y - s * ny,
+                    power_w_sr=e.power_w_sr * self.fault['reflection_gain']))
+        return out
+
+    def _turret_angles(self, det: Detection, origin: int) -> Detection:
+        """Φ_b and Φ_w (eq. 7, 23) from the detection's ticks, counted from the latest optical-
+        switch zero reference with the measured ticks per turn (or the nominal count when
+        turn_rate_correction is off): a slipping motor does not bias the bearings."""
+        corrected = self.fault['turn_rate_correction']
+        mid = det.mid_tick + origin
+        return dataclasses.replace(
+            det, bearing=self.turn_rate.angle(mid, corrected),
+            window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
+
     def _on_revolution_timer(self) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
-        T = self.timing.ticks_per_turn
-        f = self.timing.timer_hz
+        tm = self.timing
+        Tt = tm.true_ticks_per_turn          # a true turn [ticks] (motor slip: not 62 400)
         # Revolutions that are complete by now.
-        done = math.floor((self.timing.count_at(now) - self.timing.zero_count) / T)
+        done = math.floor((tm.count_at(now) - tm.zero_count) / Tt)
         if done - self._next_rev > self.max_catch_up:
             skip = done - self.max_catch_up - self._next_rev
             self.counts['revolutions_skipped'] += skip
             self._next_rev += skip
         while self._next_rev < done:
             k = self._next_rev
-            self._next_rev += 1
-            c0 = self.timing.revolution_start_count(k)
-            t0 = float(self.timing.time_at(c0))
-            t1 = float(self.timing.time_at(c0 + T))
+            c0 = tm.revolution_start_count(k)
+            t0 = float(tm.time_at(c0))
+            t1 = float(tm.time_at(c0 + Tt))
             last = self.pose.last_time
+            if last is not None and last < t1 and now - t1 < self.gt_wait_s:
+                return      # the pose at the end of the turn is on its way: next poll
+            self._next_rev += 1
             if last is None:
                 self.drops.count('revolution_without_ground_truth')
                 continue
@@ -289,20 +544,20 @@ class TurretSensorNode(Node):
                 self.get_logger().warning(f'ground truth is {t1 - last:.2f} s old: not simulating',
                                           throttle_duration_sec=5.0)
                 continue
-            cap = simulate_revolution([e for _, e in self.beacons.values()], self.pose, k,
-                                      timing=self.timing, receiver=self.receiver,
-                                      mount=self.mount, rng=self.rng)
-            self._zero_history.extend(cap.zero_ticks.tolist())
-            if len(self._zero_history) == 2:
-                period = self._zero_history[1] - self._zero_history[0]
-                if period > 0:
-                    self.turn_rate_hz = f / period
+            cap = simulate_counts(self._simulated_emitters(), self.pose, c0, c0 + Tt,
+                                  timing=tm, receiver=self.receiver, mount=self.mount,
+                                  rng=self.rng)
+            self.fault_counts['reflections_injected'] += sum(w.beacon_id < 0
+                                                             for w in cap.windows)
+            for zt in cap.zero_ticks.tolist():
+                self.turn_rate.add(zt)
+            self.turn_rate_hz = self.turn_rate.turn_rate_hz
             if self._edges_pub is not None:
                 self._publish_capture(cap, t0)
-            self._anchor = (t0, self.timing.zero_tick + k * T)
-            z = self.timing.zero_tick
+            self._anchor = (t0, c0 - 0.5)    # latched tick n <-> mean count n + 0.5
+            z = tm.zero_tick
             dets = self.decoder.feed(zip((cap.ticks - z).tolist(), cap.levels.tolist()),
-                                     now_tick=int(math.floor(c0 + T)) - z)
+                                     now_tick=int(math.floor(c0 + Tt)) - z)
             self._origin = z
             self._publish_bearings(dets, t0)
 
@@ -326,6 +581,8 @@ class TurretSensorNode(Node):
 
     def _publish_bearings(self, dets: list[Detection], stamp: float | None) -> None:
         origin = self._origin if self._origin is not None else 0
+        if self.turn_rate.started:
+            dets = [self._turret_angles(det, origin) for det in dets]
         if stamp is None:
             stamp = self._anchor[0] if self._anchor else self.get_clock().now().nanoseconds * 1e-9
         rec = layouts.BEARINGS.empty(len(dets))
@@ -354,6 +611,19 @@ class TurretSensorNode(Node):
         self._bearings_pub.publish(pack(layouts.BEARINGS, rec, stamp=seconds_to_stamp(stamp),
                                         frame_id=frames.TURRET))
 
+    def _motor_and_fault_values(self) -> dict:
+        """Measured turn rate (optical-switch period) and the fault-injection state."""
+        est = self.turn_rate
+        out = {'ticks_per_turn_measured': est.ticks_per_turn if est.measured else math.nan,
+               'turret_speed_error_measured': est.speed_error,
+               'turn_rate_correction': self.fault['turn_rate_correction'],
+               'zero_reference_restarts': est.resets}
+        if self.source == 'simulate':
+            out.update(turret_speed_error_simulated=self.timing.speed_error,
+                       occluded_beacons=' '.join(map(str, sorted(self.fault['occluded_beacons']))),
+                       reflection_rate=self.fault['reflection_rate'], **self.fault_counts)
+        return out
+
     def _publish_diagnostics(self) -> None:
         seen = sorted(self.seen)
         self.seen = set()
@@ -367,7 +637,14 @@ class TurretSensorNode(Node):
         values = {'source': self.source, 'turn_rate_hz': self.turn_rate_hz,
                   'beacons_known': len(self.beacons),
                   'beacons_seen': ' '.join(map(str, seen)), **self.counts,
-                  **self.drops.as_values()}
+                  **self.drops.as_values(), **self._motor_and_fault_values()}
+        slip = values.get('turret_speed_error_measured', math.nan)
+        if level == diagnostics.OK and abs(slip) > 1e-3:   # > 0.1 %: the motor slips
+            how = 'corrected' if self.fault['turn_rate_correction'] else 'NOT corrected'
+            level = diagnostics.WARN
+            message = (f'turret speed {100 * slip:+.2f} % off nominal (motor slip: '
+                       f'{self.turn_rate.ticks_per_turn:.1f} ticks/turn measured, angles {how}); '
+                       f'{message}')
         status = diagnostics.make_status(f'{self.get_name()}: BeAMS turret', level, message,
                                          values, hardware_id='beams_turret')
         self._diag_pub.publish(diagnostics.make_array(self.get_clock().now().to_msg(), [status]))

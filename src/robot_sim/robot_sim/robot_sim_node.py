@@ -43,7 +43,11 @@ class RobotSimNode(Node):
         if not scenario_file:
             raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
                               f'required (the trajectory and noise come from the scenario)')
-        sc = load_scenario(scenario_file)
+        try:
+            sc = load_scenario(scenario_file)
+        except ConfigError as exc:
+            raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
+                              f'{exc}') from exc
         robot = sc.robot(self.get_namespace())
         t = robot.trajectory
         self.follower = PurePursuit(t.waypoints, t.speed_mps, t.loop,
