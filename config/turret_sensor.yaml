@@ -26,3 +26,12 @@
     ground_truth_timeout_s: 0.5
     max_catch_up_revolutions: 3
     diagnostics_period_s: 1.0
+    # Fault injection (simulation only; dynamic ones can be set at run time) and motor slip.
+    # occluded_beacons: [3, 4]  # beacon ids hidden from the turret (default: none; dynamic)
+    reflection_rate: 0.0        # share of detections that are mirror images (shiny wall)
+    reflection_wall: [0.0, 2.3, 3.0, 2.3]   # mirror line x1, y1, x2, y2 in map [m]
+    reflection_gain: 0.5        # image intensity over the beacon's
+    turret_speed_error: 0.0     # true turret speed error (0.01 = 1 % fast)
+    turn_rate_correction: true  # angles from the measured ticks per turn (optical switch)
+    turn_rate_window: 8         # zero-reference periods averaged for that measurement
+    ground_truth_wait_s: 0.05   # longest wait of a finished revolution for the ground truth [s]
