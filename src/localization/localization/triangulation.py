@@ -124,6 +124,40 @@ def _check_scalar_input(beacons, angles) -> tuple[np.ndarray, np.ndarray]:
     return b, a
 
 
+def _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23, s23):
+    """Steps 1-5 of ToTal, the same arithmetic for floats (scalar path) and numpy arrays (batch).
+
+    Returns (k31, dy12, dx12, den, dh, L²): step 6 is x_R = x2 + k31·dy12/dh, y_R = y2 +
+    k31·dx12/dh; den is T31's denominator (T31 is kept as the ratio num/den, which handles a
+    bearing difference of 0 or π between B3 and B1 without a division), dh = D·den (so 1/D =
+    den/dh), and L² = |B1−B2|² + |B3−B2|² for the reliability test.
+    """
+    # step 1: B2 at the origin
+    x1p, y1p = x1 - x2, y1 - y2
+    x3p, y3p = x3 - x2, y3 - y2
+    # step 2: cotangents; T31 = num/den kept as a ratio (homogeneous form, see module doc)
+    t12 = c12 / s12
+    t23 = c23 / s23
+    num = 1.0 - t12 * t23
+    den = t12 + t23
+    # step 3: modified circle centres (the (3,1) centre multiplied by den)
+    x12 = x1p + t12 * y1p
+    y12 = y1p - t12 * x1p
+    x23 = x3p - t23 * y3p
+    y23 = y3p + t23 * x3p
+    x31 = den * (x3p + x1p) + num * (y3p - y1p)
+    y31 = den * (y3p + y1p) - num * (x3p - x1p)
+    # step 4: k'_31 (times den)
+    k31 = den * (x1p * x3p + y1p * y3p) + num * (x1p * y3p - x3p * y1p)
+    # step 5: D (times den)
+    dy12 = y12 - y23
+    dx12 = x23 - x12
+    # = (x'12 − x'23)(den·y'23 − y'31) − (y'12 − y'23)(den·x'23 − x'31), rearranged
+    dh = dy12 * (x31 - den * x23) + dx12 * (y31 - den * y23)
+    scale2 = x1p * x1p + y1p * y1p + x3p * x3p + y3p * y3p
+    return k31, dy12, dx12, den, dh, scale2
+
+
 def total_with_reliability(beacons, angles,
                            max_scaled_inv_d: float = DEFAULT_MAX_SCALED_INV_D) -> TotalResult:
     """ToTal for one set of three bearings, with the reliability 1/D.
@@ -156,29 +190,7 @@ def total_with_reliability(beacons, angles,
                 'ToTal: pose undetermined: two bearing differences are 0 or π '
                 '(robot at a beacon or collinear with all three beacons)')
 
-    # step 1: B2 at the origin
-    x1p, y1p = x1 - x2, y1 - y2
-    x3p, y3p = x3 - x2, y3 - y2
-    # step 2: cotangents; T31 = num/den kept as a ratio (homogeneous form, see module doc)
-    t12 = c12 / s12
-    t23 = c23 / s23
-    num = 1.0 - t12 * t23
-    den = t12 + t23
-    # step 3: modified circle centres (the (3,1) centre multiplied by den)
-    x12 = x1p + t12 * y1p
-    y12 = y1p - t12 * x1p
-    x23 = x3p - t23 * y3p
-    y23 = y3p + t23 * x3p
-    x31 = den * (x3p + x1p) + num * (y3p - y1p)
-    y31 = den * (y3p + y1p) - num * (x3p - x1p)
-    # step 4: k'_31 (times den)
-    k31 = den * (x1p * x3p + y1p * y3p) + num * (x1p * y3p - x3p * y1p)
-    # step 5: D (times den)
-    dy12 = y12 - y23
-    dx12 = x23 - x12
-    # = (x'12 − x'23)(den·y'23 − y'31) − (y'12 − y'23)(den·x'23 − x'31), rearranged
-    dh = dy12 * (x31 - den * x23) + dx12 * (y31 - den * y23)
-    scale2 = x1p * x1p + y1p * y1p + x3p * x3p + y3p * y3p
+    k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23, s23)
     if dh == 0.0 or not math.isfinite(dh) or abs(den) * scale2 > max_scaled_inv_d * abs(dh):
         raise UndeterminedPoseError(
             'ToTal: pose undetermined: the robot is on (or too close to) the circle through the '
@@ -262,31 +274,8 @@ def total_batch(beacons, angles,
         s23[idx], c23[idx] = np.sin(q23), np.cos(q23)
 
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        # step 1
-        x1p = x1 - x2
-        y1p = y1 - y2
-        x3p = x3 - x2
-        y3p = y3 - y2
-        # step 2 (T31 = num/den kept homogeneous)
-        t12 = c12 / s12
-        t23 = c23 / s23
-        num = 1.0 - t12 * t23
-        den = t12 + t23
-        # step 3
-        x12 = x1p + t12 * y1p
-        y12 = y1p - t12 * x1p
-        x23 = x3p - t23 * y3p
-        y23 = y3p + t23 * x3p
-        x31 = den * (x3p + x1p) + num * (y3p - y1p)
-        y31 = den * (y3p + y1p) - num * (x3p - x1p)
-        # step 4
-        k31 = den * (x1p * x3p + y1p * y3p) + num * (x1p * y3p - x3p * y1p)
-        # step 5
-        dy12 = y12 - y23
-        dx12 = x23 - x12
-        dh = dy12 * (x31 - den * x23) + dx12 * (y31 - den * y23)
-        # (= (x12−x23)(den·y23 − y31) − (y12−y23)(den·x23 − x31), rearranged: same value)
-        scale2 = x1p * x1p + y1p * y1p + x3p * x3p + y3p * y3p
+        k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23,
+                                                       s23)
         # step 6
         f = k31 / dh
         xr = x2 + f * dy12
