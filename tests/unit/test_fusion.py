@@ -498,3 +498,28 @@ def test_revolution_fix_removes_an_outlier_or_flags_it():
     clean = z.copy()
     clean[2] -= 0.2
     assert core.triangulate_revolution(5.0, times[:4], ids[:4], clean[:4], var[:4]).verified
+
+
+def test_revolution_fix_without_odometry_over_the_revolution_is_not_good():
+    """A node (re)started mid-revolution: bearings older than the first odometry sample cannot be
+    motion-compensated, and a 3-bearing ToTal fix has no residual to reveal it; such a fix must
+    not initialise the filter."""
+    core = FusionCore(config())
+    core.set_beacon_map(BEACONS)
+    ids = np.array(sorted(BEACONS))[:3]
+    pose = np.array([1.0, 1.0, 0.3])
+    z = np.array([(math.atan2(BEACONS[i][1] - s[1], BEACONS[i][0] - s[0]) - s[2]) % (2 * math.pi)
+                  for i in ids for s in [compose(pose, TURRET)]])
+    var = np.full(3, SIGMA_B ** 2)
+    times = np.array([0.0, 0.04, 0.08])
+    core.add_odometry(10.05, 0.0, 0.0, 0.0)          # odometry starts mid-revolution
+    core.add_odometry(10.10, 0.0, 0.0, 0.0)
+    fix = core.triangulate_revolution(10.0, times, ids, z, var)
+    assert fix is not None and not fix.motion_covered and not fix.good
+    result = core.add_bearings(10.0, times, ids, z, var)
+    assert not core.initialised and result.fix is not None and not result.fix.good
+    # The next revolution, fully covered by odometry, initialises.
+    for k in range(1, 6):
+        core.add_odometry(10.10 + 0.02 * k, 0.0, 0.0, 0.0)
+    core.add_bearings(10.12, times * 0.1, ids, z, var)
+    assert core.initialised

@@ -165,11 +165,13 @@ class Fix:
     verified: bool
     used_ids: tuple
     emitter_xy: np.ndarray | None = None
+    motion_covered: bool = True
 
     @property
     def good(self) -> bool:
-        """True when dof == 0 or the residual test passed (set by FusionCore)."""
-        return self.dof == 0 or self.verified
+        """True when the motion compensation had odometry over every bearing instant and dof == 0
+        or the residual test passed (set by FusionCore)."""
+        return self.motion_covered and (self.dof == 0 or self.verified)
 
 
 @dataclass(frozen=True)
@@ -798,6 +800,12 @@ class FusionCore:
         t_abs = np.asarray(t_abs, dtype=float)
         t_ref = float(np.max(t_abs))
         b = np.array([self._beacons[int(i)] for i in ids], dtype=float)
+        # Motion compensation needs odometry over the whole revolution: a bearing measured before
+        # the first odometry sample (a node just (re)started) would be compensated as if the
+        # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
+        covered = float(np.ptp(t_abs)) == 0.0 or (
+            bool(self._odom_t) and float(np.min(t_abs)) >= self._odom_t[0]
+            and t_ref <= self._odom_t[-1] + self.config.max_extrapolation_s)
         if self._odom_t:
             od_ref, _ = self._odom_at(t_ref)
             od = np.array([self._odom_at(float(t))[0] for t in t_abs])
@@ -834,7 +842,7 @@ class FusionCore:
             idx, sol = best
         return Fix(kind='bearings', t=t_ref, pose=sol.pose, cov=sol.cov, n=len(idx),
                    chi2=sol.chi2, dof=sol.dof, verified=passes(sol),
-                   used_ids=tuple(int(ids[i]) for i in idx))
+                   used_ids=tuple(int(ids[i]) for i in idx), motion_covered=covered)
 
     def _solve_tdoa_core(self, t, ri, r0, d, Q) -> Fix | None:
         """Emitter TDOA fix (xy only, stored in pose[:2]; heading NaN)."""
