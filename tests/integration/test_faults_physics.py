@@ -307,8 +307,12 @@ def test_row3_occlusion_of_beacons_and_irlps_blackout(ros_context, executor, mak
         if len(on_sensor.get('occluded_beacons', [])) < 2 or not on_rx:
             assert rmse(during) < 0.01
         # The covariance grows during the fault and shrinks back within a second after it.
+        # "Back" is judged against the std before the fault, 6.5 s earlier and elsewhere on the
+        # loop: the geometry alone moves the clean system's std by up to 1.37x its mean along
+        # the loop (3.47 mm mean, 4.75 mm peak over 5 s, docs/faults_physics.md), so the bound
+        # is 1.4x; 1.2x failed on a clean clone at 1.25x with no fault in progress.
         assert figures['std_peak_mm'] > 1.15 * figures['std_after_mm']
-        assert figures['std_after_mm'] < 1.2 * figures['std_before_mm']
+        assert figures['std_after_mm'] < 1.4 * figures['std_before_mm']
     worst = report[-1]          # two bearings and odometry only: the growth is unmistakable
     assert worst['std_mean_mm'] > 1.2 * worst['std_before_mm']
     assert worst['std_peak_mm'] > 1.5 * worst['std_before_mm']
