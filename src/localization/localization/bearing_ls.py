@@ -28,10 +28,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .line_search import backtrack
 from .motion import compose, relative, wrap_angle
 from .triangulation import UndeterminedPoseError, total_batch
 
 __all__ = ['BearingFix', 'bearing_model', 'sensor_offsets', 'best_triple_start', 'solve']
+
+
+def _wrap_heading(x: np.ndarray) -> np.ndarray:
+    x[2] = wrap_angle(float(x[2]))
+    return x
 
 
 @dataclass(frozen=True)
@@ -167,15 +173,8 @@ def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 3
             raise UndeterminedPoseError('bearings: singular geometry (normal matrix not '
                                         'invertible; robot on the circle through the beacons?)')
         dx = np.linalg.solve(A, g)
-        step = 1.0
-        for _ in range(30):  # backtracking: accept the first step that does not increase the cost
-            xn = x + step * dx
-            xn[2] = wrap_angle(float(xn[2]))
-            cn, rn, Jn = cost_at(xn)
-            if cn <= cost * (1.0 + 1e-12) + 1e-300:
-                break
-            step *= 0.5
-        x, cost, r, J = xn, cn, rn, Jn
+        # backtracking: accept the first step that does not increase the cost
+        x, cost, r, J, step = backtrack(cost_at, x, dx, cost, project=_wrap_heading)
         if float(np.max(np.abs(step * dx))) < tol or step < 1e-9:
             break
     A = J.T @ (w[:, None] * J)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .line_search import backtrack
+
 __all__ = ['TdoaFix', 'SingularGeometryError', 'range_difference_covariance', 'chan_start',
            'solve', 'solve_full', 'crlb']
 
@@ -181,14 +183,7 @@ def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
         if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
             raise SingularGeometryError('TDOA: singular geometry (normal matrix not invertible)')
         step_v = np.linalg.solve(N, J.T @ W @ res)
-        step = 1.0
-        for _ in range(30):
-            xn = xy + step * step_v
-            cn, rn, Jn = cost_at(xn)
-            if cn <= cost * (1.0 + 1e-12) + 1e-300:
-                break
-            step *= 0.5
-        xy, cost, res, J = xn, cn, rn, Jn
+        xy, cost, res, J, step = backtrack(cost_at, xy, step_v, cost)
         if float(np.max(np.abs(step * step_v))) < tol or step < 1e-9:
             break
     N = J.T @ W @ J
