@@ -87,20 +87,28 @@ class TwoRobotTruth:
             pub.publish(msg)
 
 
-def test_one_cell_serves_two_robots_in_time_slots(make_node, executor, ros_context):
-    slot = 0.05
-    node = make_node(ReceiversNode, seed=3, robot_namespaces=['/r1', '/r2'], slot_s=slot,
+def _two_robot_cell(make_node, executor, ros_context, seed, probe_name, slot_s=0.05):
+    """A receivers node serving /r1 and /r2 in slots of slot_s, and a probe node collecting both
+    robots' DPOA batches and the diagnostics, once the DDS matches are up."""
+    node = make_node(ReceiversNode, seed=seed, robot_namespaces=['/r1', '/r2'], slot_s=slot_s,
                      diagnostics_period_s=0.2)
-    probe = Node('multi_probe', context=ros_context)
+    probe = Node(probe_name, context=ros_context)
     executor.add_node(probe)
     got = {ns: Collector() for ns in ('/r1', '/r2')}
     for ns, c in got.items():
         probe.create_subscription(PointCloud2, f'{ns}/{topics.DPOA}', c, qos.SENSOR_SUB)
     diags = Collector()
     probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags, qos.RELIABLE)
-    assert node.robots['/r1'].pub.topic_name == '/r1/irlps/dpoa'
     spin_until(executor, lambda: all(rb.pub.get_subscription_count() > 0
                                      for rb in node.robots.values()), 10.0, 'the DDS matches')
+    return node, probe, got, diags
+
+
+def test_one_cell_serves_two_robots_in_time_slots(make_node, executor, ros_context):
+    slot = 0.05
+    node, probe, got, diags = _two_robot_cell(make_node, executor, ros_context, 3, 'multi_probe',
+                                              slot)
+    assert node.robots['/r1'].pub.topic_name == '/r1/irlps/dpoa'
     truth = TwoRobotTruth(probe)
     spin_until(executor, lambda: min(len(c) for c in got.values()) >= 27, 15.0,
                '27 DPOA batches per robot')
@@ -325,17 +333,8 @@ def test_blackout_stops_every_robots_dpoas_and_comes_back(make_node, executor, r
     emitter, so no robot gets a DPOA, the diagnostics say so; cleared, both robots get theirs
     again. Read-only parameters stay refused at run time."""
     from rclpy.parameter import Parameter
-    node = make_node(ReceiversNode, seed=5, robot_namespaces=['/r1', '/r2'], slot_s=0.05,
-                     diagnostics_period_s=0.2)
-    probe = Node('blackout_probe', context=ros_context)
-    executor.add_node(probe)
-    got = {ns: Collector() for ns in ('/r1', '/r2')}
-    for ns, c in got.items():
-        probe.create_subscription(PointCloud2, f'{ns}/{topics.DPOA}', c, qos.SENSOR_SUB)
-    diags = Collector()
-    probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags, qos.RELIABLE)
-    spin_until(executor, lambda: all(rb.pub.get_subscription_count() > 0
-                                     for rb in node.robots.values()), 10.0, 'the DDS matches')
+    node, probe, got, diags = _two_robot_cell(make_node, executor, ros_context, 5,
+                                              'blackout_probe')
     TwoRobotTruth(probe)
     spin_until(executor, lambda: min(len(c) for c in got.values()) >= 3, 10.0, 'DPOAs')
     assert node.set_parameters([Parameter('blackout', value=True)])[0].successful
