@@ -4,9 +4,9 @@
 /**/irlps_receivers:
   ros__parameters:
     hardware_file: ''               # '' = the package config/irlps_hardware.yaml (Table I)
-    # '' = receivers and emitter offset from the parameters below. A scenario file (the system
-    # file's `scenario: true` passes it) replaces them with its receivers, each robot's
-    # emitter_offset and its irlps_slots plan.
+    # '' = receivers and emitter offset from the parameters below. With a scenario (the
+    # orchestrator passes it) its receivers, each robot's emitter_offset and its irlps_slots plan
+    # decide them and the values below yield; the CI grid then covers the scenario's table.
     scenario_file: ''
     rate_hz: 10.0                   # one robot: DPOA batches per second (when a new pose arrived)
     # Several robots on one cell (docs/multi_robot.md): set robot_namespaces, e.g. in the system

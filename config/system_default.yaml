@@ -1,6 +1,9 @@
 # The default system, run by ./run: four BeAMS beacons, the turret sensor, one IR-LPS cell of five
 # ceiling receivers, the simulated robot base and the localization node, all as separate node
-# processes. Paths are relative to this file. `beams-system check` validates it without starting.
+# processes. Paths are relative to this file. `beams-system check` validates it without starting
+# and prints what each node takes from the scenario. Any valid scenario can replace
+# system.scenario (or `beams-system run --scenario FILE`): every node that models the world takes
+# it, and the receivers node is not started for a site without IR-LPS receivers.
 system:
   name: default
   scenario: scenario_default.yaml
@@ -25,12 +28,14 @@ system:
       package: beams_sensor
       executable: turret_sensor_node
       params_files: [turret_sensor.yaml]
+      scenario: true                    # its robot's turret_offset, the code bit period
       restart: {policy: on-failure, max_restarts: 5, backoff_s: 0.5}
 
     - name: irlps_receivers
       package: irlps_receivers
       executable: receivers_node
       params_files: [irlps_receivers.yaml]
+      scenario: true                    # receivers, emitter offset (not started without IR-LPS)
       restart: {policy: on-failure, max_restarts: 5, backoff_s: 0.5}
 
     - name: localization

@@ -2,7 +2,10 @@
 /**/turret_sensor_node:
   ros__parameters:
     source: simulate            # simulate | edges (decode beams/edges from a real driver)
-    mount_x: 0.0                # turret offset on base_link [m]
+    # Turret offset on base_link [m] and the code bit period: with a scenario (the orchestrator
+    # passes scenario_file) its robot's turret_offset and beams.bit_period_s decide them and these
+    # values yield; they serve a node started without one.
+    mount_x: 0.0
     mount_y: 0.0
     mount_z: 0.35               # same height as the beacon emitters
     timer_hz: 625000.0          # common timer (Section IV-B)

@@ -41,6 +41,7 @@ system:
       package: beams_sensor
       executable: turret_sensor_node
       params_files: [turret_sensor.yaml]
+      scenario: true                    # its robot's turret_offset, the code bit period
       per_robot: true
       restart: {policy: on-failure, max_restarts: 5, backoff_s: 0.5}
 

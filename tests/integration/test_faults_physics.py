@@ -260,14 +260,16 @@ def test_row3_occlusion_of_beacons_and_irlps_blackout(ros_context, executor, mak
                {'blackout': True}))
     report = []
     for label, on_sensor, on_rx in phases:
-        n_dpoa = loc.received['dpoa']
+        # Batches the receivers node publishes (one already in flight when the blackout
+        # starts still reaches the localization afterwards: count at the source).
+        n_dpoa = receivers.batches
         if on_sensor:
             set_params(sensor, **on_sensor)
         if on_rx:
             set_params(receivers, **on_rx)
         t_on = rec.now()
         rec.run_until(executor, t_on + 5.0, label)
-        dpoa_during = loc.received['dpoa'] - n_dpoa
+        dpoa_during = receivers.batches - n_dpoa
         degraded = rec.diag_values('localization: pose').get('degraded_inputs', '')
         if on_sensor:
             set_params(sensor, occluded_beacons=[])

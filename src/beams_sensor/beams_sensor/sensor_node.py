@@ -39,10 +39,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from beams_beacons.codes import bits_to_code
-from interfaces_py import diagnostics, frames, layouts, qos, topics
+from interfaces_py import diagnostics, frames, layouts, qos, scenario_binding, topics
 from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.scenario import load_scenario_param
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
@@ -61,6 +62,8 @@ class TurretSensorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('turret_sensor_node', **kwargs)
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        scenario_file = d('scenario_file', '', 'scenario YAML: the turret mounting (its robot\'s '
+                          'turret_offset) and the code bit period are taken from it when set')
         self.source = d('source', 'simulate', 'simulate the turret, or decode beams/edges from a '
                         'real driver', choices=['simulate', 'edges'])
         self.mount = (d('mount_x', 0.0, 'turret offset on base_link, x [m]'),
@@ -139,6 +142,13 @@ class TurretSensorNode(Node):
                            'at most this long for the ground truth covering it (then the pose is '
                            'extrapolated with the last twist) [s]', min_value=0.0, max_value=1.0)
         reject_unknown(self)
+        if scenario_file:
+            sc = load_scenario_param(self, scenario_file)
+            eff = yield_to_scenario(self, scenario_binding.turret_sensor(sc, self.get_namespace()),
+                                    {'mount_x': self.mount[0], 'mount_y': self.mount[1],
+                                     'mount_z': self.mount[2], 'bit_period_s': self.bit_period_s})
+            self.mount = (eff['mount_x'], eff['mount_y'], eff['mount_z'])
+            self.bit_period_s = eff['bit_period_s']
 
         self.rng = np.random.default_rng(seed if seed >= 0 else None)
         # Faults draw from their own stream so that switching one on leaves the physics' noise.
@@ -627,16 +637,22 @@ class TurretSensorNode(Node):
     def _publish_diagnostics(self) -> None:
         seen = sorted(self.seen)
         self.seen = set()
-        level, message = diagnostics.OK, f'{len(seen)} beacons seen'
+        # A beacon of the map that gave no valid detection this period: out of the turret's
+        # range (a large room), hidden, or its code colliding. Named per id.
+        unseen = sorted(set(self.beacons) - set(seen))
+        level, message = diagnostics.OK, f'{len(seen)} beacons seen' + (
+            f'; unseen: {" ".join(map(str, unseen))} (out of range or hidden)' if unseen else '')
         if self.source == 'simulate' and self.pose.last_time is None:
             level, message = diagnostics.WARN, 'no ground truth yet'
         elif self.source == 'edges' and self._origin is None:
             level, message = diagnostics.WARN, 'no zero reference yet'
         elif len(seen) < 3:
-            level, message = diagnostics.WARN, f'only {len(seen)} beacons seen (3 needed)'
+            level, message = diagnostics.WARN, (f'only {len(seen)} beacons seen (3 needed); '
+                                                f'unseen: {" ".join(map(str, unseen))}')
         values = {'source': self.source, 'turn_rate_hz': self.turn_rate_hz,
                   'beacons_known': len(self.beacons),
-                  'beacons_seen': ' '.join(map(str, seen)), **self.counts,
+                  'beacons_seen': ' '.join(map(str, seen)),
+                  'beacons_unseen': ' '.join(map(str, unseen)), **self.counts,
                   **self.drops.as_values(), **self._motor_and_fault_values()}
         slip = values.get('turret_speed_error_measured', math.nan)
         if level == diagnostics.OK and abs(slip) > 1e-3:   # > 0.1 %: the motor slips

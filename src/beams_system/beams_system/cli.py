@@ -1,7 +1,9 @@
 """``beams-system``: the orchestrator's command line (ROS ``launch`` is not available as a wheel).
 
-    beams-system run [--system FILE] [--duration S] [--report FILE.json] [--plot FILE.png]
-    beams-system check [--system FILE]        validate a system file, start nothing
+    beams-system run [--system FILE] [--scenario FILE] [--duration S] [--report FILE.json]
+                     [--plot FILE.png] [--param NODE.NAME=VALUE ...]
+    beams-system check [--system FILE] [--scenario FILE] [--param ...]
+                                              validate, print what each node will run with
 """
 
 from __future__ import annotations
@@ -43,6 +45,57 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     return out
 
 
+def format_check(spec) -> str:
+    """What ``beams-system check`` prints: per node its command and, below it, every value the
+    scenario decides (with the scenario key it comes from and any parameter-file value that
+    yields to it), the derived settings, and the nodes the scenario leaves nothing to do."""
+    from interfaces_py.scenario_binding import format_value, same_value
+
+    lines = []
+    if spec.scenario is not None:
+        lines.append(f'scenario: {spec.scenario.path} ({spec.scenario.name!r})')
+    for n in spec.nodes:
+        lines.append(f'{n.fqn}: {" ".join(n.argv())}')
+        file_values = params_file_values(n)
+        for name, bound in n.bound.items():
+            line = f'    {name} = {format_value(bound.value)}    from {bound.source}'
+            old = file_values.get(name)
+            if old is not None and not same_value(old[0], bound.value):
+                line += f' (overrides {format_value(old[0])} of {old[1]})'
+            lines.append(line)
+        lines.extend(f'    {note}' for note in n.notes)
+    for name, why in spec.skipped:
+        lines.append(f'{name}: not started: {why}')
+    lines.append(f'{spec.path}: OK ({len(spec.nodes)} node processes)')
+    return '\n'.join(lines)
+
+
+def params_file_values(node) -> dict[str, tuple[object, str]]:
+    """Parameter values a node's parameter files give it: {name: (value, file)}, later files and
+    more specific sections (``/**`` < ``/**/name`` < ``/ns/name``) winning, as rcl applies them."""
+    import yaml
+
+    out: dict[str, tuple[object, str]] = {}
+    fqn = node.fqn
+    for path in node.params_files:
+        doc = yaml.safe_load(path.read_text()) or {}
+        sections = []
+        for key, body in doc.items():
+            key = str(key)
+            if key in ('/**', '**'):
+                rank = 0
+            elif key in (f'/**/{node.name}', node.name):
+                rank = 1
+            elif '/' + key.lstrip('/') == fqn:
+                rank = 2
+            else:
+                continue
+            sections.append((rank, (body or {}).get('ros__parameters', {}) or {}))
+        for _, params in sorted(sections, key=lambda s: s[0]):
+            out.update({k: (v, path.name) for k, v in params.items()})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='beams-system', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -50,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser('run', help='start the system, supervise it, stop it, report')
     run.add_argument('--system', type=Path, default=None,
                      help='system file (default: config/system_default.yaml)')
+    run.add_argument('--scenario', type=Path, default=None,
+                     help='scenario file replacing the system file\'s system.scenario (your own '
+                          'site); every node that models the world takes it')
     run.add_argument('--duration', type=float, default=None,
                      help='seconds to run once the system is up (default: until SIGINT)')
     run.add_argument('--report', default=None, help='write the run report JSON here')
@@ -58,22 +114,23 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                      help='override a node parameter (YAML value), e.g. '
                           'localization.use_beams=false; repeatable')
-    check = sub.add_parser('check', help='validate a system file and exit')
+    check = sub.add_parser('check', help='validate a system file, print each node\'s command '
+                                         'and the values the scenario decides for it, and exit')
     check.add_argument('--system', type=Path, default=None)
+    check.add_argument('--scenario', type=Path, default=None)
+    check.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE')
     args = parser.parse_args(argv)
 
     path = args.system or default_system_file()
     try:
-        overrides = parse_overrides(getattr(args, 'param', []))
-        spec = load_system(path, overrides)
+        overrides = parse_overrides(args.param)
+        spec = load_system(path, overrides, args.scenario)
     except ConfigError as exc:
         print(f'beams-system: {exc}', file=sys.stderr)
         print('beams-system: nothing was started', file=sys.stderr)
         return 2
     if args.command == 'check':
-        for n in spec.nodes:
-            print(f'{n.fqn}: {" ".join(n.argv())}')
-        print(f'{path}: OK ({len(spec.nodes)} node processes)')
+        print(format_check(spec))
         return 0
     if args.duration is not None and args.duration <= 0:
         print('beams-system: --duration must be > 0', file=sys.stderr)

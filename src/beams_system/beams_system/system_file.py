@@ -35,6 +35,7 @@ from typing import Any
 
 import yaml
 
+from interfaces_py import scenario_binding
 from interfaces_py.errors import ConfigError
 from interfaces_py.scenario import Scenario, load_scenario
 
@@ -63,6 +64,10 @@ class NodeSpec:
     restart: RestartPolicy
     required: bool = True
     robot: str = ''                    # namespace of the robot it belongs to ('' = shared)
+    # What the scenario decides for this node (parameter -> Bound) and derived settings; the
+    # node applies the same binding itself from scenario_file (interfaces_py.scenario_binding).
+    bound: dict = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
     @property
     def fqn(self) -> str:
@@ -87,6 +92,7 @@ class SystemSpec:
     startup_timeout_s: float
     scenario: Scenario | None
     robots: tuple[str, ...] = field(default=())
+    skipped: tuple[tuple[str, str], ...] = ()   # (node, why): nothing to model in the scenario
 
 
 def _param_literal(value: Any) -> str:
@@ -122,7 +128,8 @@ class _Checker:
     def __init__(self, path: Path, lines: dict) -> None:
         self.path, self.lines = path, lines
 
-    def fail(self, keypath: tuple, problem: str, fix: str = ''):
+    def where(self, keypath: tuple) -> str:
+        """``file:line: key.path`` of a key (the line of its nearest ancestor present)."""
         line = None
         for n in range(len(keypath), -1, -1):
             if keypath[:n] in self.lines:
@@ -130,8 +137,10 @@ class _Checker:
                 break
         key = '.'.join(f'[{k}]' if isinstance(k, int) else str(k) for k in keypath) \
             .replace('.[', '[')
-        where = f'{self.path}:{line}' if line else str(self.path)
-        raise ConfigError(f'{where}: {key}: {problem}' + (f'. Fix: {fix}' if fix else ''))
+        return f'{self.path}:{line}: {key}' if line else f'{self.path}: {key}'
+
+    def fail(self, keypath: tuple, problem: str, fix: str = ''):
+        raise ConfigError(f'{self.where(keypath)}: {problem}' + (f'. Fix: {fix}' if fix else ''))
 
     def mapping(self, value, keypath, allowed, required=()):
         if not isinstance(value, dict):
@@ -173,8 +182,14 @@ def _executables(package: str) -> list[str]:
     return sorted(ep.name for ep in dist.entry_points if ep.group == 'console_scripts')
 
 
-def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
-    """Read and validate a system file; ConfigError (file:line: key: problem. Fix: ...) on error."""
+def load_system(path: str | Path, overrides: dict | None = None,
+                scenario_path: str | Path | None = None) -> SystemSpec:
+    """Read and validate a system file; ConfigError (file:line: key: problem. Fix: ...) on error.
+
+    overrides: {node: {parameter: value}} from ``--param``; scenario_path: replaces the file's
+    ``system.scenario`` (``--scenario``). Every node whose executable models something the
+    scenario describes is given the scenario (``scenario: false`` opts out), and an explicit
+    parameter that contradicts it is refused naming both places (scenario_binding)."""
     path = Path(path).resolve() if Path(path).exists() else Path(path)
     if not path.is_file():
         raise ConfigError(f'{path}: system file not found. Fix: pass an existing file to '
@@ -194,7 +209,12 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
     name = sysd.get('name', path.stem)
 
     scenario = None
-    if 'scenario' in sysd:
+    if scenario_path is not None:
+        spath = Path(scenario_path)
+        if not spath.is_file():
+            raise ConfigError(f'--scenario {spath}: scenario file not found')
+        scenario = load_scenario(spath)
+    elif 'scenario' in sysd:
         spath = base / str(sysd['scenario'])
         if not spath.is_file():
             c.fail(('system', 'scenario'), f'scenario file {spath} not found',
@@ -220,6 +240,8 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
     if not isinstance(nodes_doc, list) or not nodes_doc:
         c.fail(('system', 'nodes'), 'must be a non-empty list of nodes')
     nodes: list[NodeSpec] = []
+    skipped: list[tuple[str, str]] = []
+    skipped_topics: set[str] = set()
     for i, nd in enumerate(nodes_doc):
         kp = ('system', 'nodes', i)
         c.mapping(nd, kp, {'name', 'package', 'executable', 'namespace', 'params_files',
@@ -266,16 +288,23 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
                 c.fail(kp + ('parameters', k), f'unsupported value {v!r}',
                        'use a number, string, bool or list')
         params = dict(params)
+        # Where each explicit value was set, to name it when it contradicts the scenario.
+        origin = {k: c.where(kp + ('parameters', k)) for k in params}
         if overrides and node_name in overrides:
             params.update(overrides[node_name])
+            origin.update({k: f'--param {node_name}.{k}={v}'
+                           for k, v in overrides[node_name].items()})
         for flag in ('scenario', 'per_beacon', 'required', 'per_robot'):
             if flag in nd and not isinstance(nd[flag], bool):
                 c.fail(kp + (flag,), f'must be true or false, got {nd[flag]!r}')
-        if nd.get('scenario') or nd.get('per_beacon'):
+        binder = scenario_binding.BY_EXECUTABLE.get(str(exe))
+        # A node modelling what the scenario describes takes it whenever there is one.
+        wants_scenario = nd.get('scenario', binder is not None and scenario is not None)
+        if wants_scenario or nd.get('per_beacon'):
             if scenario is None:
                 c.fail(kp + ('scenario',), 'the node needs a scenario but system.scenario is '
                                            'not set', 'add system.scenario: <file>')
-        if nd.get('scenario'):
+        if wants_scenario:
             params['scenario_file'] = str(scenario.path.resolve())
         rd = nd.get('restart', {})
         c.mapping(rd, kp + ('restart',), {'policy', 'max_restarts', 'backoff_s', 'backoff_max_s'})
@@ -301,17 +330,31 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
             node_ns = robot if robot is not None else ns
             if nd.get('per_beacon'):
                 for b in scenario.beacons:
-                    bparams = dict(params, id=b.id, position=[b.x, b.y, b.z],
-                                   code_index=b.code_index, n_codes=scenario.n_codes,
-                                   bit_period_s=scenario.bit_period_s, power=b.power_w_sr,
-                                   clock_drift_ppm=b.clock_drift_ppm)
+                    bound = scenario_binding.beacon(scenario, b)
+                    _refuse_contradictions(f'{node_name}_{b.id}', bound, params, origin)
+                    bparams = dict(params, **{k: v.value for k, v in bound.values.items()})
                     nodes.append(NodeSpec(f'{node_name}_{b.id}', str(package), str(exe), command,
                                           node_ns, tuple(resolved), bparams, restart, required,
-                                          robot or ''))
-            else:
-                nodes.append(NodeSpec(node_name, str(package), str(exe), command, node_ns,
-                                      tuple(resolved), dict(params), restart, required,
-                                      robot or ''))
+                                          robot or '', bound.values))
+                continue
+            bound = scenario_binding.NodeBinding()
+            if wants_scenario and binder is not None:
+                try:
+                    bound = binder(scenario, node_ns,
+                                   robot_namespaces=params.get('robot_namespaces') or ())
+                except ConfigError as exc:
+                    c.fail(kp, str(exc))
+                if not bound.applies:
+                    skipped.append((node_ns.rstrip('/') + '/' + node_name, bound.reason))
+                    served = params.get('robot_namespaces') or [node_ns]
+                    skipped_topics.update(_resolve(n, t) for n in served
+                                          for t in scenario_binding.OUTPUTS.get(str(exe), ()))
+                    continue
+                _refuse_contradictions(node_ns.rstrip('/') + '/' + node_name, bound, params,
+                                       origin)
+            nodes.append(NodeSpec(node_name, str(package), str(exe), command, node_ns,
+                                  tuple(resolved), dict(params), restart, required,
+                                  robot or '', bound.values, bound.notes))
     if overrides:
         names = {nd.get('name') for nd in nodes_doc if isinstance(nd, dict)}
         for target in overrides:
@@ -324,5 +367,21 @@ def load_system(path: str | Path, overrides: dict | None = None) -> SystemSpec:
             c.fail(('system', 'nodes'), f'two nodes resolve to the same name {n.fqn}',
                    'give each node a unique name or namespace')
         seen[n.fqn] = i
+    # A node not started publishes nothing: its topics are not waited for.
+    expect = [t for t in expect if t not in skipped_topics]
     return SystemSpec(path, str(name), tuple(nodes), tuple(expect), float(timeout), scenario,
-                      tuple(robots))
+                      tuple(robots), tuple(skipped))
+
+
+def _resolve(namespace: str, topic: str) -> str:
+    return topic if topic.startswith('/') else namespace.rstrip('/') + '/' + topic
+
+
+def _refuse_contradictions(node: str, binding, params: dict, origin: dict) -> None:
+    """ConfigError naming both places when an explicit parameter disagrees with the scenario."""
+    for name, value, bound in scenario_binding.contradictions(binding, params):
+        raise ConfigError(
+            f'{origin.get(name, "parameter")}: {node}.{name} = '
+            f'{scenario_binding.format_value(value)} contradicts the scenario, which says '
+            f'{scenario_binding.format_value(bound.value)} ({bound.source}). Fix: remove the '
+            f'explicit value (the node takes the scenario\'s), or change the scenario')

@@ -112,3 +112,28 @@ def reject_unknown(node, ignore_prefixes: Iterable[str] = ('qos_overrides.',)) -
         known = ', '.join(sorted(declared - set(_ALWAYS_KNOWN)))
         raise ConfigError(f'node {node.get_fully_qualified_name()}: unknown parameter(s) '
                           f'{", ".join(unknown)} (a typo?). Known parameters: {known}')
+
+
+def yield_to_scenario(node, binding, current: dict[str, Any]) -> dict[str, Any]:
+    """The effective values of the parameters ``binding`` (a scenario_binding.NodeBinding) decides:
+    the scenario's. ``current`` holds the values the node declared (parameter file or default);
+    one that differs yields, with a warning naming both, since a parameter file holds
+    site-independent defaults (the orchestrator has already refused explicit contradictions).
+    Every bound value is logged once with its source, so a log says which site a node ran."""
+    from .scenario_binding import format_value, same_value
+
+    out = dict(current)
+    log = node.get_logger()
+    for name, bound in binding.values.items():
+        unset = current.get(name) in ([], ())      # an empty list: "not set" (no layout)
+        if name in current and not unset and not same_value(current[name], bound.value):
+            log.warning(f'parameter {name} = {format_value(current[name])} (parameter file or '
+                        f'default) yields to the scenario: {format_value(bound.value)} from '
+                        f'{bound.source}')
+        out[name] = bound.value
+    if binding.values:
+        log.info('from the scenario: ' + '; '.join(
+            f'{n} = {format_value(b.value)} ({b.source})' for n, b in binding.values.items()))
+    for note in binding.notes:
+        log.info(note)
+    return out

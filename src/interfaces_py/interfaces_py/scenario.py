@@ -61,6 +61,7 @@ class RobotSpec:
     turret_offset: Offset
     emitter_offset: Offset
     trajectory: Trajectory
+    key: str = 'robot'          # where its mounting is described: 'robot' or 'robots./robot1'
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,7 @@ class Scenario:
             raise ConfigError(f'{self.path}: robots: no robot for namespace {ns} (have '
                               f'{", ".join(r.namespace for r in self.robots)})')
         return RobotSpec(ns, self.initial_pose, self.turret_offset, self.emitter_offset,
-                         self.trajectory)
+                         self.trajectory, 'robot')
 
     def beacon(self, beacon_id: int) -> BeaconSpec:
         for b in self.beacons:
@@ -117,10 +118,15 @@ NOISE_DEFAULTS: dict[str, dict[str, float]] = {
         'linear_std_per_m': 0.01,        # metres of error per metre travelled (1 sigma)
         'angular_std_per_rad': 0.01,     # radians of error per sqrt(radian) turned
         'angular_std_per_m': 0.005,      # radians of heading error per metre travelled
-        'wheel_radius_error': 0.0,       # relative systematic error of the wheel radius
+        'wheel_radius_error': 0.0,       # relative systematic error of the wheel radius (signed)
         'slip_probability': 0.0,         # chance per update of a wheel slip event
     },
 }
+
+
+# A wheel a little smaller than nominal is as real as a larger one; a slip is a probability.
+_NOISE_LIMITS = {'wheel_radius_error': {'gt': -0.5, 'lt': 0.5},
+                 'slip_probability': {'ge': 0.0, 'le': 1.0}}
 
 
 class _Reader:
@@ -272,7 +278,8 @@ def load_scenario(path: str | Path) -> Scenario:
         sub.setdefault('emitter_offset', top.get('robot', {}).get('emitter_offset', {}))
         rinit, rturret, remitter = _robot_section(r, sub, key, beacon_z, receivers)
         robots.append(RobotSpec(ns, rinit, rturret, remitter,
-                                _trajectory(r, rd['trajectory'], f'{key}.trajectory', table_box)))
+                                _trajectory(r, rd['trajectory'], f'{key}.trajectory', table_box),
+                                key))
 
     slots = None
     if 'irlps_slots' in top:
@@ -291,7 +298,8 @@ def load_scenario(path: str | Path) -> Scenario:
     noise: dict[str, dict[str, float]] = {}
     for section, defaults in NOISE_DEFAULTS.items():
         sub = r.mapping(noise_doc.get(section, {}), f'noise.{section}', set(defaults))
-        noise[section] = {k: r.number(sub, k, f'noise.{section}', d, ge=0.0)
+        noise[section] = {k: r.number(sub, k, f'noise.{section}', d,
+                                      **_NOISE_LIMITS.get(k, {'ge': 0.0}))
                           for k, d in defaults.items()}
 
     sensors_doc = r.mapping(top.get('sensors', {}), 'sensors', {'beams', 'irlps'})
@@ -300,6 +308,16 @@ def load_scenario(path: str | Path) -> Scenario:
     return Scenario(path, name, (x_min, x_max, y_min, y_max), n_codes, bit_period,
                     tuple(beacons), tuple(receivers), emitter_height, initial, turret, emitter,
                     trajectory, noise, sensors, tuple(robots), slots)
+
+
+def load_scenario_param(node, path: str) -> Scenario:
+    """``load_scenario`` for a node's ``scenario_file`` parameter: a problem names the parameter
+    and the file (start-up stops)."""
+    try:
+        return load_scenario(path)
+    except ConfigError as exc:
+        raise ConfigError(f'parameter {node.get_fully_qualified_name()}.scenario_file: '
+                          f'{exc}') from exc
 
 
 def _robot_section(r: _Reader, robot: Any, key: str, beacon_z: float, receivers):

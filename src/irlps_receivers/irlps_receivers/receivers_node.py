@@ -18,7 +18,8 @@ into the slot and the robot's own motion lag, Section V-B). Per robot the DPOA r
 ``slot_order`` (default: ``robot_namespaces``), or from the scenario's ``irlps_slots``.
 
 ``scenario_file`` (optional): the receivers (positions, ids), each robot's emitter offset and the
-slot plan are taken from the scenario instead of the parameters.
+slot plan are taken from the scenario (``interfaces_py.scenario_binding.receivers``); parameter-file
+values yield to it, and the CI grid covers the scenario's table.
 
 The CI grid is published once on ``/irlps/coverage`` (OccupancyGrid, latched, cell value = CI,
 -1 = excluded wall band) and the receivers/coverage as markers on ``/markers``; ``/diagnostics``
@@ -45,14 +46,14 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from interfaces_py import frames, layouts, qos, topics
+from interfaces_py import frames, layouts, qos, scenario_binding, topics
 from interfaces_py.conversions import odometry_to_pose2d
 from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
-from interfaces_py.scenario import load_scenario
+from interfaces_py.scenario import load_scenario_param
 
 from .cell import ReceiverCell, square_cell
 from .coverage import coverage_map
@@ -162,7 +163,8 @@ class ReceiversNode(Node):
                                       '[s]', min_value=0.0)
         grid = declare(self, 'coverage_grid_m', 0.05, 'resolution of the published CI grid [m]',
                        min_value=0.001, max_value=10.0)
-        margin = declare(self, 'coverage_margin_m', 0.0, 'CI grid extends beyond the receivers by '
+        margin = declare(self, 'coverage_margin_m', 0.0, 'CI grid extends beyond the table (the '
+                         'scenario\'s) or the receivers by '
                          'this much [m]', min_value=0.0)
         wall = declare(self, 'wall_margin_m', 0.0, 'band along the grid border excluded from '
                        'coverage (walls; paper: 0.7 m) [m]', min_value=0.0)
@@ -181,12 +183,18 @@ class ReceiversNode(Node):
         self.hw = load_hardware(path)
         self.hardware_path = path
         namespaces = self._namespaces(where + '.robot_namespaces', robot_ns)
-        sc = load_scenario(scenario_file) if scenario_file else None
+        sc = load_scenario_param(self, scenario_file) if scenario_file else None
         if sc is not None:
-            if not sc.receivers:
-                raise ConfigError(f'{sc.path}: receivers: the scenario has no IR-LPS receiver')
-            receivers = np.array([[rc.x, rc.y, rc.z] for rc in sc.receivers], dtype=float)
-            ids = [rc.id for rc in sc.receivers]
+            binding = scenario_binding.receivers(sc, self.get_namespace(), namespaces)
+            if not binding.applies:
+                raise ConfigError(f'{where}.scenario_file: {binding.reason}: this site has no '
+                                  f'IR-LPS cell to simulate (the orchestrator does not start '
+                                  f'the receivers node for it)')
+            eff = yield_to_scenario(self, binding, {
+                'receiver_positions_m': flat, 'receiver_ids': ids, 'emitter_offset_m': offset,
+                'slot_s': slot_s, 'slot_order': slot_order})
+            receivers = np.asarray(eff['receiver_positions_m'], dtype=float).reshape(-1, 3)
+            ids = eff['receiver_ids']
 
         # Each robot's emitter offset: its scenario section, else emitter_offset_m.
         def emitter_of(ns: str) -> np.ndarray:
@@ -245,11 +253,14 @@ class ReceiversNode(Node):
 
         first = next(iter(self.robots.values()))
         heights = {float(rb.offset[2]) for rb in self.robots.values()}
-        lo, hi = receivers.min(axis=0), receivers.max(axis=0)
+        # The CI grid covers where the robot drives: the scenario's table, else the receivers.
+        if sc is not None:
+            x0, x1, y0, y1 = sc.table
+        else:
+            (x0, y0, _), (x1, y1, _) = receivers.min(axis=0), receivers.max(axis=0)
         self.coverage = coverage_map(self.hw, receivers, emitter_height_m=float(first.offset[2]),
                                      grid_m=grid, wall_margin_m=wall,
-                                     region=(lo[0] - margin, hi[0] + margin,
-                                             lo[1] - margin, hi[1] + margin))
+                                     region=(x0 - margin, x1 + margin, y0 - margin, y1 + margin))
         self._publish_coverage()
         self.create_timer(diag_period, self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)

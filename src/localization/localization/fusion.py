@@ -249,6 +249,8 @@ class FusionCore:
         self._last_bearing_fix: Fix | None = None
         self._events: dict[str, int] = {'rewinds': 0, 'odometry_replays': 0, 'kidnaps': 0,
                                         'reinitialisations': 0, 'initialisations': 0}
+        # (sensor, t, d², dof) of every measurement fused or gated, for consistency checks
+        self._innovations: deque = deque(maxlen=4096)
 
     # ================================================================ configuration / inputs
     def set_beacon_map(self, beacons: Mapping[int, Iterable[float]]) -> None:
@@ -522,6 +524,13 @@ class FusionCore:
         c, s = math.cos(h), math.sin(h)
         return np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) / dt
 
+    def drain_innovations(self) -> list[tuple[str, float, float, int]]:
+        """The innovations since the last call: (sensor 'bearing' | 'range_difference', t [s],
+        NIS d² = νᵀS⁻¹ν, its degrees of freedom), gated measurements included."""
+        out = list(self._innovations)
+        self._innovations.clear()
+        return out
+
     def counters(self) -> dict[str, dict[str, int]]:
         """Counts per sensor and outcome, e.g. {'bearing': {'accepted': 812, 'gated': 3, ...},
         'range_difference': {...}, 'odometry': {...}, 'bearing_fix': {...}, 'tdoa_fix': {...},
@@ -668,6 +677,10 @@ class FusionCore:
         if first < n_old:  # inserted before already-fused entries: rewind and replay
             self._events['rewinds'] += 1
         self._replay_from(first)
+        for e in entries:      # their innovation when first fused (replays refine it little)
+            if e.outcome in ('accepted', 'gated'):
+                dof = 1 if e.kind == _BEARING else int(e.data[2].shape[0])
+                self._innovations.append((self._sensor(e), e.t, e.d2, dof))
         self._prune_log()
 
     @staticmethod

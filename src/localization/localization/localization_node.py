@@ -23,6 +23,7 @@ layout (``receiver_ids``/``receiver_positions_m``, or the scenario's receivers).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -35,19 +36,23 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from interfaces_py import frames, layouts, qos, topics
+from interfaces_py import frames, layouts, qos, scenario_binding, topics
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
                                        pose_with_covariance_msg, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
 from interfaces_py.diagnostics import ERROR, OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.pointcloud import nonfinite_fields, unpack
 from interfaces_py.runner import run_node
-from interfaces_py.scenario import load_scenario
+from interfaces_py.scenario import NOISE_DEFAULTS, load_scenario_param
 
+from .consistency import ConsistencyConfig, ConsistencyMonitor
 from .fusion import FusionConfig, FusionCore
 from .motion import OdometryNoise
+
+# Without a scenario the filter models the default scenario's wheel odometry.
+DEFAULT_ODOMETRY_NOISE = NOISE_DEFAULTS['odometry']
 
 _STATUS_LEVEL = {'tracking': OK, 'reinitialised': OK, 'uninitialised': WARN,
                  'dead_reckoning': WARN, 'lost': ERROR}
@@ -77,9 +82,10 @@ class LocalizationNode(Node):
                    'yaw [rad]')
         emitter = d('emitter_offset', [0.0, 0.0, 0.5], 'IR emitter position on base_link: '
                     'x, y, z [m] (z = height above the floor)')
-        alphas = d('process_noise_alphas', [1.5e-4, 3.75e-5, 1.5e-4, 1e-6, 1.5e-6],
-                   'odometry increment noise alpha1..alpha5: rad²/rad, rad²/m, m²/m, m²/rad, '
-                   'm²/m', min_value=0.0)
+        alphas = d('process_noise_alphas', [], 'odometry increment noise alpha1..alpha5: '
+                   'rad²/rad, rad²/m, m²/m, m²/rad, m²/m. Unset (empty): derived from the '
+                   'scenario\'s noise.odometry (x1.5 margin) when scenario_file is set, else '
+                   'from the default scenario\'s', min_value=0.0)
         q = d('process_noise_floor', [1e-8, 1e-8], 'time floor of the process noise: '
               'q_xy [m²/s], q_theta [rad²/s]', min_value=0.0)
         gate = d('mahalanobis_gate_probability', 0.999, 'chi-square probability of the '
@@ -113,6 +119,9 @@ class LocalizationNode(Node):
                                 'is reported as degraded in diagnostics [s]', min_value=0.05)
         self.diag_period = d('diagnostics_period_s', 1.0, 'diagnostics publication period [s]',
                              min_value=0.05)
+        consistency_window = d('consistency_window_s', 3.0, 'window of the run-time consistency '
+                               'checks (NIS per sensor, unknown receivers / beacons) [s]',
+                               min_value=0.5, max_value=60.0)
         reject_unknown(self)
         for name, frame in (('map_frame', self.map_frame), ('odom_frame', self.odom_frame),
                             ('base_link_frame', self.base_frame),
@@ -121,22 +130,32 @@ class LocalizationNode(Node):
                 raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: '
                                   f'{frame!r} is not a frame id (non-empty, no spaces, no '
                                   f'leading /)')
-        self.receiver_layout = self._receiver_layout(rx_ids, rx_pos)
+        tuned_noise = bool(alphas)
+        odometry_noise = OdometryNoise.from_wheel_odometry(**DEFAULT_ODOMETRY_NOISE)
+        self.scenario_name = ''
+        self.receiver_layout = self._receiver_layout(rx_ids, rx_pos)  # the parameters' own check
         if scenario_file:
-            try:
-                sc = load_scenario(scenario_file)
-            except ConfigError as exc:
-                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
-                                  f'{exc}') from exc
-            if self.receiver_layout is None:
-                self.receiver_layout = {r.id: np.array([r.x, r.y, r.z]) for r in sc.receivers}
-            robot = sc.robot(self.get_namespace())
-            turret = [robot.turret_offset.x, robot.turret_offset.y, 0.0]
-            emitter = [robot.emitter_offset.x, robot.emitter_offset.y, robot.emitter_offset.z]
+            sc = load_scenario_param(self, scenario_file)
+            self.scenario_name = sc.name
+            eff = yield_to_scenario(self, scenario_binding.localization(sc, self.get_namespace()),
+                                    {'turret_offset': turret, 'emitter_offset': emitter,
+                                     'receiver_ids': rx_ids, 'receiver_positions_m': rx_pos})
+            turret, emitter = eff['turret_offset'], eff['emitter_offset']
+            self.receiver_layout = self._receiver_layout(eff['receiver_ids'],
+                                                         eff['receiver_positions_m'])
+            odometry_noise = OdometryNoise.from_wheel_odometry(**sc.noise['odometry'])
             self.use_beams = self.use_beams and sc.sensors['beams']
-            self.use_irlps = self.use_irlps and sc.sensors['irlps']
+            self.use_irlps = (self.use_irlps and sc.sensors['irlps']
+                              and scenario_binding.irlps_available(sc))
+        if tuned_noise:
+            if len(alphas) != 5:
+                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.'
+                                  f'process_noise_alphas: expected 5 numbers, got {len(alphas)}')
+            if not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in alphas):
+                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.'
+                                  f'process_noise_alphas: expected numbers, got {alphas!r}')
+            odometry_noise = OdometryNoise(*(float(a) for a in alphas))
         for name, value, n in (('turret_offset', turret, 3), ('emitter_offset', emitter, 3),
-                               ('process_noise_alphas', alphas, 5),
                                ('process_noise_floor', q, 2)):
             if len(value) != n:
                 raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: '
@@ -144,13 +163,16 @@ class LocalizationNode(Node):
         try:
             config = FusionConfig(
                 turret_offset=tuple(turret), emitter_offset=tuple(emitter),
-                noise=OdometryNoise(*alphas, q_xy=q[0], q_theta=q[1]), gate_probability=gate,
+                noise=dataclasses.replace(odometry_noise, q_xy=q[0], q_theta=q[1]),
+                gate_probability=gate,
                 history_s=history, dead_reckoning_timeout_s=dr_timeout,
                 kidnap_window_s=kidnap_window, kidnap_min_rejections=kidnap_min,
                 kidnap_reject_fraction=kidnap_frac, bearing_variance_floor=var_floor)
         except ValueError as exc:
             raise ConfigError(f'node {self.get_fully_qualified_name()}: {exc}') from exc
         self.core = FusionCore(config)
+        self.consistency = ConsistencyMonitor(ConsistencyConfig(window_s=consistency_window))
+        self._findings_logged: set[str] = set()
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
@@ -411,6 +433,10 @@ class LocalizationNode(Node):
             return
         result = self.core.add_bearings(t0, ok['time'], ok['beacon_id'], ok['bearing'],
                                         ok['variance'])
+        known = self.core.beacon_map
+        self.consistency.add_bearings(t0, ok['beacon_id'],
+                                      [int(i) in known for i in ok['beacon_id']])
+        self._feed_innovations()
         unknown = sum(o == 'unknown_beacon' for o in result.outcomes)
         if unknown:
             self._drop('bearings', 'unknown_beacon_id',
@@ -423,12 +449,12 @@ class LocalizationNode(Node):
         self._fused('bearings', info)
         self._publish_pose(None)
 
-    def _known_receivers(self, batch) -> np.ndarray:
-        """Rows whose receiver (and reference) id and position match the known layout within
-        receiver_position_tolerance_m; all rows when no layout is known."""
+    def _known_receivers(self, batch) -> tuple[np.ndarray, np.ndarray]:
+        """Per row: does its receiver, does its reference match the known layout (id and
+        position within receiver_position_tolerance_m)? All True when no layout is known."""
         layout = self.receiver_layout
         if layout is None:
-            return np.ones(len(batch), dtype=bool)
+            return np.ones(len(batch), dtype=bool), np.ones(len(batch), dtype=bool)
         nowhere = np.full(3, np.nan)
 
         def match(ids, xyz) -> np.ndarray:
@@ -439,7 +465,7 @@ class LocalizationNode(Node):
         rx = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
         ref = match(batch['reference_id'],
                     np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
-        return rx & ref & (batch['receiver_id'] != batch['reference_id'])
+        return rx, ref
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
@@ -456,7 +482,11 @@ class LocalizationNode(Node):
         if len(refs) != 1:
             self._drop('dpoa', 'mixed_references', f'reference ids {refs.tolist()}')
             return
-        known = self._known_receivers(batch)
+        rx_known, ref_known = self._known_receivers(batch)
+        self.consistency.add_receivers(t0, np.concatenate([batch['receiver_id'],
+                                                           batch['reference_id'][:1]]),
+                                       np.concatenate([rx_known, ref_known[:1]]))
+        known = rx_known & ref_known & (batch['receiver_id'] != batch['reference_id'])
         if not np.all(known):
             bad = batch[~known]
             ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
@@ -480,6 +510,7 @@ class LocalizationNode(Node):
         receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
         result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
                                                  own, float(batch['reference_variance'][0]))
+        self._feed_innovations()
         if result.fix is not None:
             f = result.fix
             cov = np.array(f.cov, dtype=float)
@@ -513,6 +544,10 @@ class LocalizationNode(Node):
         t = p.t if p.t > 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
+
+    def _feed_innovations(self) -> None:
+        for sensor, t, d2, dof in self.core.drain_innovations():
+            self.consistency.add_nis(sensor, t, d2, dof)
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish_pose(self, twist) -> bool:
@@ -582,10 +617,34 @@ class LocalizationNode(Node):
             message += f'; degraded: no {", ".join(silent)} for > {self.stream_timeout:g} s'
             level = max(level, WARN)
         values['degraded_inputs'] = ','.join(silent)
+        level, message = self._consistency(values, level, message)
         stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(make_array(stamp, [make_status(
             f'{self.get_fully_qualified_name()}: pose', level, message,
             values, hardware_id=self.base_frame)]))
+
+
+    def _consistency(self, values: dict, level: int, message: str) -> tuple[int, str]:
+        """Add the consistency checks to the diagnostics; a new ERROR finding is logged once,
+        with its figures, when it appears (and once more when it clears)."""
+        layout = sorted(self.receiver_layout) if self.receiver_layout is not None else None
+        figures, findings = self.consistency.evaluate(self.core.beacon_map, layout)
+        values.update(figures)
+        if self.scenario_name:
+            values['scenario'] = self.scenario_name
+        active = set()
+        for f in findings:
+            message += f'; {f.message}'
+            level = max(level, f.level)
+            if f.level >= ERROR:
+                active.add(f.key)
+                if f.key not in self._findings_logged:
+                    self.get_logger().error(f.message)
+        for key in self._findings_logged - active:
+            self.get_logger().info(f'consistency: {key} back to normal')
+        self._findings_logged = active
+        values['inconsistencies'] = ' '.join(sorted(active))
+        return level, message
 
 
 def main(args=None) -> None:

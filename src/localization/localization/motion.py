@@ -135,6 +135,30 @@ class OdometryNoise:
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'OdometryNoise.{name} must be finite and >= 0, got {v!r}')
 
+    @classmethod
+    def from_wheel_odometry(cls, linear_std_per_m: float, angular_std_per_rad: float,
+                            angular_std_per_m: float, wheel_radius_error: float = 0.0,
+                            slip_probability: float = 0.0, *, margin: float = 1.5,
+                            q_xy: float = 1e-8, q_theta: float = 1e-8) -> 'OdometryNoise':
+        """The filter's increment noise for wheel odometry described as random walks (std after
+        1 m / 1 rad, a scenario's ``noise.odometry``), times ``margin`` (>= 1: the filter should
+        not be more confident than the odometry it models).
+
+        A systematic wheel-radius error ε scales every increment by 1 + ε: its error grows with
+        the distance, not its square root, so it is no random walk. Between two absolute fixes it
+        accumulates coherently; it is folded in as the variance it reaches over 1 m / 1 rad
+        (ε² per metre, per radian), a conservative bound for fixes that come every few cm.
+        ``slip_probability`` has no Gaussian equivalent (a slip loses half a step): it is left
+        to the Mahalanobis gate and the kidnap detector. alpha4 (along-track per radian) and
+        alpha5 (cross-track per metre) have no scenario key and keep small floors."""
+        if not (math.isfinite(margin) and margin >= 1.0):
+            raise ValueError(f'margin must be >= 1, got {margin!r}')
+        eps2 = float(wheel_radius_error) ** 2
+        return cls(alpha1=margin * (angular_std_per_rad ** 2 + eps2),
+                   alpha2=margin * angular_std_per_m ** 2,
+                   alpha3=margin * (linear_std_per_m ** 2 + eps2),
+                   alpha4=1e-6, alpha5=margin * 1e-6, q_xy=q_xy, q_theta=q_theta)
+
     def _components(self, inc, dt: float) -> tuple[float, float, float, float, float]:
         dx, dy, dth = float(inc[0]), float(inc[1]), float(inc[2])
         ds = math.hypot(dx, dy)

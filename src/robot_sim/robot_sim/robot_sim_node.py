@@ -22,7 +22,7 @@ from interfaces_py.diagnostics import DropCounter
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
 from interfaces_py.runner import run_node
-from interfaces_py.scenario import load_scenario
+from interfaces_py.scenario import load_scenario_param
 
 from .drive import OdometryNoise, PurePursuit, State, WheelOdometry, integrate
 
@@ -43,11 +43,7 @@ class RobotSimNode(Node):
         if not scenario_file:
             raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
                               f'required (the trajectory and noise come from the scenario)')
-        try:
-            sc = load_scenario(scenario_file)
-        except ConfigError as exc:
-            raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
-                              f'{exc}') from exc
+        sc = load_scenario_param(self, scenario_file)
         robot = sc.robot(self.get_namespace())
         t = robot.trajectory
         self.follower = PurePursuit(t.waypoints, t.speed_mps, t.loop,

@@ -1,0 +1,106 @@
+"""A system file's nodes composed in one process, on one executor (tests, notebooks, profiling).
+
+The orchestrator starts each node of a system file as its own process with
+``--ros-args --params-file ... -r __node:=... -p ...``. Here the same node classes are built in
+this process with exactly those arguments (``NodeSpec.argv()`` without the command), so a test
+runs what ``beams-system run`` runs — parameter files, the scenario binding, the ``--param``
+overrides — only without the processes. DDS is still real: the nodes talk over the context's
+middleware.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from importlib import metadata
+
+from .system_file import NodeSpec, SystemSpec
+
+
+def node_class(spec: NodeSpec) -> type:
+    """The rclpy Node subclass behind ``spec``'s console script (the class its ``main`` runs)."""
+    from rclpy.node import Node
+
+    dist = metadata.distribution(spec.package)
+    for ep in dist.entry_points:
+        if ep.group == 'console_scripts' and ep.name == spec.executable:
+            module = importlib.import_module(ep.module)
+            classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
+                       if issubclass(c, Node) and c is not Node and c.__module__ == module.__name__]
+            if len(classes) == 1:
+                return classes[0]
+            raise LookupError(f'{ep.module} defines {len(classes)} Node classes; expected one')
+    raise LookupError(f'package {spec.package} has no executable {spec.executable}')
+
+
+def ros_arguments(spec: NodeSpec) -> list[str]:
+    """The node's ``--ros-args ...`` exactly as the orchestrator passes them to its process."""
+    return spec.argv()[len(spec.command):]
+
+
+def compose(system: SystemSpec, context, executor) -> dict[str, object]:
+    """Build every node of ``system`` on ``context``, add it to ``executor``: {fqn: node}."""
+    nodes = {}
+    for spec in system.nodes:
+        node = node_class(spec)(context=context, cli_args=ros_arguments(spec))
+        executor.add_node(node)
+        nodes[spec.fqn] = node
+    return nodes
+
+
+def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
+        warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0) -> dict:
+    """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
+    robot and score it like ``beams-system run`` does (``SystemMonitor``): returns
+    {'robots': {ns: summary}, 'diagnostics': {status name: (level, message, {key: value})},
+    'first_pose_s': s}. A private rclpy Context, always shut down."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from interfaces_py import qos, topics
+
+    from .monitor import SystemMonitor
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)
+    diagnostics: dict[str, tuple[int, str, dict]] = {}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            diagnostics[st.name] = (st.level[0] if isinstance(st.level, bytes) else int(st.level),
+                                    st.message, {kv.key: kv.value for kv in st.values})
+
+    try:
+        t0 = time.monotonic()
+        compose(system, context, executor)
+        robots = tuple(system.robots) or ('/',)
+        monitor = SystemMonitor(robots=robots, warmup_s=warmup_s, context=context)
+        monitor.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics,
+                                    qos.RELIABLE)
+        executor.add_node(monitor)
+
+        def spin_until(predicate, deadline: float) -> bool:
+            while not predicate():
+                if time.monotonic() > deadline:
+                    return False
+                executor.spin_once(timeout_sec=0.02)
+            return True
+
+        first = spin_until(lambda: all(monitor.tracks[r].estimates for r in robots),
+                           t0 + first_pose_timeout_s)
+        first_pose_s = time.monotonic() - t0 if first else None
+        t_end = time.monotonic() + duration_s
+        spin_until(lambda: False, t_end)
+        return {'robots': {r: monitor.tracks[r].summary(duration_s) for r in robots},
+                'diagnostics': diagnostics, 'first_pose_s': first_pose_s}
+    finally:
+        for node in list(executor.get_nodes()):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
