@@ -52,8 +52,10 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0) -> dict:
     """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
     robot and score it like ``beams-system run`` does (``SystemMonitor``): returns
-    {'robots': {ns: summary}, 'diagnostics': {status name: (level, message, {key: value})},
-    'first_pose_s': s}. A private rclpy Context, always shut down."""
+    {'robots': {ns: summary}, 'diagnostics': {status name: (level, message, {key: value})} (the
+    latest), 'diagnostics_history': [(status name, level, message, values), ...] (all),
+    'truth': {ns: [(t, x, y, yaw), ...]}, 'first_pose_s': s}. A private rclpy Context, always
+    shut down."""
     import time
 
     import rclpy
@@ -69,11 +71,13 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
     rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
     diagnostics: dict[str, tuple[int, str, dict]] = {}
+    history: list[tuple[str, int, str, dict]] = []
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for st in msg.status:
-            diagnostics[st.name] = (st.level[0] if isinstance(st.level, bytes) else int(st.level),
-                                    st.message, {kv.key: kv.value for kv in st.values})
+            level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+            diagnostics[st.name] = (level, st.message, {kv.key: kv.value for kv in st.values})
+            history.append((st.name, *diagnostics[st.name]))
 
     try:
         t0 = time.monotonic()
@@ -97,7 +101,9 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         t_end = time.monotonic() + duration_s
         spin_until(lambda: False, t_end)
         return {'robots': {r: monitor.tracks[r].summary(duration_s) for r in robots},
-                'diagnostics': diagnostics, 'first_pose_s': first_pose_s}
+                'diagnostics': diagnostics, 'diagnostics_history': history,
+                'truth': {r: list(monitor.tracks[r].truth) for r in robots},
+                'first_pose_s': first_pose_s}
     finally:
         for node in list(executor.get_nodes()):
             executor.remove_node(node)

@@ -34,7 +34,7 @@ from beams_beacons.codes import MAX_BURST_S, beams_code
 from beams_sensor.turret import BIT_PERIOD_S, ReceiverModel
 from beams_sensor.variance import bearing_variance
 from interfaces_py.scenario import Scenario, load_scenario
-from localization.bounds import bearing_information, position_std
+from localization.bounds import WEAK_REVOLUTION_STD_M, bearing_information, position_std
 
 
 @dataclass(frozen=True)
@@ -155,8 +155,6 @@ def write_site(doc: dict, path: str | Path) -> Path:
 # A beacon is "in range" while its angular window holds one whole code period plus this margin
 # [bits] (the decoder needs a gap-burst-gap inside the window, at any phase of the code).
 RANGE_MARGIN_BITS = 6.0
-# A single revolution's position bound above this [m] counts as "near the beacons' circle".
-MAX_REVOLUTION_STD_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -186,38 +184,54 @@ def trajectory_samples(sc: Scenario, step_m: float = 0.05) -> np.ndarray:
     return np.vstack(out)
 
 
-def analyse_site(sc: Scenario, receiver: ReceiverModel = ReceiverModel(),
-                 step_m: float = 0.05) -> SiteAnalysis:
-    """The trajectory's beacon visibility and single-revolution CRLB (see the module doc)."""
+def beacon_ranges(sc: Scenario, receiver: ReceiverModel = ReceiverModel()
+                  ) -> tuple[dict[int, float], dict[int, float]]:
+    """Per beacon id: the distance [m] up to which the turret sees it (its window holds a whole
+    code plus RANGE_MARGIN_BITS) and its bearing variance [rad²] (the sensor's model)."""
     phi_bit = 2 * math.pi * sc.bit_period_s * 625_000.0 / 62_400   # angle of one bit [rad]
     ranges, variances = {}, {}
     for b in sc.beacons:
         code = beams_code(b.code_index, sc.n_codes)
-        min_window = (len(code) + RANGE_MARGIN_BITS) * phi_bit
-        ranges[b.id] = receiver.max_range(b.power_w_sr, min_window)
+        ranges[b.id] = receiver.max_range(b.power_w_sr, (len(code) + RANGE_MARGIN_BITS) * phi_bit)
         variances[b.id] = bearing_variance(code, receiver, bit_period_s=sc.bit_period_s)
+    return ranges, variances
+
+
+def point_geometry(sc: Scenario, points, receiver: ReceiverModel = ReceiverModel()
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """For each (x, y) of ``points``: the number of beacons in range and the single-revolution
+    position bound [m] (inf with fewer than 3), the worst over four headings (the heading moves
+    the turret by its offset)."""
+    ranges, variances = beacon_ranges(sc, receiver)
     t = sc.turret_offset
-    pts = trajectory_samples(sc, step_m)
-    min_seen, worst = len(sc.beacons), 0.0
-    for x, y in pts:
-        # The heading changes the turret position by the offset only: take the worst of four.
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    n_seen = np.zeros(len(pts), dtype=int)
+    worst = np.full(len(pts), math.inf)
+    for k, (x, y) in enumerate(pts):
         seen = [b for b in sc.beacons if math.dist((x, y), (b.x, b.y)) <= ranges[b.id]]
-        min_seen = min(min_seen, len(seen))
+        n_seen[k] = len(seen)
         if len(seen) < 3:
-            worst = math.inf
             continue
         xy = [(b.x, b.y) for b in seen]
         v = [variances[b.id] for b in seen]
-        for yaw in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
-            info = bearing_information((x, y, yaw), xy, v, (t.x, t.y, 0.0))
-            worst = max(worst, position_std(info))
+        worst[k] = max(position_std(bearing_information((x, y, yaw), xy, v, (t.x, t.y, 0.0)))
+                       for yaw in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi))
+    return n_seen, worst
+
+
+def analyse_site(sc: Scenario, receiver: ReceiverModel = ReceiverModel(),
+                 step_m: float = 0.05) -> SiteAnalysis:
+    """The trajectory's beacon visibility and single-revolution CRLB (see the module doc)."""
+    pts = trajectory_samples(sc, step_m)
+    n_seen, worst_std = point_geometry(sc, pts, receiver)
+    min_seen, worst = int(n_seen.min()), float(worst_std.max())
     lacks = []
     if min_seen < 3:
         lacks.append(f'{min_seen} beacon(s) in range at worst')
-    elif worst > MAX_REVOLUTION_STD_M:
+    elif worst > WEAK_REVOLUTION_STD_M:
         lacks.append(f'a revolution bound of {worst * 1e3:.1f} mm at worst (near the beacons\' '
                      f'circle)')
-    return SiteAnalysis(sc.name, len(pts), min_seen, worst, ranges,
+    return SiteAnalysis(sc.name, len(pts), min_seen, worst, beacon_ranges(sc, receiver)[0],
                         len(sc.receivers) >= 2, not lacks, '; '.join(lacks))
 
 

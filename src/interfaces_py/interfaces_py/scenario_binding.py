@@ -183,7 +183,7 @@ def same_value(a: Any, b: Any, rel: float = 1e-9, abs_tol: float = 1e-12) -> boo
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         return len(a) == len(b) and all(same_value(x, y, rel, abs_tol) for x, y in zip(a, b))
     if isinstance(a, bool) or isinstance(b, bool):
-        return a == b
+        return isinstance(a, bool) and isinstance(b, bool) and a == b
     if isinstance(a, (int, float)) and isinstance(b, (int, float)):
         return math.isclose(float(a), float(b), rel_tol=rel, abs_tol=abs_tol)
     return a == b

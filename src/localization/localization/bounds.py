@@ -19,7 +19,12 @@ import numpy as np
 
 from .bearing_ls import bearing_model
 
-__all__ = ['bearing_information', 'position_std', 'heading_std']
+__all__ = ['bearing_information', 'position_std', 'heading_std', 'WEAK_REVOLUTION_STD_M']
+
+# A single revolution whose position bound exceeds this [m] is "weak geometry": the robot is near
+# the circle through the beacons it sees (or sees them nearly aligned). The site analysis and the
+# localization's run-time diagnostics use the same figure.
+WEAK_REVOLUTION_STD_M = 0.005
 
 
 def bearing_information(pose, beacons_xy, variances, turret_offset=(0.0, 0.0, 0.0)) -> np.ndarray:

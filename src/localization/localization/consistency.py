@@ -16,6 +16,8 @@ single message to show it. Each has a signature over a few seconds, which this m
 - **Unknown beacons**: bearings decoded for an id the beacon map does not have.
 - **Unseen beacons**: map beacons no bearing came from (out of range, hidden), and fewer than
   three beacons seen (no triangulation: the pose rests on odometry and IR-LPS).
+- **Weak geometry**: the revolutions' stand-alone fixes are poor (the robot near the circle through
+  the beacons it sees): the same bound the site analysis computes, measured.
 
 ``evaluate`` returns the diagnostic values (always, so a user can watch the NIS) and the findings;
 a finding at ERROR level is what the node logs once and reports in ``/diagnostics``.
@@ -30,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import chi2
+
+from .bounds import WEAK_REVOLUTION_STD_M
 
 OK, WARN, ERROR = 0, 1, 2   # diagnostic_msgs/DiagnosticStatus levels
 
@@ -56,13 +60,15 @@ class ConsistencyConfig:
     """window_s: how far back every check looks [s]; min_nis_samples: fewest NIS values before the
     NIS check speaks; nis_quantile: the χ² quantile counted (0.95: 5 % expected above);
     nis_error_share: share of NIS values above it that is an ERROR (10x the expectation);
-    min_unknown_records: fewest dropped records of one id before 'unknown' is systematic."""
+    min_unknown_records: fewest dropped records of one id before 'unknown' is systematic;
+    weak_revolution_std_m: median single-revolution fix std above which the geometry is weak."""
 
     window_s: float = 3.0
     min_nis_samples: int = 20
     nis_quantile: float = 0.95
     nis_error_share: float = 0.5
     min_unknown_records: int = 5
+    weak_revolution_std_m: float = WEAK_REVOLUTION_STD_M
 
     def __post_init__(self) -> None:
         if not (self.window_s > 0 and self.min_nis_samples >= 1 and 0 < self.nis_quantile < 1
@@ -80,6 +86,7 @@ class ConsistencyMonitor:
         self._nis = {s: deque(maxlen=n) for s in SENSORS}        # (t, d2, dof, above quantile)
         self._receivers = deque(maxlen=n)                        # (t, receiver id, known)
         self._bearings = deque(maxlen=n)                         # (t, beacon id, in map)
+        self._fixes = deque(maxlen=n)                            # (t, position std [m])
         self._latest = -math.inf
 
     # ---- inputs (times: the measurements' own stamps, so a replayed log gives the same) ----
@@ -107,6 +114,13 @@ class ConsistencyMonitor:
         for i, k in zip(np.asarray(ids).tolist(), np.asarray(in_map).tolist()):
             self._bearings.append((t, int(i), bool(k)))
         self._latest = max(self._latest, t)
+
+    def add_revolution_fix(self, t: float, position_std_m: float) -> None:
+        """The position std [m] of one revolution's stand-alone fix (ToTal / bearing LS): how
+        well the beacons seen determine the pose there (inf: not at all)."""
+        if math.isfinite(t) and not math.isnan(position_std_m):
+            self._fixes.append((t, float(position_std_m)))
+            self._latest = max(self._latest, t)
 
     # ---- evaluation ----
     def _recent(self, rows: deque, now: float) -> list:
@@ -180,6 +194,18 @@ class ConsistencyMonitor:
         values['beacons_unseen'] = ' '.join(map(str, unseen))
         values['beacons_not_in_map'] = ' '.join(map(str, unknown))
         out = []
+        # Geometry changes as the robot drives: judge it over the last second only.
+        fixes = [f for f in self._recent(self._fixes, now) if f[0] >= now - 1.0]
+        if fixes:
+            stds = np.array([f[1] for f in fixes])
+            median = float(np.median(stds))
+            values['revolution_fix_std_m.median'] = median
+            if len(fixes) >= 5 and median > self.config.weak_revolution_std_m:
+                out.append(Finding('beacons.weak_geometry', WARN, (
+                    f'the beacons seen determine a single revolution poorly here: median fix '
+                    f'std {1e3 * median:.3g} mm over the last {len(fixes)} revolutions (> '
+                    f'{1e3 * self.config.weak_revolution_std_m:g} mm: near the circle through '
+                    f'them, or nearly aligned); the pose leans on odometry and IR-LPS')))
         if unknown:
             out.append(Finding('beacons.unknown', ERROR, (
                 f'bearings of beacon id(s) {", ".join(map(str, unknown))} are not in the beacon '

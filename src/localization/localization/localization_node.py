@@ -54,6 +54,9 @@ from .motion import OdometryNoise
 # Without a scenario the filter models the default scenario's wheel odometry.
 DEFAULT_ODOMETRY_NOISE = NOISE_DEFAULTS['odometry']
 
+# An ERROR finding is logged once; again only after this long without it [s].
+FINDING_LOG_HOLD_S = 30.0
+
 _STATUS_LEVEL = {'tracking': OK, 'reinitialised': OK, 'uninitialised': WARN,
                  'dead_reckoning': WARN, 'lost': ERROR}
 _STATUS_TEXT = {
@@ -172,7 +175,8 @@ class LocalizationNode(Node):
             raise ConfigError(f'node {self.get_fully_qualified_name()}: {exc}') from exc
         self.core = FusionCore(config)
         self.consistency = ConsistencyMonitor(ConsistencyConfig(window_s=consistency_window))
-        self._findings_logged: set[str] = set()
+        # finding key -> (monotonic time it was logged, last time it was active)
+        self._findings_logged: dict[str, tuple[float, float]] = {}
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
@@ -446,6 +450,8 @@ class LocalizationNode(Node):
         if result.fix is not None:
             f = result.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
+            self.consistency.add_revolution_fix(
+                f.t, math.sqrt(max(f.cov[0, 0] + f.cov[1, 1], 0.0)) if f.good else math.inf)
         self._fused('bearings', info)
         self._publish_pose(None)
 
@@ -632,17 +638,25 @@ class LocalizationNode(Node):
         values.update(figures)
         if self.scenario_name:
             values['scenario'] = self.scenario_name
+        now = time.monotonic()
         active = set()
         for f in findings:
             message += f'; {f.message}'
             level = max(level, f.level)
             if f.level >= ERROR:
                 active.add(f.key)
-                if f.key not in self._findings_logged:
+                # One line when it appears; a finding that flickers around its threshold is
+                # not logged again within FINDING_LOG_HOLD_S (diagnostics show it throughout).
+                last = self._findings_logged.get(f.key)
+                if last is None or now - last[0] > FINDING_LOG_HOLD_S:
                     self.get_logger().error(f.message)
-        for key in self._findings_logged - active:
-            self.get_logger().info(f'consistency: {key} back to normal')
-        self._findings_logged = active
+                    self._findings_logged[f.key] = (now, now)
+                else:
+                    self._findings_logged[f.key] = (last[0], now)
+        for key, (_, seen) in list(self._findings_logged.items()):
+            if key not in active and now - seen > FINDING_LOG_HOLD_S:
+                self.get_logger().info(f'consistency: {key} back to normal')
+                del self._findings_logged[key]
         values['inconsistencies'] = ' '.join(sorted(active))
         return level, message
 
