@@ -86,6 +86,8 @@ class Supervisor:
             self.say(f'system {self.spec.name!r} from {self.spec.path}: '
                      f'{len(self.procs)} node process(es), ROS_DOMAIN_ID='
                      f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {self.log_dir}')
+            for name, why in self.spec.skipped:
+                self.say(f'not starting {name}: {why}')
             for p in self.procs:
                 p.start()
                 self.say(f'started {p.spec.fqn} (pid {p.pid}): {" ".join(p.spec.argv()[1:])}')
