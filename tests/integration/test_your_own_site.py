@@ -138,3 +138,22 @@ def test_receivers_the_localization_does_not_know_are_an_error(tmp_path, domain_
     print(f'\nreceiver mismatch: {msg}')
     assert msg is not None and 'expected ids 1 2 3 4 5' in msg
     assert any(f'{i}' in msg.split('dropped')[0] for i in (11, 12, 13, 14, 15))
+
+
+def test_a_beacon_beyond_the_turrets_range_is_named_unseen_and_the_pose_goes_on(tmp_path,
+                                                                               domain_id):
+    """A fifth beacon 15 m away (a large hall): out of the turret's range. Both the turret sensor
+    and the localization name it unseen; the pose goes on with the four others."""
+    sc = yaml.safe_load((CONFIG / 'scenario_default.yaml').read_text())
+    sc['beacons'].append({'id': 77, 'x': 16.5, 'y': 1.0, 'code_index': 5})
+    spec = load_system(_variant(tmp_path, sc, lambda nd: None),
+                       dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
+    result = inprocess.run(spec, 4.0, domain_id=domain_id)
+    diags = result['diagnostics']
+    turret = next(v for k, v in diags.items() if k.endswith('BeAMS turret'))
+    loc = next(v for k, v in diags.items() if k.endswith('localization: pose'))
+    print(f'\nturret: {turret[1]}; localization unseen: {loc[2].get("beacons_unseen")}')
+    assert turret[2]['beacons_unseen'] == '77' and 'unseen: 77' in turret[1]
+    assert loc[2]['beacons_unseen'] == '77' and loc[2]['beacons_seen'] == '1 2 3 4'
+    s = result['robots']['/']
+    assert s['position_rmse_m'] < 0.01 and s['within_3sigma_fraction'] >= 0.95
