@@ -229,14 +229,9 @@ def _start(context, executor) -> System:
 @pytest.fixture(scope='module')
 def system():
     """The running default system, shared by the module (on this run's ROS_DOMAIN_ID)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from beams_system.inprocess import ros_session
 
-    context = Context()
-    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=context)
-    try:
+    with ros_session(int(os.environ['ROS_DOMAIN_ID'])) as (context, executor):
         s = _start(context, executor)
         s.spin_until(lambda: len(s.poses) > 0 and s.loc.core.status == 'tracking', 20.0,
                      'the first fused pose')
@@ -244,15 +239,11 @@ def system():
                      and s.nodes['turret_edges'].counts['detections_ok'] > 10, 10.0,
                      'the edge stream decoded by the edges-mode turret')
         s.spin_for_poses(50)
-        yield s
-    finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        out = Path(os.environ.get('BEAMS_FAULTS_JSON', '/tmp/faults_inputs.json'))
-        out.write_text(json.dumps(FIGURES, indent=1))
+        try:
+            yield s
+        finally:
+            out = Path(os.environ.get('BEAMS_FAULTS_JSON', '/tmp/faults_inputs.json'))
+            out.write_text(json.dumps(FIGURES, indent=1))
 
 
 # ------------------------------------------------------------------------------ counters

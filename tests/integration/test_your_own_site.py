@@ -11,6 +11,7 @@ path crosses), plus a fresh random site every run, its seed printed. Print the f
 from __future__ import annotations
 
 import math
+import os
 import random
 from pathlib import Path
 
@@ -93,62 +94,60 @@ def _variant(tmp_path: Path, scenario: dict, edit) -> Path:
     return tmp_path / 'system.yaml'
 
 
+def _run_variant(tmp_path: Path, scenario: dict, edit, seconds: float) -> dict:
+    """Run the default system with ``scenario`` and ``edit`` for ``seconds`` after the first
+    pose, the localization's diagnostics every 0.5 s."""
+    spec = load_system(_variant(tmp_path, scenario, edit),
+                       dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
+    return inprocess.run(spec, seconds, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+
+
 def _first_error(result, key: str):
-    """Seconds after the first pose [s] of the first localization ERROR naming ``key``."""
-    for k, (name, level, msg, values) in enumerate(result['diagnostics_history']):
+    """The message of the first localization ERROR whose active findings include ``key``."""
+    for name, level, msg, values in result['diagnostics_history']:
         if name.endswith('localization: pose') and level >= 2 and key in values.get(
                 'inconsistencies', ''):
             return msg
     return None
 
 
-def test_a_turret_mounted_elsewhere_than_the_localization_assumes_is_an_error(tmp_path,
-                                                                              domain_id):
+def test_a_turret_mounted_elsewhere_than_the_localization_assumes_is_an_error(tmp_path):
     """The issue's first finding: the turret simulated at (0, 0) while the localization
     compensates the scenario's 6 cm. NIS of the range differences and the bearings leave their
-    chi-square band: an ERROR with the figures within 5 s."""
+    chi-square band: an ERROR with the figures within the 5 s after the first pose."""
     sc = yaml.safe_load((CONFIG / 'scenario_default.yaml').read_text())
     sc['robot']['turret_offset'] = {'x': 0.06, 'y': 0.0, 'z': 0.35}
 
     def edit(nd):
         if nd['name'] == 'turret_sensor_node':
             nd['scenario'] = False          # configured by hand, at its params file's (0, 0)
-    spec = load_system(_variant(tmp_path, sc, edit),
-                       dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
-    result = inprocess.run(spec, 5.0, domain_id=domain_id)
-    msg = _first_error(result, 'nis.')
+    msg = _first_error(_run_variant(tmp_path, sc, edit, 5.0), 'nis.')
     print(f'\nmounting mismatch: {msg}')
     assert msg is not None and 'innovations inconsistent with the model' in msg
     assert 'mean NIS' in msg and 'expected' in msg
 
 
-def test_receivers_the_localization_does_not_know_are_an_error(tmp_path, domain_id):
+def test_receivers_the_localization_does_not_know_are_an_error(tmp_path):
     """The issue's second finding: the receivers node on its params file's ids, the
-    localization on the scenario's: every DPOA dropped. One ERROR naming the ids, at once."""
+    localization on the scenario's: every DPOA dropped. An ERROR naming the ids within 4 s."""
     sc = yaml.safe_load((CONFIG / 'scenario_default.yaml').read_text())
 
     def edit(nd):
         if nd['name'] == 'irlps_receivers':
             nd['scenario'] = False
             nd['parameters'] = {'receiver_ids': [11, 12, 13, 14, 15]}
-    spec = load_system(_variant(tmp_path, sc, edit),
-                       dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
-    result = inprocess.run(spec, 4.0, domain_id=domain_id)
-    msg = _first_error(result, 'receivers.unknown')
+    msg = _first_error(_run_variant(tmp_path, sc, edit, 4.0), 'receivers.unknown')
     print(f'\nreceiver mismatch: {msg}')
     assert msg is not None and 'expected ids 1 2 3 4 5' in msg
     assert any(f'{i}' in msg.split('dropped')[0] for i in (11, 12, 13, 14, 15))
 
 
-def test_a_beacon_beyond_the_turrets_range_is_named_unseen_and_the_pose_goes_on(tmp_path,
-                                                                               domain_id):
+def test_a_beacon_beyond_the_turrets_range_is_named_unseen_and_the_pose_goes_on(tmp_path):
     """A fifth beacon 15 m away (a large hall): out of the turret's range. Both the turret sensor
     and the localization name it unseen; the pose goes on with the four others."""
     sc = yaml.safe_load((CONFIG / 'scenario_default.yaml').read_text())
     sc['beacons'].append({'id': 77, 'x': 16.5, 'y': 1.0, 'code_index': 5})
-    spec = load_system(_variant(tmp_path, sc, lambda nd: None),
-                       dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
-    result = inprocess.run(spec, 4.0, domain_id=domain_id)
+    result = _run_variant(tmp_path, sc, lambda nd: None, 4.0)
     diags = result['diagnostics']
     turret = next(v for k, v in diags.items() if k.endswith('BeAMS turret'))
     loc = next(v for k, v in diags.items() if k.endswith('localization: pose'))

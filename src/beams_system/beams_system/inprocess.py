@@ -10,6 +10,7 @@ middleware.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
 from importlib import metadata
@@ -48,6 +49,27 @@ def compose(system: SystemSpec, context, executor) -> dict[str, object]:
     return nodes
 
 
+@contextlib.contextmanager
+def ros_session(domain_id: int | None = None):
+    """A private, initialised rclpy Context and a SingleThreadedExecutor on it; on exit every
+    node added to the executor is destroyed and the context shut down, whatever happened."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        yield context, executor
+    finally:
+        for node in list(executor.get_nodes()):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
 def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0) -> dict:
     """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
@@ -58,18 +80,12 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
     shut down."""
     import time
 
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
 
     from interfaces_py import qos, topics
 
     from .monitor import SystemMonitor
 
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    executor = SingleThreadedExecutor(context=context)
     diagnostics: dict[str, tuple[int, str, dict]] = {}
     history: list[tuple[str, int, str, dict]] = []
 
@@ -79,7 +95,7 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
             diagnostics[st.name] = (level, st.message, {kv.key: kv.value for kv in st.values})
             history.append((st.name, *diagnostics[st.name]))
 
-    try:
+    with ros_session(domain_id) as (context, executor):
         t0 = time.monotonic()
         compose(system, context, executor)
         robots = tuple(system.robots) or ('/',)
@@ -104,9 +120,3 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
                 'diagnostics': diagnostics, 'diagnostics_history': history,
                 'truth': {r: list(monitor.tracks[r].truth) for r in robots},
                 'first_pose_s': first_pose_s}
-    finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
