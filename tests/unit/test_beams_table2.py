@@ -138,7 +138,8 @@ def test_continuous_capture_mode_feeds_the_decoder_unlatched_counts():
     kw = dict(receiver=ReceiverModel.ideal(), timing=TIMING)
     cont = table2.simulate_code('1', windows, 50, rng=np.random.default_rng(3),
                                 capture='continuous', **kw)
-    latched = table2.simulate_code('1', windows, 50, rng=np.random.default_rng(3), **kw)
+    latched = table2.simulate_code('1', windows, 50, rng=np.random.default_rng(3),
+                                   capture='latched', **kw)
     # C_k: no OFF symbol. Unlatched, Φ_w is the true window (to float rounding of ~1e9 counts);
     # latched, the same integer ticks every turn: zero variance, Φ_w within one tick.
     assert np.allclose(cont.mean_window, windows, rtol=0, atol=1e-9)
@@ -168,7 +169,8 @@ def test_cli_json_has_the_issue_shape():
     for name, v in out.items():
         assert set(v) == {'window_bias_deg', 'max_variance_deg2', 'capture'}
         assert v['capture'] == 'continuous'   # the paper's simulator works in continuous angle
-        assert set(v['window_bias_deg']) == set(v['max_variance_deg2']) == {'theory', 'simulated'}
+        assert set(v['window_bias_deg']) == set(v['max_variance_deg2']) == {'theory', 'simulated',
+                                                                           'exact'}
         st = code_statistics(TABLE2_CODES[name])
         assert v['window_bias_deg']['theory'] == pytest.approx(D(st.window_bias))
         assert v['max_variance_deg2']['theory'] == pytest.approx(D(D(st.max_bearing_variance)))
@@ -191,6 +193,80 @@ def test_cli_json_latched_capture_quantises_c_k_to_the_timer():
     assert out['C_k']['max_variance_deg2']['simulated'] == 0.0
     assert abs(out['C_k']['window_bias_deg']['simulated']) < 360 / 62_400
     assert out['C5']['capture'] == 'latched'
+
+
+def test_one_default_capture_everywhere():
+    """Continuous counts (what eq. 22 assumes) in the CLI and in every function."""
+    import inspect
+    assert table2.DEFAULT_CAPTURE == 'continuous'
+    for fn in (table2.simulate_code, table2.run, table2.format_table, table2.to_json,
+               table2.exact_window_statistics):
+        assert inspect.signature(fn).parameters['capture'].default == table2.DEFAULT_CAPTURE
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert table2.main(['--turns', '50', '--windows', '2']) == 0
+    assert 'continuous counts' in buf.getvalue()
+
+
+@pytest.mark.parametrize('name', ['C5', 'C5b', 'C5c'])
+def test_exact_phase_integral_meets_eq22_and_eq24(name):
+    """The noise-free simulator integrated exactly over the emission phase: with continuous
+    counts every window's var(Φ_b) is at most p0 φ0²/6 and the maximum over the sweep reaches it,
+    and Φ_w is biased by exactly −p0 φ0 — so what the Monte Carlo maximum adds is sampling noise
+    (the issue's 0.1 %; here to rounding)."""
+    res = table2.simulate_code(TABLE2_CODES[name], np.linspace(*table2.default_window_range(), 12),
+                               2, receiver=ReceiverModel.ideal(), timing=TIMING,
+                               rng=np.random.default_rng(4))
+    st = code_statistics(TABLE2_CODES[name])
+    assert np.all(res.exact_var_bearing <= st.max_bearing_variance * (1 + 1e-9))
+    assert res.exact_max_var == pytest.approx(st.max_bearing_variance, rel=1e-9)
+    assert res.exact_mean_window - res.windows == pytest.approx(
+        np.full(12, st.window_bias), rel=1e-9)
+    out = table2.to_json({name: res})[name]
+    assert out['max_variance_deg2']['exact'] == pytest.approx(D(D(st.max_bearing_variance)),
+                                                              rel=1e-3)
+
+
+@pytest.mark.parametrize('receiver, capture, code', [
+    (ReceiverModel.ideal(), 'latched', 'C5'),
+    (ReceiverModel(first_edge_sigma_s=0.0, edge_sigma_s=0.0), 'continuous', 'C5'),   # AND
+    (ReceiverModel(first_edge_sigma_s=0.0, edge_sigma_s=0.0), 'latched', 'C5c'),
+], ids=['ideal-latched', 'and-continuous', 'and-latched'])
+def test_exact_phase_nodes_agree_with_a_dense_phase_grid(receiver, capture, code):
+    """The piecewise Gauss rule against 200 000 evenly spaced phases (error O(1e-5) from the
+    jumps the grid straddles; a missing family of jump phases costs ~4e-4)."""
+    code = TABLE2_CODES[code]
+    w, bearing, n = math.radians(2.6), 2.0, 200_000
+    mean_w, var_b = table2.exact_window_statistics(code, w, bearing, receiver=receiver,
+                                                   timing=TIMING, capture=capture)
+    offsets = (np.arange(n) + 0.5) / n * len(code) * 30.8e-6
+    edges = simulate_static_turns(BeaconEmitter(0, 1.0, 0.0, 0.0, code), w, bearing,
+                                  np.zeros(n), timing=TIMING, receiver=receiver,
+                                  phase_offsets_s=offsets)
+    rise, fall = edges.ticks() if capture == 'latched' else (
+        np.nan_to_num(edges.rise, nan=-1.0), np.nan_to_num(edges.fall, nan=-1.0))
+    res, phi_b, phi_w = table2.decode_batch(rise, fall, edges.n_bursts, {0: code},
+                                            timer_hz=TIMING.timer_hz,
+                                            ticks_per_turn=TIMING.ticks_per_turn,
+                                            bit_period_s=30.8e-6)
+    assert np.all(res.status == 0)
+    err = (phi_b - bearing + math.pi) % (2 * math.pi) - math.pi
+    assert var_b == pytest.approx(np.var(err), rel=1e-4)
+    assert mean_w == pytest.approx(np.mean(phi_w), rel=1e-5)
+
+
+def test_exact_column_needs_a_noise_free_receiver():
+    noisy = ReceiverModel()
+    with pytest.raises(ValueError, match='noise-free'):
+        table2.exact_phase_nodes('10', 0.05, 1.0, receiver=noisy, timing=TIMING)
+    res = table2.simulate_code(TABLE2_CODES['C5'], np.array([0.05]), 20, receiver=noisy,
+                               timing=TIMING, rng=np.random.default_rng(0))
+    assert res.exact_max_var is None and res.exact_bias is None
+    assert table2.to_json({'C5': res})['C5']['max_variance_deg2']['exact'] is None
+    nodes, weights = table2.exact_phase_nodes(TABLE2_CODES['C5'], 0.05, 1.0,
+                                              receiver=ReceiverModel.ideal(), timing=TIMING)
+    assert weights.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.all((nodes > 0) & (nodes < 12 * 30.8e-6))
 
 
 def test_natural_noise_mode_and_plot(tmp_path):

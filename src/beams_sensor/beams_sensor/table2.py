@@ -14,13 +14,23 @@ advance by T_rev mod T_code. Near a resonance (T_rev·(1+drift) close to a small
 fraction of the code period) the continuous model samples only a few phases for thousands of
 turns and the per-window variance wanders far from the stationary value.
 
-Capture: ``continuous`` (default) feeds the decoder the unlatched timer counts -- the paper's
-simulator (VII-C: window, code, turret period and number of turns) and its theory (eq. 10-24) are
-in continuous angle; ``latched`` feeds the same decoder the integer ticks the PIC's capture module
-latches, as the sensor node does. With a noise-free receiver a window limit sits at the same sub-tick position
-every turn, so the latch moves that window's var(Φ_b) by up to ±3/(2·φ0[ticks]) around eq. 22
-(:func:`beams_sensor.variance.latched_variance_ratio`), and the maximum over the sweep picks the
-windows where it adds the most.
+Capture: ``continuous`` (the default of every entry point: CLI, :func:`simulate_code`,
+:func:`run`, :func:`format_table`, :func:`to_json`) feeds the decoder the unlatched timer counts.
+The theory (eq. 10-24) is in continuous angle, and the paper does not state its simulator's time
+resolution: the four parameters it lists (VII-C) are the angular window, the code, the turret
+period and the number of turns. ``latched`` feeds the same decoder the integer ticks the PIC's
+capture module latches, as the sensor node does. With a noise-free receiver a window limit sits
+at the same sub-tick position every turn, so the latch moves that window's var(Φ_b) by up to
+±3/(2·φ0[ticks]) around eq. 22 (:func:`beams_sensor.variance.latched_variance_ratio`), and the
+maximum over the sweep picks the windows where it adds the most.
+
+Exact column: for a noise-free receiver, next to the Monte Carlo, every window of the sweep is
+also evaluated without sampling noise (:func:`exact_window_statistics`): the emission phase is
+integrated over one code period piece by piece — between two consecutive phases at which an
+edge jumps (a bit boundary or an AND-hypothesis sliver reaching a window limit, and with latched
+ticks an edge crossing a tick), Φ_r and Φ_f are linear in the phase, so a two-point
+Gauss-Legendre rule per piece gives their mean and variance exactly. With continuous counts it
+meets eq. 22 and eq. 24 to rounding; what the Monte Carlo maximum adds on top is sampling noise.
 """
 
 from __future__ import annotations
@@ -37,7 +47,8 @@ import numpy as np
 from beams_beacons.codes import TABLE2_CODES
 
 from .decoder import decode_batch
-from .turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel, TurretTiming, simulate_static_turns
+from .turret import (BIT_PERIOD_S, BeaconEmitter, ReceiverModel, TurretTiming,
+                     simulate_static_turns, static_window_counts)
 from .variance import effective_statistics, latched_variance_ratio, natural_bearing_variance
 
 # Paper's Table II (simulation and experiment columns), degrees and degrees².
@@ -50,6 +61,8 @@ PAPER_NATURAL_VAR_DEG2 = 3.93e-3
 #: Jitter of the edges after the first one (AGC settled) in the natural-noise mode [s].
 SETTLED_EDGE_SIGMA_S = 1.5e-6
 CAPTURE_MODES = ('latched', 'continuous')
+#: One default for every entry point: the unlatched counts eq. 22 and 24 are derived for.
+DEFAULT_CAPTURE = 'continuous'
 
 
 @dataclass
@@ -64,6 +77,9 @@ class CodeResult:
     theory_max_var: float
     p0: float = 0.0            # p0, φ0 the receiver experiences (AND-adjusted when it is on)
     phi0: float = 0.0
+    bearings: np.ndarray | None = None       # true bearing of each window (drawn per window)
+    exact_mean_window: np.ndarray | None = None   # noise-free phase integral (None: noisy rx)
+    exact_var_bearing: np.ndarray | None = None
 
     @property
     def bias(self) -> float:
@@ -72,6 +88,18 @@ class CodeResult:
     @property
     def max_var(self) -> float:
         return float(np.nanmax(self.var_bearing))
+
+    @property
+    def exact_bias(self) -> float | None:
+        if self.exact_mean_window is None:
+            return None
+        return float(np.nanmean(self.exact_mean_window - self.windows))
+
+    @property
+    def exact_max_var(self) -> float | None:
+        if self.exact_var_bearing is None:
+            return None
+        return float(np.nanmax(self.exact_var_bearing))
 
 
 def default_window_range(receiver: ReceiverModel | None = None, intensity_w_sr: float = 0.04
@@ -96,21 +124,24 @@ def natural_receiver(natural_var_rad2: float, *, timing: TurretTiming) -> Receiv
 def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: ReceiverModel,
                   timing: TurretTiming, rng: np.random.Generator, phase_model: str = 'random',
                   drift_ppm: float = 30.0, bit_period_s: float = BIT_PERIOD_S,
-                  capture: str = 'latched') -> CodeResult:
-    """Sweep the windows for one code; n_turns turns per window. ``capture`` = ``latched``
-    (integer ticks, what the PIC gives) or ``continuous`` (unlatched counts, diagnostic)."""
+                  capture: str = DEFAULT_CAPTURE, exact: bool = True) -> CodeResult:
+    """Sweep the windows for one code; n_turns turns per window. ``capture`` = ``continuous``
+    (unlatched counts: the theory's and, as far as the paper says, its simulator's) or
+    ``latched`` (integer ticks, what the PIC gives). ``exact``: also evaluate each window without
+    sampling noise (:func:`exact_window_statistics`) when the receiver is noise-free."""
     if phase_model not in ('random', 'continuous'):
         raise ValueError(f'phase_model must be random or continuous, got {phase_model!r}')
-    if capture not in CAPTURE_MODES:
-        raise ValueError(f'capture must be latched or continuous, got {capture!r}')
+    _check_capture(capture)
     period = len(code) * bit_period_s
     M = len(windows)
     mean_w = np.full(M, np.nan)
     var_b = np.full(M, np.nan)
+    bearings = np.full(M, np.nan)
     rejected = 0
     turns = np.arange(n_turns)
     for m, w in enumerate(windows):
         bearing = rng.uniform(0.0, 2 * math.pi)
+        bearings[m] = bearing
         drift = rng.uniform(-drift_ppm, drift_ppm) if phase_model == 'continuous' else 0.0
         beacon = BeaconEmitter(0, math.cos(bearing), math.sin(bearing), 0.0, code,
                                bit_period_s=bit_period_s, phase_s=rng.uniform(0.0, period),
@@ -118,11 +149,7 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
         offsets = rng.uniform(0.0, period, n_turns) if phase_model == 'random' else None
         edges = simulate_static_turns(beacon, float(w), bearing, turns, timing=timing,
                                       receiver=receiver, rng=rng, phase_offsets_s=offsets)
-        if capture == 'latched':
-            rise, fall = edges.ticks()
-        else:   # same decoder, fed the counts before the latch (pads -1 as in ticks())
-            rise = np.where(np.isfinite(edges.rise), edges.rise, -1.0)
-            fall = np.where(np.isfinite(edges.fall), edges.fall, -1.0)
+        rise, fall = _decoder_input(edges, capture)
         res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
                                          timer_hz=timing.timer_hz,
                                          ticks_per_turn=timing.ticks_per_turn,
@@ -138,16 +165,126 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
                                  timer_hz=timing.timer_hz, ticks_per_turn=timing.ticks_per_turn)
     natural = natural_bearing_variance(receiver, timer_hz=timing.timer_hz,
                                        ticks_per_turn=timing.ticks_per_turn)
+    ex_mean = ex_var = None
+    if exact and _noise_free(receiver):
+        ex_mean, ex_var = np.full(M, np.nan), np.full(M, np.nan)
+        for m, w in enumerate(windows):
+            ex_mean[m], ex_var[m] = exact_window_statistics(
+                code, float(w), float(bearings[m]), receiver=receiver, timing=timing,
+                bit_period_s=bit_period_s, capture=capture)
     return CodeResult(np.asarray(windows, dtype=float), mean_w, var_b, rejected,
                       stats.window_bias, stats.max_bearing_variance + natural, stats.p0,
-                      stats.phi0)
+                      stats.phi0, bearings, ex_mean, ex_var)
+
+
+def _check_capture(capture: str) -> None:
+    if capture not in CAPTURE_MODES:
+        raise ValueError(f'capture must be latched or continuous, got {capture!r}')
+
+
+def _noise_free(receiver: ReceiverModel) -> bool:
+    """No random term in the receiver: its statistics are a deterministic phase integral."""
+    return (receiver.first_edge_sigma_s == 0 and receiver.edge_sigma_s == 0
+            and receiver.noise_burst_rate_hz == 0)
+
+
+def _progression(offset: float, spacing: float, length: float) -> np.ndarray:
+    """Every x ≡ offset (mod spacing) in [0, length]."""
+    first = offset % spacing
+    return first + spacing * np.arange(int(math.floor((length - first) / spacing)) + 1)
+
+
+def exact_phase_nodes(code: str, window_rad: float, bearing_rad: float, *,
+                      receiver: ReceiverModel, timing: TurretTiming,
+                      bit_period_s: float = BIT_PERIOD_S, capture: str = DEFAULT_CAPTURE
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Emission-phase offsets [s] and weights (summing to 1) that integrate a noise-free
+    receiver's Φ_r, Φ_f and their squares over a uniform phase (the stationarity of VI-C) exactly.
+
+    Over one code period the phase p [bits] shifts the emission at both window limits, u = u0 + p.
+    Φ_r (Φ_f) jumps only where u_r (u_f) crosses a bit boundary, where the AND hypothesis drops
+    a sliver (a cut burst of exactly ``min_burst_s``) and, latched, where the edge crosses a
+    tick; between those phases it is linear in p (continuous counts) or constant (latched). Two
+    Gauss-Legendre nodes per piece are then exact for the mean and the variance."""
+    _check_capture(capture)
+    if not _noise_free(receiver):
+        raise ValueError('exact phase integration needs a noise-free receiver (no edge jitter, '
+                         'no spurious bursts)')
+    length = float(len(code))
+    c_r, c_f = static_window_counts(window_rad, bearing_rad, np.zeros(1), timing)
+    beacon = BeaconEmitter(0, 1.0, 0.0, 0.0, code, bit_period_s=bit_period_s)
+    dt0 = timing.t0_s - beacon.ref_time_s
+    u_r = float(beacon.bit_position(dt0 + c_r[0] / timing.timer_hz))
+    u_f = float(beacon.bit_position(dt0 + c_f[0] / timing.timer_hz))
+    cuts = [np.array([0.0, length]), _progression(-u_r, 1.0, length),
+            _progression(-u_f, 1.0, length)]
+    if receiver.and_hypothesis:
+        m = receiver.min_burst_s / bit_period_s
+        cuts += [_progression(-u_r - m, 1.0, length), _progression(-u_f + m, 1.0, length)]
+    if capture == 'latched':
+        # An edge delayed to bit boundary k sits at count c + (k - u)·(ticks per bit); it
+        # crosses a tick every 1/(ticks per bit) of phase, from an origin that moves with k
+        # (19.25 ticks per bit is not a whole number).
+        step = (u_f - u_r) / (c_f[0] - c_r[0])
+        for k in range(len(code)):
+            cuts += [_progression(-u_r + c_r[0] * step + k, step, length),
+                     _progression(-u_f + c_f[0] * step + k, step, length)]
+    edges = np.unique(np.concatenate(cuts))
+    edges = edges[(edges >= 0.0) & (edges <= length)]
+    a, b = edges[:-1], edges[1:]
+    keep = b - a > 1e-12
+    a, b = a[keep], b[keep]
+    half, mid = 0.5 * (b - a), 0.5 * (a + b)
+    g = half / math.sqrt(3.0)
+    nodes = np.concatenate([mid - g, mid + g])
+    weights = np.concatenate([half, half]) / length
+    return nodes * bit_period_s, weights
+
+
+def exact_window_statistics(code: str, window_rad: float, bearing_rad: float, *,
+                            receiver: ReceiverModel, timing: TurretTiming,
+                            bit_period_s: float = BIT_PERIOD_S,
+                            capture: str = DEFAULT_CAPTURE) -> tuple[float, float]:
+    """(mean Φ_w, var Φ_b) [rad, rad²] of one window of a noise-free receiver over a uniform
+    emission phase, without sampling noise, through the same physics and decoder as the Monte
+    Carlo (:func:`exact_phase_nodes`); only phases the decoder accepts (ok) count."""
+    offsets, weights = exact_phase_nodes(code, window_rad, bearing_rad, receiver=receiver,
+                                         timing=timing, bit_period_s=bit_period_s,
+                                         capture=capture)
+    beacon = BeaconEmitter(0, math.cos(bearing_rad), math.sin(bearing_rad), 0.0, code,
+                           bit_period_s=bit_period_s)
+    edges = simulate_static_turns(beacon, window_rad, bearing_rad, np.zeros(offsets.size),
+                                  timing=timing, receiver=receiver, phase_offsets_s=offsets)
+    rise, fall = _decoder_input(edges, capture)
+    res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
+                                     timer_hz=timing.timer_hz,
+                                     ticks_per_turn=timing.ticks_per_turn,
+                                     bit_period_s=bit_period_s)
+    ok = res.status == 0
+    w = weights[ok]
+    if w.sum() <= 0:
+        return math.nan, math.nan
+    w = w / w.sum()
+    err = (phi_b[ok] - bearing_rad + math.pi) % (2 * math.pi) - math.pi
+    mean_err = float(np.sum(w * err))
+    return float(np.sum(w * phi_w[ok])), float(np.sum(w * (err - mean_err) ** 2))
+
+
+def _decoder_input(edges, capture: str) -> tuple[np.ndarray, np.ndarray]:
+    """What the decoder is fed: latched ticks, or the counts before the latch (pads −1)."""
+    if capture == 'latched':
+        return edges.ticks()
+    return (np.where(np.isfinite(edges.rise), edges.rise, -1.0),
+            np.where(np.isfinite(edges.fall), edges.fall, -1.0))
 
 
 def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = False,
         natural_var_deg2: float = PAPER_NATURAL_VAR_DEG2, phase_model: str = 'random',
         drift_ppm: float = 30.0, seed: int = 0, wmin_deg: float | None = None,
-        wmax_deg: float | None = None, capture: str = 'latched') -> dict[str, CodeResult]:
-    """Run the whole sweep for the four codes of Table II."""
+        wmax_deg: float | None = None, capture: str = DEFAULT_CAPTURE,
+        exact: bool = True) -> dict[str, CodeResult]:
+    """Run the whole sweep for the four codes of Table II (``exact``: with the noise-free phase
+    integral of every window next to the Monte Carlo, ideal receiver only)."""
     if n_turns < 2:
         raise ValueError(f'--turns must be >= 2, got {n_turns}')
     if n_windows < 1:
@@ -163,47 +300,67 @@ def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = Fals
     windows = np.linspace(lo, hi, n_windows)
     rng = np.random.default_rng(seed)
     return {name: simulate_code(code, windows, n_turns, receiver=receiver, timing=timing, rng=rng,
-                                phase_model=phase_model, drift_ppm=drift_ppm, capture=capture)
+                                phase_model=phase_model, drift_ppm=drift_ppm, capture=capture,
+                                exact=exact)
             for name, code in TABLE2_CODES.items()}
 
 
-def to_json(results: dict[str, CodeResult], capture: str = 'continuous') -> dict:
-    """The issue's JSON shape (degrees, degrees²), each code also naming the capture mode."""
-    d = math.degrees
-    return {name: {'window_bias_deg': {'theory': d(r.theory_bias) + 0.0,  # no -0.0
-                                       'simulated': d(r.bias)},
-                   'max_variance_deg2': {'theory': d(d(r.theory_max_var)),
-                                         'simulated': d(d(r.max_var))},
+def _deg(x: float | None, power: int = 1) -> float | None:
+    if x is None:
+        return None
+    for _ in range(power):
+        x = math.degrees(x)
+    return x + 0.0      # no -0.0
+
+
+def to_json(results: dict[str, CodeResult], capture: str = DEFAULT_CAPTURE) -> dict:
+    """The issue's JSON shape (degrees, degrees²), each code also naming the capture mode;
+    ``exact`` is the noise-free phase integral (null when the receiver has noise)."""
+    return {name: {'window_bias_deg': {'theory': _deg(r.theory_bias), 'simulated': _deg(r.bias),
+                                       'exact': _deg(r.exact_bias)},
+                   'max_variance_deg2': {'theory': _deg(r.theory_max_var, 2),
+                                         'simulated': _deg(r.max_var, 2),
+                                         'exact': _deg(r.exact_max_var, 2)},
                    'capture': capture}
             for name, r in results.items()}
 
 
-def _rel(sim: float, theory: float) -> str:
-    return f'{100 * (sim - theory) / theory:+.1f}%' if theory else ('0' if sim == 0 else 'n/a')
+def _rel(sim: float | None, theory: float) -> str:
+    if sim is None:
+        return 'n/a'
+    return f'{100 * (sim - theory) / theory:+.2f}%' if theory else ('0' if sim == 0 else 'n/a')
+
+
+def _num(x: float | None, fmt: str) -> str:
+    return format(x, fmt) if x is not None else 'n/a'
 
 
 def format_table(results: dict[str, CodeResult], *, natural_noise: bool, n_turns: int,
-                 elapsed_s: float, capture: str = 'latched') -> str:
-    d = math.degrees
+                 elapsed_s: float, capture: str = DEFAULT_CAPTURE) -> str:
     mode = ('natural noise + AND hypothesis (Fig. 17)' if natural_noise
             else 'ideal receiver (Table II / Fig. 14)')
     mode += ', latched integer ticks' if capture == 'latched' else ', continuous counts'
     n_windows = len(next(iter(results.values())).windows)
     lines = [f'BeAMS Table II, {mode}, {n_turns} turns x {n_windows} windows per code, '
              f'{elapsed_s:.1f} s',
-             f'{"code":5} {"p0":>6} {"phi0":>7} | {"bias theory":>12} {"simulated":>11} {"rel":>7}'
-             f' {"paper sim":>10} {"paper exp":>10} | {"maxvar theory":>13} {"simulated":>10}'
-             f' {"rel":>7} {"paper sim":>10} {"paper exp":>10} | rejected']
+             f'{"code":5} {"p0":>6} {"phi0":>7} | {"bias theory":>12} {"simulated":>11} {"rel":>8}'
+             f' {"exact":>11} {"rel":>8} {"paper sim":>10} {"paper exp":>10} | '
+             f'{"maxvar theory":>13} {"simulated":>10} {"rel":>8} {"exact":>10} {"rel":>8}'
+             f' {"paper sim":>10} {"paper exp":>10} | rejected']
     for name, r in results.items():
-        bt, bs = d(r.theory_bias) + 0.0, d(r.bias)
-        vt, vs = d(d(r.theory_max_var)), d(d(r.max_var))
+        bt, bs, be = _deg(r.theory_bias), _deg(r.bias), _deg(r.exact_bias)
+        vt, vs, ve = _deg(r.theory_max_var, 2), _deg(r.max_var, 2), _deg(r.exact_max_var, 2)
         ps, pe = PAPER_SIM[name], PAPER_EXP[name]
-        lines.append(f'{name:5} {r.p0:6.4f} {d(r.phi0):7.4f} | {bt:12.4e} {bs:11.4e} '
-                     f'{_rel(bs, bt):>7} {ps[0]:10.3e} {pe[0]:10.3e} | {vt:13.4e} {vs:10.4e} '
-                     f'{_rel(vs, vt):>7} {ps[1]:10.3e} {pe[1]:10.3e} | {r.rejected}')
+        lines.append(f'{name:5} {r.p0:6.4f} {_deg(r.phi0):7.4f} | {bt:12.4e} {bs:11.4e} '
+                     f'{_rel(bs, bt):>8} {_num(be, "11.4e"):>11} {_rel(be, bt):>8} '
+                     f'{ps[0]:10.3e} {pe[0]:10.3e} | {vt:13.4e} {vs:10.4e} {_rel(vs, vt):>8} '
+                     f'{_num(ve, "10.4e"):>10} {_rel(ve, vt):>8} {ps[1]:10.3e} {pe[1]:10.3e} | '
+                     f'{r.rejected}')
     lines.append('phi0 and bias in deg, variance in deg²; theory = eq. 24 / eq. 22'
                  + (' with the AND-adjusted p0, phi0 shown, plus the natural variance'
-                    if natural_noise else ''))
+                    if natural_noise else '')
+                 + '; exact = the same windows integrated over the emission phase without '
+                   'sampling noise' + (' (n/a: noisy receiver)' if natural_noise else ''))
     if capture == 'latched' and not natural_noise:
         # Noise-free edges at a fixed sub-tick position: the latch alone spans this range.
         codes = {n: TABLE2_CODES[n] for n in results if '0' in TABLE2_CODES.get(n, '')}
@@ -256,11 +413,12 @@ def main(argv: list[str] | None = None) -> int:
                     help='independent phase per turn (theory) or continuous drifting emission')
     ap.add_argument('--drift-ppm', type=float, default=30.0,
                     help='beacon clock drift drawn in ±this for --phase-model continuous')
-    ap.add_argument('--capture', choices=CAPTURE_MODES, default='continuous',
-                    help='decode the unlatched counts (default: the paper\'s simulator, '
-                         'continuous angle) or the integer ticks the PIC latches (the sensor '
-                         'node\'s path; with a noise-free receiver the latch moves a window\'s '
-                         'var(Φ_b) by up to ±8 %% for C5, see docs/beams.md)')
+    ap.add_argument('--capture', choices=CAPTURE_MODES, default=DEFAULT_CAPTURE,
+                    help='decode the unlatched counts (default: the continuous angle of eq. 22 '
+                         'and 24; the paper does not state its simulator\'s time resolution) or '
+                         'the integer ticks the PIC latches (the sensor node\'s path; with a '
+                         'noise-free receiver the latch moves a window\'s var(Φ_b) by up to '
+                         '±8 %% for C5, see docs/beams.md)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--wmin-deg', type=float, default=None,
                     help='smallest window (default: beacon at 6 m, ~20 bits)')
