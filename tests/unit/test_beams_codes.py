@@ -1,9 +1,12 @@
 """BeAMS code families and their validation (paper Section IV-D, eq. 6)."""
 
+import warnings
+
 import pytest
 
-from beams_beacons.codes import (TABLE2_CODES, beams_code, bits_to_code, canonical_rotation,
-                                 code_to_bits, cyclic_runs, validate_codes)
+from beams_beacons.codes import (MAX_BURST_S, TABLE2_CODES, CodeWarning, beams_code, bits_to_code,
+                                 canonical_rotation, code_to_bits, code_warnings, cyclic_runs,
+                                 validate_codes)
 
 
 def test_beams_code_follows_eq6():
@@ -34,6 +37,38 @@ def test_nine_codes_exceed_the_burst_limit():
     reasons = validate_codes([beams_code(i, 9) for i in range(1, 10)])
     assert len(reasons) == 1
     assert 'code 0' in reasons[0] and '17-bit burst of 523.6 us' in reasons[0]
+
+
+def test_nine_codes_fit_at_13_carrier_periods():
+    """The paper's "up to 9 beacons" (V-A) needs T_b <= 500/17 = 29.4 us: 13 periods of 455 kHz
+    (28.57 us; 17-bit burst 485.7 us, gap 28.6 us >= 26 us) are accepted, and the 20-bit codes
+    (571 us) still fit the 616 us minimum window; ten codes do not fit even then (19- and 18-bit bursts)."""
+    t13 = 13 / 455e3
+    nine = [beams_code(i, 9) for i in range(1, 10)]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', CodeWarning)
+        assert validate_codes(nine, bit_period_s=t13) == []
+    assert code_warnings(nine, t13) == []
+    assert MAX_BURST_S / 17 == pytest.approx(29.41e-6, abs=5e-9)   # the largest T_b for 9
+    assert validate_codes(nine, bit_period_s=29.5e-6) != []
+    ten = validate_codes([beams_code(i, 10) for i in range(1, 11)], bit_period_s=t13)
+    assert len(ten) == 2 and '19-bit burst of 542.9 us' in ten[0] and '18-bit' in ten[1]
+
+
+def test_codes_longer_than_the_minimum_window_warn():
+    """Section V-A: ~20 bits (616 us) at the maximum range should hold a code. A 24-bit code
+    (739 us) is usable but warns; the 5- and 8-code families (12 and 18 bits) do not."""
+    long_code = '1' * 11 + '0' + '1' * 11 + '0'
+    with pytest.warns(CodeWarning, match=r'code 0 \(1{11}01{11}0\) lasts 739.2 us \(24 bits\), '
+                      r'longer than the minimum window of 616 us \(20.0 bits\)'):
+        assert validate_codes([long_code]) == []
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', CodeWarning)
+        assert validate_codes([beams_code(i, 5) for i in range(1, 6)]) == []
+        assert validate_codes([beams_code(i, 8) for i in range(1, 9)]) == []
+        assert validate_codes([long_code], min_window_s=800e-6) == []
+    assert len(code_warnings([long_code, '10'])) == 1
+    assert validate_codes(['10'], min_window_s=0.0) == ['min_window_s must be > 0 s, got 0.0']
 
 
 def test_rotation_of_another_code_is_ambiguous():

@@ -15,6 +15,7 @@ way.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from rclpy.node import Node
@@ -29,7 +30,8 @@ from interfaces_py.diagnostics import DropCounter
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
-from .codes import BIT_PERIOD_S, MAX_CODE_BITS, beams_code, code_to_bits, validate_codes
+from .codes import (BIT_PERIOD_S, MAX_CODE_BITS, CodeWarning, beams_code, code_to_bits,
+                    validate_codes)
 
 
 class BeaconNode(Node):
@@ -64,19 +66,11 @@ class BeaconNode(Node):
             raise ConfigError(f'parameter {self.get_name()}.position must be 3 finite numbers '
                               f'[x, y, z], got {position}')
         self.position = tuple(float(v) for v in position)
-        if code:
-            reasons = validate_codes([code], self.bit_period_s)
-            where = f'parameter {self.get_name()}.code'
-        else:
-            i = code_index or self.beacon_id
-            if not 1 <= i <= n_codes:
-                raise ConfigError(f'parameter {self.get_name()}.code_index: C_{i} does not exist '
-                                  f'in a family of n_codes={n_codes} (1..{n_codes}); set '
-                                  f'code_index or code')
-            family = [beams_code(k, n_codes) for k in range(1, n_codes + 1)]
-            code = family[i - 1]
-            reasons = validate_codes(family, self.bit_period_s)
-            where = f'parameters {self.get_name()}.code_index/n_codes (family C_1..C_{n_codes})'
+        with warnings.catch_warnings(record=True) as caught:   # CodeWarning: logged below
+            warnings.simplefilter('always', CodeWarning)
+            reasons, code, where = self._check_code(code, code_index, n_codes)
+        for w in caught:
+            self.get_logger().warning(f'{where}: {w.message}')
         if reasons:
             raise ConfigError(f'{where}: code {code} is unusable: ' + '; '.join(reasons))
         self.code = code
@@ -116,6 +110,22 @@ class BeaconNode(Node):
         rec['phase'] = self.phase
         rec['drift_ppm'] = self.drift_ppm
         return rec
+
+    def _check_code(self, code: str, code_index: int, n_codes: int
+                    ) -> tuple[list[str], str, str]:
+        """(reasons the code is unusable, the code, the parameter(s) to name): an explicit
+        ``code`` alone, or C_i of the n_codes family checked as a family."""
+        if code:
+            return (validate_codes([code], self.bit_period_s), code,
+                    f'parameter {self.get_name()}.code')
+        i = code_index or self.beacon_id
+        if not 1 <= i <= n_codes:
+            raise ConfigError(f'parameter {self.get_name()}.code_index: C_{i} does not exist '
+                              f'in a family of n_codes={n_codes} (1..{n_codes}); set '
+                              f'code_index or code')
+        family = [beams_code(k, n_codes) for k in range(1, n_codes + 1)]
+        return (validate_codes(family, self.bit_period_s), family[i - 1],
+                f'parameters {self.get_name()}.code_index/n_codes (family C_1..C_{n_codes})')
 
     def _after_check(self) -> None:
         self._check_timer.cancel()

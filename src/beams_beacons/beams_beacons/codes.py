@@ -7,6 +7,7 @@ code in a loop, unsynchronised with the receiver, so the receiver only ever sees
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 #: Bit period T_b of the paper [s] (14 / 455 kHz).
@@ -18,6 +19,14 @@ MAX_BURST_S = 500e-6
 MAX_CODE_BITS = 32
 #: TSOP7000 minimum gap between bursts [s].
 MIN_GAP_S = 26e-6
+#: Shortest angular window BeAMS is designed for, as a duration: "a minimum of 20 bits (~2 codes)
+#: at the maximum range" (Pierlot & Van Droogenbroeck, BeAMS, Section V-A), 20 x 30.8 us at
+#: 10 turn/s (2.22 deg). The window is an angle, so it is a time, not a number of bits.
+MIN_WINDOW_S = 20 * BIT_PERIOD_S
+
+
+class CodeWarning(UserWarning):
+    """A usable code family that does not meet the paper's design (Section V-A)."""
 
 #: The test codes of Section VII-A (Table II): constant carrier, C_5 and its two variants.
 TABLE2_CODES: dict[str, str] = {
@@ -101,7 +110,24 @@ def cyclic_runs(code: str) -> list[Run]:
     return runs
 
 
-def validate_codes(codes: list[str], bit_period_s: float = BIT_PERIOD_S) -> list[str]:
+def code_warnings(codes: list[str], bit_period_s: float = BIT_PERIOD_S,
+                  min_window_s: float = MIN_WINDOW_S) -> list[str]:
+    """Why a code family, usable, falls short of the paper's design: a code period longer than
+    the minimum window (Section V-A: the window at the maximum range should hold a code, 20 bits
+    for ~2 codes). Such a beacon can still be decoded from a part of its code (one complete
+    burst between two gaps), but near the maximum range not every turn shows it whole."""
+    out = []
+    for k, code in enumerate(codes if isinstance(codes, (list, tuple)) else []):
+        if _check_symbols(code, k) is None and len(code) * bit_period_s > min_window_s:
+            out.append(f'code {k} ({code}) lasts {len(code) * bit_period_s * 1e6:.1f} us '
+                       f'({len(code)} bits), longer than the minimum window of '
+                       f'{min_window_s * 1e6:.0f} us ({min_window_s / bit_period_s:.1f} bits): '
+                       f'at the maximum range a window may not hold a whole code')
+    return out
+
+
+def validate_codes(codes: list[str], bit_period_s: float = BIT_PERIOD_S,
+                   min_window_s: float = MIN_WINDOW_S) -> list[str]:
     """Every reason why this code family is unusable by BeAMS; an empty list means usable.
 
     Checks (Section IV-D): symbols are 0/1; no code is, under loop emission, a rotation of another
@@ -112,10 +138,15 @@ def validate_codes(codes: list[str], bit_period_s: float = BIT_PERIOD_S) -> list
     no two consecutive zeros, also across the wrap-around (precision rule); every burst lasts
     22–500 us and every gap at least 26 us (TSOP7000); at least one zero per code (no OFF symbol
     means no gap, hence an endless burst and no identification).
+
+    A usable family whose codes are longer than ``min_window_s`` (Section V-A) is not refused but
+    raises a :class:`CodeWarning` per code (:func:`code_warnings`).
     """
     reasons: list[str] = []
     if not isinstance(bit_period_s, (int, float)) or not bit_period_s > 0:
         return [f'bit_period_s must be > 0 s, got {bit_period_s!r}']
+    if not isinstance(min_window_s, (int, float)) or not min_window_s > 0:
+        return [f'min_window_s must be > 0 s, got {min_window_s!r}']
     if not isinstance(codes, (list, tuple)) or not codes:
         return ['codes must be a non-empty list of 0/1 strings']
     valid: list[tuple[int, str]] = []
@@ -153,6 +184,9 @@ def validate_codes(codes: list[str], bit_period_s: float = BIT_PERIOD_S) -> list
                            f'beacons cannot be told apart under loop emission')
         else:
             canon[c] = k
+    if not reasons:
+        for msg in code_warnings(codes, bit_period_s, min_window_s):
+            warnings.warn(msg, CodeWarning, stacklevel=2)
     return reasons
 
 
