@@ -10,8 +10,10 @@
     bit_period_s: 3.08e-05
     separation_bits: 4.0        # edge-group timeout: 4 bits = 0.44 deg
     tolerance_bits: 0.4
-    max_bad_durations: 0        # any bad duration with a code = collision (rejected)
+    max_bad_durations: 0        # any bad duration with one code = invalid (rejected)
     min_votes: 1
+    min_checksums: 0            # 1 = the paper's checksum (two bursts summing to 2 Nc); costs
+                                # 17 % of the detections at 6 m (docs/beams.md, Decoder)
     first_edge_slack_bits: 4.0
     fov_sigma_deg: 1.0          # optical power curve width
     threshold_w_m2: 0.00059     # receiver threshold P_th (20-bit window at 6 m for 40 mW/sr)

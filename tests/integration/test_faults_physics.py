@@ -398,21 +398,25 @@ def test_row5_code_collisions_are_rejected(ros_context, executor, make_node, tmp
     rec.run_until(executor, t + 7.5, '7.5 s around the centre beacon')
     det = detections(rec)
     coll = det[det['status'] == layouts.STATUS_COLLISION]
+    invalid = det[det['status'] == layouts.STATUS_INVALID]      # one code, bad durations
     rows = rec.table(t + 0.5)
     near = np.zeros(len(rows), dtype=bool)
     for tc in coll['abs_t']:
         near |= np.abs(rows[:, 0] - tc) <= 0.5
     diag = rec.diag_values('BeAMS turret')
     print(f'row 5 | {len(coll)} detections flagged collision (sensor diagnostics '
-          f'{diag.get("collisions_rejected")}), {int(np.sum(det["status"] == 0))} ok; '
+          f'{diag.get("collisions_rejected")}), {len(invalid)} invalid (diagnostics '
+          f'{diag.get("invalid_rejected")}), {int(np.sum(det["status"] == 0))} ok; '
           f'{len(fused.t)} bearings fused; RMSE {rmse(rows) * 1e3:.2f} mm, max '
           f'{rows[:, 1].max() * 1e3:.2f} mm, max within 0.5 s of a collision '
           f'{rows[near, 1].max() * 1e3:.2f} mm')
     assert len(coll) >= 5, 'the trajectory should cross four alignments a lap'
     assert int(diag['collisions_rejected']) >= 0.8 * len(coll)
     assert sensor.counts['collisions_rejected'] >= len(coll)
-    # No collision-flagged detection reaches the filter; every good one does.
-    assert not set(np.round(coll['abs_t'], 9)) & set(np.round(fused.t, 9))
+    assert sensor.counts['invalid_rejected'] >= len(invalid)
+    # No collision- or invalid-flagged detection reaches the filter; every good one does.
+    assert not set(np.round(np.concatenate([coll['abs_t'], invalid['abs_t']]), 9)) \
+        & set(np.round(fused.t, 9))
     assert len(fused.t) >= 0.95 * int(np.sum(det['status'] == layouts.STATUS_OK))
     # No bad pose around the alignments. A fused compound window would be off by a good part
     # of its width (degrees: centimetres at 1-3 m); the clean system's own worst pose reaches

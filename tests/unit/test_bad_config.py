@@ -93,6 +93,10 @@ CASES = [
      r'turret_sensor_node\.tolerance_bits: 0\.6 is above the maximum 0\.49'),
     ('turret_sensor_node', 'out of range', {'source': 'replay'},
      r"turret_sensor_node\.source: 'replay' is not one of"),
+    ('turret_sensor_node', 'out of range', {'min_checksums': -1},
+     r'turret_sensor_node\.min_checksums: -1 is below the minimum 0'),
+    ('turret_sensor_node', 'wrong type', {'min_checksums': 1.5},
+     r'turret_sensor_node\.min_checksums: expected integer, got float'),
     ('turret_sensor_node', 'typo', {'mount_zz': 0.3},
      r'turret_sensor_node: unknown parameter\(s\) mount_zz'),
     # receivers_node

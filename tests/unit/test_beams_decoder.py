@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from beams_beacons.codes import beams_code
-from beams_sensor.decoder import CodeBook, EdgeStreamDecoder, decode_batch, decode_edges
+from beams_sensor.decoder import (STATUS_NAMES, CodeBook, EdgeStreamDecoder, classify_groups,
+                                  decode_batch, decode_edges)
 from beams_sensor.turret import (BeaconEmitter, ReceiverModel, TurretTiming, simulate_revolution,
                                  simulate_static_turns)
 
@@ -181,21 +182,25 @@ def test_incomplete_groups_and_missed_edges():
     dets = decode_edges(full[3:] + window_edges(FAMILY[4], 20_000.0, 0.0, 24.0)
                         + [(30_000, 1)], FAMILY)
     assert [(d.beacon_id, d.status) for d in dets] == [(None, 'unknown'), (4, 'ok')]
-    # A missed capture (two rising edges in a row) makes the signal inconsistent.
+    # A missed capture (two rising edges in a row) makes the signal inconsistent: one code, a
+    # bad duration -> invalid (not an overlap of beacons).
     broken = full[:4] + [(full[4][0], 1)] + full[4:]
     (d,) = decode_edges(broken, FAMILY)
-    assert d.status == 'collision' and d.bad_durations >= 1
+    assert d.status == 'invalid' and d.bad_durations >= 1 and d.beacon_id is None
 
 
 def test_duration_tolerance():
     book = CodeBook(FAMILY, bit_ticks=BIT)
     d = np.array([19.25, 19.25 * 1.39, 19.25 * 1.41, 19.25 * 7.0, 5.0])
     assert book.classify(d).tolist() == [1, 1, 0, 7, 0]
-    # A 1.45-bit gap inside a C_5 window is a bad duration -> the group is rejected.
+    # A 1.45-bit gap inside a C_5 window is a bad duration -> the group is rejected as invalid.
     e = window_edges(FAMILY[5], 0.0, 0.0, 22.0)
     e = e[:2] + [(t + 9, lv) for t, lv in e[2:]]
     (d,) = decode_edges(e, FAMILY)
-    assert d.status == 'collision' and d.votes == {5: 2} and d.bad_durations == 1
+    assert d.status == 'invalid' and d.votes == {5: 2} and d.bad_durations == 1
+    # tolerated with max_bad = 1
+    (d,) = decode_edges(e, FAMILY, max_bad=1)
+    assert (d.status, d.beacon_id) == ('ok', 5)
 
 
 def test_constant_code_family_and_input_validation():
@@ -213,3 +218,53 @@ def test_constant_code_family_and_input_validation():
         decode_edges([], ['101'])
     assert decode_edges(np.array([[100, 1], [300, 0]]), {1: '1'})[0].status == 'ok'
     assert decode_edges([], FAMILY) == []
+
+
+def test_several_codes_are_a_collision_one_code_with_bad_durations_is_invalid():
+    """The paper counts the codes seen and the bad durations apart (Section IV-D): a window with
+    two codes (or merged carriers) is a collision, one code with a bad duration is invalid."""
+    a = window_edges(FAMILY[2], 5000.0, 0.0, 36.0)          # bursts 2, 8, 2, 8, 2, 8 bits
+    late = a[:9] + [(a[9][0] + 9, 0)] + a[10:]               # 5th burst ends 0.47 bit late
+    (d,) = decode_edges(late, FAMILY)
+    assert (d.status, set(d.votes), d.bad_durations) == ('invalid', {2}, 2)   # burst + gap
+    a = a[:8]                                                 # two periods: 2, 8, 2, 8
+    b = window_edges(FAMILY[4], a[-1][0] + BIT, 0.0, 24.0)
+    (d,) = decode_edges(a + b, FAMILY)
+    assert d.status == 'collision' and len(d.votes) == 2
+    # Merged carriers: a 15-bit burst, longer than any run of the family, after one clean code.
+    merged = a + [(a[-1][0] + round(BIT), 1), (a[-1][0] + round(16 * BIT), 0)]
+    (d,) = decode_edges(merged, FAMILY)
+    assert d.status == 'collision'
+    # The vectorised classifier: bursts 2 | 8 | 2 | cut, gaps 1, 1 and 1.6 bits; the last gap
+    # reads as 2 bits, which no code has, and so is the (1, 2, 2) triple around it: 2 bad.
+    res = classify_groups(np.array([[0.0, 57.0, 231.0, 300.0]]),
+                          np.array([[38.0, 212.0, 269.0, 400.0]]), np.array([4]),
+                          CodeBook(FAMILY, bit_ticks=BIT))
+    assert res.status.tolist() == [3] and STATUS_NAMES[3] == 'invalid'
+    assert res.votes[0].tolist() == [0, 2, 0, 0, 0] and res.bad.tolist() == [2]
+
+
+def test_checksum_rule_asks_for_two_complete_bursts_of_the_code():
+    """min_checksums = k: k (burst, gap, burst) matches (for eq. 6: two consecutive complete
+    bursts summing to 2 Nc). C_3 = 111 0 1111111 0: a window holding one complete burst only is
+    ok by the default rule, not with the checksum; two periods hold one, 2.5 periods two."""
+    one_burst = window_edges(FAMILY[3], 1000.0, 2.0, 13.0)      # cut 1 | 0 | 7 | 0 | cut 1
+    (d,) = decode_edges(one_burst, FAMILY)
+    assert (d.status, d.beacon_id, d.votes) == ('ok', 3, {3: 1})
+    (d,) = decode_edges(one_burst, FAMILY, min_checksums=1)
+    assert (d.status, d.beacon_id) == ('unknown', None)
+    two_periods = window_edges(FAMILY[3], 1000.0, 0.0, 23.0)    # 3 | 7 | 3 | 7: one checksum
+    assert decode_edges(two_periods, FAMILY, min_checksums=1)[0].status == 'ok'
+    assert decode_edges(two_periods, FAMILY, min_checksums=2)[0].status == 'unknown'
+    longer = window_edges(FAMILY[3], 1000.0, 0.0, 30.0)         # 3 | 7 | 3 | 7 | 3: two
+    assert decode_edges(longer, FAMILY, min_checksums=2)[0].status == 'ok'
+    # The batch path and the stream decoder agree; the constant code has no checksum.
+    r = np.array([[1000.0, 1077.0, 1231.0, 1308.0]])
+    f = np.array([[1057.0, 1211.0, 1288.0, 1442.0]])
+    for k, want in ((1, 0), (2, 2)):
+        res, _, _ = decode_batch(r, f, np.array([4]), FAMILY, min_checksums=k)
+        assert res.status.tolist() == [want] and res.checksums[0].tolist() == [0, 0, 1, 0, 0]
+    assert decode_edges([(100, 1), (500, 0)], {7: '1'}, min_checksums=1)[0].status == 'unknown'
+    for bad in (-1, 0.5, True):
+        with pytest.raises(ValueError, match='min_checksums'):
+            EdgeStreamDecoder(FAMILY, min_checksums=bad)

@@ -3,7 +3,9 @@
 - ``beams_sensor.decoder.decode_edges``: any edge sequence gives detections or the documented
   ``ValueError`` (edges out of tick order, a level that is not 0/1, a non-integer tick), nothing
   else; a window holding two beacons' codes (two overlapping angular windows, Section IV-D's
-  compound signal) never yields an 'ok' detection, while one beacon's window alone always does.
+  compound signal) never yields an 'ok' detection, while one beacon's window alone always does —
+  with the default rule and with the paper's checksum (``min_checksums`` 1: a window of at least
+  two code periods always holds one; ``bench/bench_decoder_rules.py`` measures the rules).
 - ``interfaces_py.pointcloud.decode_bytes``: any bytes, field list and dimensions, for every
   layout, give a batch or ``LayoutError``, nothing else; and what ``encode`` wrote, with the
   fields reordered and the points padded the way another driver may lay them out, decodes back
@@ -55,7 +57,7 @@ def test_arbitrary_edges_raise_nothing_but_valueerror(edges, n_codes):
     except ValueError:
         return
     for d in dets:
-        assert d.status in ('ok', 'collision', 'unknown')
+        assert d.status in ('ok', 'collision', 'unknown', 'invalid')
 
 
 @FAST
@@ -128,9 +130,11 @@ _window = dict(n_codes=st.integers(2, 6), phase=st.floats(0.0, 1.0),
 @FAST
 @given(ij=st.tuples(st.integers(1, 6), st.integers(1, 6)).filter(lambda t: t[0] != t[1]),
        periods=st.tuples(st.floats(2.0, 4.0), st.floats(2.0, 4.0)),
-       phase_b=st.floats(0.0, 1.0), overlap=st.floats(0.0, 1.0), **_window)
+       phase_b=st.floats(0.0, 1.0), overlap=st.floats(0.0, 1.0),
+       min_checksums=st.integers(0, 2), **_window)
 def test_a_window_holding_two_codes_is_never_a_valid_detection(ij, periods, phase_b, overlap,
-                                                               n_codes, phase, start):
+                                                               min_checksums, n_codes, phase,
+                                                               start):
     """Two beacons whose angular windows overlap (or touch) merge into one edge group holding both
     codes; each window is at least two code periods long, so each code is really in it. The
     decoder must never report such a group as a valid ('ok') detection of either beacon."""
@@ -144,23 +148,25 @@ def test_a_window_holding_two_codes_is_never_a_valid_detection(ij, periods, phas
     b0 = a0 - len_b + overlap * (len_a + len_b)
     sig = carrier_intervals(codes[i], phase * n, a0, a0 + len_a) + \
         carrier_intervals(codes[j], phase_b * n, b0, b0 + len_b)
-    dets = decode_edges(receiver_edges(sig), codes)
+    dets = decode_edges(receiver_edges(sig), codes, min_checksums=min_checksums)
     assert dets, 'the merged window must give a detection'
     assert not any(d.status == STATUS_OK for d in dets), \
         [(d.status, d.beacon_id, d.votes, d.bad_durations) for d in dets]
 
 
 @FAST
-@given(i=st.integers(1, 6), periods=st.floats(2.0, 4.0), **_window)
-def test_one_beacon_window_alone_is_decoded(i, periods, n_codes, phase, start):
+@given(i=st.integers(1, 6), periods=st.floats(2.0, 4.0), min_checksums=st.integers(0, 1),
+       **_window)
+def test_one_beacon_window_alone_is_decoded(i, periods, min_checksums, n_codes, phase, start):
     """The control of the property above: the same construction with one beacon gives exactly
-    one 'ok' detection of that beacon, centred on the window."""
+    one 'ok' detection of that beacon, centred on the window (also with the checksum rule: one
+    checksum needs 4·Nc + 3 bits at worst, two periods are 4·Nc + 4)."""
     assume(i <= n_codes)
     codes = family(n_codes)
     n = len(codes[i])
     length = periods * n * BIT
     edges = receiver_edges(carrier_intervals(codes[i], phase * n, start, start + length))
-    (det,) = decode_edges(edges, codes)
+    (det,) = decode_edges(edges, codes, min_checksums=min_checksums)
     assert det.status == STATUS_OK and det.beacon_id == i
     centre = 2 * math.pi * ((start + length / 2) % 62_400) / 62_400
     # Phi_b is the centre of first rise .. last fall: within a run (< 2·Nc bits) of the window's

@@ -15,12 +15,24 @@ Algorithm
    length is checked. Each complete (gap, burst, gap) and (burst, gap, burst) triple is looked up in
    the code family; a triple found in exactly one code votes for that code, a triple found in none
    (or a duration that fits no code) is a *bad duration*. As in the paper, the decoder simply counts
-   codes and bad durations per group:
-   - ``ok``: votes for exactly one code, no more than ``max_bad`` bad durations;
-   - ``collision``: votes for several codes (compound signal of several beacons, Fig. 11), one
-     code with too many bad durations, or a burst longer than any run of the family (the merged
-     carriers of overlapping beacons) — never reported as a valid bearing;
-   - ``unknown``: nothing matches any code (noise, reflections, a too short window).
+   codes and bad durations per group, and keeps the two apart ("adds (in counters) the number of
+   different codes it sees, as well as bad durations", Pierlot & Van Droogenbroeck, BeAMS, IV-D):
+   - ``ok``: votes for exactly one code, no more than ``max_bad`` bad durations, at least
+     ``min_votes`` votes and ``min_checksums`` checksums (below);
+   - ``collision``: votes for several codes (compound signal of several beacons, Fig. 11) or a
+     burst longer than any run of the family (the merged carriers of overlapping beacons);
+   - ``invalid``: one code only, but more than ``max_bad`` bad durations (a corrupted signal:
+     noise, a missed edge, a partial overlap that left one code readable);
+   - ``unknown``: nothing matches any code (noise, reflections, a too short window), or too few
+     votes / checksums.
+   Only ``ok`` is ever a valid bearing.
+4. Checksum (optional, ``min_checksums`` >= 1): the paper's codes C_i = 1^i 0 1^(2Nc-i) 0 (eq. 6)
+   carry a checksum, the second burst making the number of ones 2·Nc; a *checksum* is a
+   (burst, gap, burst) triple of two complete bursts of the voted code (for eq. 6: two bursts
+   summing to 2·Nc). The default (0) accepts a single (gap, burst, gap) match; ``min_checksums``
+   = k asks for k checksums, i.e. the code seen repeatedly in the window (Section V-A: "we use a
+   checksum and we want to see the code many times"). One checksum needs a window of 4·Nc + 3
+   bits in the worst phase (23 for Nc = 5), each further one about Nc + 1 more.
 """
 
 from __future__ import annotations
@@ -31,8 +43,10 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN = 'ok', 'collision', 'unknown'
-_STATUS_NAMES = (STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN)
+STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN, STATUS_INVALID = ('ok', 'collision', 'unknown',
+                                                               'invalid')
+#: Index = the integer status of :class:`GroupClassification` and of the BEARINGS layout.
+STATUS_NAMES = (STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN, STATUS_INVALID)
 
 _NONE, _AMBIGUOUS = -1, -2
 
@@ -152,18 +166,19 @@ class CodeBook:
 class GroupClassification:
     """Vectorised result for G groups."""
 
-    status: np.ndarray        # int8: 0 ok, 1 collision, 2 unknown
+    status: np.ndarray        # int8: 0 ok, 1 collision, 2 unknown, 3 invalid
     code_index: np.ndarray    # int64 index into CodeBook.ids, −1 if none
     votes: np.ndarray         # (G, n_codes)
     bad: np.ndarray           # (G,)
+    checksums: np.ndarray | None = None   # (G, n_codes): (burst, gap, burst) matches
 
 
 def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, book: CodeBook, *,
-                    max_bad: int = 0, min_votes: int = 1,
+                    max_bad: int = 0, min_votes: int = 1, min_checksums: int = 0,
                     extra_bad: np.ndarray | None = None) -> GroupClassification:
     """Identify G edge groups at once. ``rise``/``fall`` are (G, K) ticks of each group's bursts
     (valid for k < n_bursts), in time order. Same logic for the stream decoder and the Table II
-    batch path."""
+    batch path (module docstring: statuses, checksum)."""
     rise = np.asarray(rise, dtype=float)
     fall = np.asarray(fall, dtype=float)
     nb = np.asarray(n_bursts, dtype=np.int64)
@@ -171,10 +186,12 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
     K = rise.shape[1] if rise.ndim == 2 else 0
     n_codes = len(book.ids)
     votes = np.zeros((G, n_codes), dtype=np.int64)
+    checks = np.zeros((G, n_codes), dtype=np.int64)
     bad = (np.zeros(G, dtype=np.int64) if extra_bad is None
            else np.asarray(extra_bad, np.int64).copy())
     if G == 0:
-        return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad)
+        return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad,
+                                   checks)
     col = np.arange(K)[None, :]
     valid_b = col < nb[:, None]
     burst = np.where(valid_b, fall - rise, 0.0)
@@ -213,7 +230,7 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
         if key2 is not None:
             m2 = interior[:, 1:-2] & interior[:, 2:-1]
             comps2 = (cb[:, 1:-2] > 0) & (cg[:, 1:-1] > 0) & (cb[:, 2:-1] > 0)
-            _vote(book.table_bgb[key2], m2, comps2, votes, bad)
+            _vote(book.table_bgb[key2], m2, comps2, votes, bad, checks)
     if book.constant_index >= 0:
         # A single unbroken burst is the constant carrier (test code C_k).
         votes[:, book.constant_index] += (nb == 1)
@@ -222,18 +239,24 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
         np.full(G, -1, dtype=np.int64)
     status = np.full(G, 2, dtype=np.int8)
     one = n_voted == 1
-    status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes)] = 0
-    status[(n_voted >= 2) | (one & (bad > max_bad)) | (long_b > 0)] = 1
-    return GroupClassification(status, best, votes, bad)
+    rows = np.arange(G)
+    checked = checks[rows, np.maximum(best, 0)] >= min_checksums if n_codes else \
+        np.zeros(G, dtype=bool)
+    status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes) & checked] = 0
+    status[one & (bad > max_bad)] = 3                   # one code, bad durations: invalid
+    status[(n_voted >= 2) | (long_b > 0)] = 1           # several codes or merged carriers
+    return GroupClassification(status, best, votes, bad, checks)
 
 
 def _vote(found: np.ndarray, mask: np.ndarray, comps_ok: np.ndarray, votes: np.ndarray,
-          bad: np.ndarray) -> None:
+          bad: np.ndarray, checks: np.ndarray | None = None) -> None:
     use = mask & comps_ok
     bad += np.sum(use & (found == _NONE), axis=1)
     hit = use & (found >= 0)
     g, k = np.nonzero(hit)
     np.add.at(votes, (g, found[g, k]), 1)
+    if checks is not None:
+        np.add.at(checks, (g, found[g, k]), 1)
 
 
 class EdgeStreamDecoder:
@@ -246,7 +269,8 @@ class EdgeStreamDecoder:
     def __init__(self, codes: Mapping[int, str], *, timer_hz: float = 625_000,
                  ticks_per_turn: int = 62_400, bit_period_s: float = 30.8e-6,
                  separation_bits: float = 4, tolerance_bits: float = 0.4, max_bad: int = 0,
-                 min_votes: int = 1, first_edge_slack_bits: float = 4.0) -> None:
+                 min_votes: int = 1, first_edge_slack_bits: float = 4.0,
+                 min_checksums: int = 0) -> None:
         if not timer_hz > 0:
             raise ValueError(f'timer_hz must be > 0, got {timer_hz}')
         if int(ticks_per_turn) != ticks_per_turn or ticks_per_turn <= 0:
@@ -259,6 +283,7 @@ class EdgeStreamDecoder:
             raise ValueError(f'max_bad must be a non-negative integer, got {max_bad}')
         if int(min_votes) != min_votes or min_votes < 1:
             raise ValueError(f'min_votes must be an integer >= 1, got {min_votes}')
+        _check_min_checksums(min_checksums)
         self.timer_hz = float(timer_hz)
         self.ticks_per_turn = int(ticks_per_turn)
         self.bit_ticks = bit_period_s * timer_hz
@@ -267,6 +292,7 @@ class EdgeStreamDecoder:
         self.first_edge_slack_bits = first_edge_slack_bits
         self.max_bad = int(max_bad)
         self.min_votes = int(min_votes)
+        self.min_checksums = int(min_checksums)
         self.set_codes(codes)
         self._last_tick: int | None = None
         self._level = 0
@@ -347,11 +373,12 @@ class EdgeStreamDecoder:
             rise[i, :len(g)], fall[i, :len(g)] = arr[:, 0], arr[:, 1]
             nb[i], extra[i] = len(g), x
         res = classify_groups(rise, fall, nb, self.book, max_bad=self.max_bad,
-                              min_votes=self.min_votes, extra_bad=extra)
+                              min_votes=self.min_votes, min_checksums=self.min_checksums,
+                              extra_bad=extra)
         out = []
         for i, (g, _) in enumerate(groups):
             r, f = g[0][0], g[-1][1]
-            st = _STATUS_NAMES[res.status[i]]
+            st = STATUS_NAMES[res.status[i]]
             bid = self.book.ids[res.code_index[i]] if st == STATUS_OK else None
             votes = {self.book.ids[k]: int(v) for k, v in enumerate(res.votes[i]) if v}
             out.append(Detection(bid, st, r, f, self.bearing_of(r, f), self.window_of(r, f),
@@ -368,6 +395,11 @@ class EdgeStreamDecoder:
         return 2 * math.pi * (falling_tick - rising_tick) / self.ticks_per_turn
 
 
+def _check_min_checksums(v) -> None:
+    if isinstance(v, bool) or int(v) != v or v < 0:
+        raise ValueError(f'min_checksums must be an integer >= 0, got {v}')
+
+
 def _as_int(v, name: str) -> int:
     if isinstance(v, (bool, np.bool_)):
         raise ValueError(f'edge {name} must be an integer, got {v!r}')
@@ -382,7 +414,7 @@ def decode_edges(edges: Iterable[tuple[int, int]], codes: Mapping[int, str], *,
                  timer_hz: float = 625_000, ticks_per_turn: int = 62_400,
                  bit_period_s: float = 30.8e-6, separation_bits: float = 4,
                  tolerance_bits: float = 0.4, max_bad: int = 0,
-                 min_votes: int = 1) -> list[Detection]:
+                 min_votes: int = 1, min_checksums: int = 0) -> list[Detection]:
     """Decode a finite capture stream into detections (one per edge group), in time order.
 
     ``edges``: ``(tick, level)`` pairs in tick order, ticks counted from an optical-switch zero
@@ -392,7 +424,8 @@ def decode_edges(edges: Iterable[tuple[int, int]], codes: Mapping[int, str], *,
     """
     dec = EdgeStreamDecoder(codes, timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
                             bit_period_s=bit_period_s, separation_bits=separation_bits,
-                            tolerance_bits=tolerance_bits, max_bad=max_bad, min_votes=min_votes)
+                            tolerance_bits=tolerance_bits, max_bad=max_bad, min_votes=min_votes,
+                            min_checksums=min_checksums)
     if isinstance(edges, np.ndarray):
         edges = edges.tolist()
     return dec.feed(edges) + dec.flush()
@@ -401,8 +434,8 @@ def decode_edges(edges: Iterable[tuple[int, int]], codes: Mapping[int, str], *,
 def decode_batch(rise_ticks: np.ndarray, fall_ticks: np.ndarray, n_bursts: np.ndarray,
                  codes: Mapping[int, str], *, timer_hz: float = 625_000,
                  ticks_per_turn: int = 62_400, bit_period_s: float = 30.8e-6,
-                 tolerance_bits: float = 0.4, max_bad: int = 0, min_votes: int = 1
-                 ) -> tuple[GroupClassification, np.ndarray, np.ndarray]:
+                 tolerance_bits: float = 0.4, max_bad: int = 0, min_votes: int = 1,
+                 min_checksums: int = 0) -> tuple[GroupClassification, np.ndarray, np.ndarray]:
     """Vectorised decoding of G already-grouped windows (Table II batch path).
 
     Returns (classification, bearing [rad], window [rad]) with the same formulas as the stream
@@ -410,7 +443,9 @@ def decode_batch(rise_ticks: np.ndarray, fall_ticks: np.ndarray, n_bursts: np.nd
     """
     book = CodeBook(codes, bit_ticks=bit_period_s * timer_hz, tolerance_bits=tolerance_bits)
     nb = np.asarray(n_bursts, dtype=np.int64)
-    res = classify_groups(rise_ticks, fall_ticks, nb, book, max_bad=max_bad, min_votes=min_votes)
+    _check_min_checksums(min_checksums)
+    res = classify_groups(rise_ticks, fall_ticks, nb, book, max_bad=max_bad, min_votes=min_votes,
+                          min_checksums=min_checksums)
     G = nb.size
     has = nb > 0
     r = np.full(G, np.nan)

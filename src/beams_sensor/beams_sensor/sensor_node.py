@@ -46,13 +46,12 @@ from interfaces_py.params import declare, reject_unknown
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
-from .decoder import STATUS_COLLISION, STATUS_OK, Detection, EdgeStreamDecoder
+from .decoder import STATUS_COLLISION, STATUS_INVALID, STATUS_OK, Detection, EdgeStreamDecoder
 from .motor import SlippingTurretTiming, TurnRateEstimator
 from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel, simulate_counts
 from .variance import bearing_variance
 
-_STATUS_CODE = {'ok': layouts.STATUS_OK, 'collision': layouts.STATUS_COLLISION,
-                'unknown': layouts.STATUS_UNKNOWN}
+_STATUS_CODE = {name: code for code, name in layouts.STATUS_NAMES.items()}
 
 
 class TurretSensorNode(Node):
@@ -78,6 +77,9 @@ class TurretSensorNode(Node):
                     min_value=0, max_value=100)
         min_votes = d('min_votes', 1, 'code triples needed to accept a group', min_value=1,
                       max_value=100)
+        min_checksums = d('min_checksums', 0, 'checksums (two complete bursts of the code, '
+                          'summing to 2 Nc) needed to accept a group; 0 = one code triple '
+                          'suffices', min_value=0, max_value=100)
         first_slack = d('first_edge_slack_bits', 4.0, 'extra length allowed to the first cut '
                         'burst (AGC jitter) [bits]', min_value=0.0, max_value=50.0)
         rx = ReceiverModel(
@@ -156,13 +158,14 @@ class TurretSensorNode(Node):
                                          bit_period_s=self.bit_period_s,
                                          separation_bits=separation_bits,
                                          tolerance_bits=tolerance_bits, max_bad=max_bad,
-                                         min_votes=min_votes, first_edge_slack_bits=first_slack)
+                                         min_votes=min_votes, first_edge_slack_bits=first_slack,
+                                         min_checksums=min_checksums)
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
         self.variance: dict[int, float] = {}
         self.pose = PoseHistory(max_age_s=2.0)
         self.drops = diagnostics.DropCounter()
         self.counts = {'revolutions': 0, 'detections_ok': 0, 'collisions_rejected': 0,
-                       'unknown_groups': 0, 'revolutions_skipped': 0}
+                       'invalid_rejected': 0, 'unknown_groups': 0, 'revolutions_skipped': 0}
         self.seen: set[int] = set()
         self.turn_rate_hz = float('nan')
         self._zero_history: deque[int] = deque(maxlen=2)
@@ -374,7 +377,7 @@ class TurretSensorNode(Node):
                 timer_hz=self.timing.timer_hz, ticks_per_turn=self.timing.ticks_per_turn,
                 bit_period_s=self.bit_period_s, separation_bits=d.separation / d.bit_ticks,
                 tolerance_bits=d.tolerance_bits, max_bad=d.max_bad, min_votes=d.min_votes,
-                first_edge_slack_bits=d.first_edge_slack_bits)
+                first_edge_slack_bits=d.first_edge_slack_bits, min_checksums=d.min_checksums)
         self._edges_last_rx = now
         self._edges_anchor = (stamp, ref_tick)
         return ev, ticks
@@ -424,7 +427,8 @@ class TurretSensorNode(Node):
                     separation_bits=self.decoder.separation / self.decoder.bit_ticks,
                     tolerance_bits=self.decoder.tolerance_bits, max_bad=self.decoder.max_bad,
                     min_votes=self.decoder.min_votes,
-                    first_edge_slack_bits=self.decoder.first_edge_slack_bits)
+                    first_edge_slack_bits=self.decoder.first_edge_slack_bits,
+                    min_checksums=self.decoder.min_checksums)
             self._origin = z
         self.turn_rate.add(z)
         self.turn_rate_hz = self.turn_rate.turn_rate_hz
@@ -603,8 +607,10 @@ class TurretSensorNode(Node):
             if det.status == STATUS_OK:
                 self.counts['detections_ok'] += 1
                 self.seen.add(bid)
-            elif det.status == STATUS_COLLISION:
+            elif det.status == STATUS_COLLISION:     # overlapping beacons
                 self.counts['collisions_rejected'] += 1
+            elif det.status == STATUS_INVALID:       # one code, bad durations
+                self.counts['invalid_rejected'] += 1
             else:
                 self.counts['unknown_groups'] += 1
         self.counts['revolutions'] += 1

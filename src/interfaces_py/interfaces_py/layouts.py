@@ -86,9 +86,11 @@ BEACONS = Layout(
         Field('drift_ppm', FLOAT64, 'ppm', 'beacon clock drift (simulation; 0 for a real beacon)'),
     ))
 
-# Detection status values of the BEARINGS layout.
-STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN = 0, 1, 2
-STATUS_NAMES = {STATUS_OK: 'ok', STATUS_COLLISION: 'collision', STATUS_UNKNOWN: 'unknown'}
+# Detection status values of the BEARINGS layout (the decoder's counters, BeAMS Section IV-D:
+# codes seen and bad durations are counted apart). Only STATUS_OK is a bearing.
+STATUS_OK, STATUS_COLLISION, STATUS_UNKNOWN, STATUS_INVALID = 0, 1, 2, 3
+STATUS_NAMES = {STATUS_OK: 'ok', STATUS_COLLISION: 'collision', STATUS_UNKNOWN: 'unknown',
+                STATUS_INVALID: 'invalid'}
 
 BEARINGS = Layout(
     'bearings', 'beams/bearings',
@@ -100,13 +102,18 @@ BEARINGS = Layout(
         Field('beacon_id', INT32, '-', 'decoded beacon id, -1 when unknown'),
         Field('bearing', FLOAT64, 'rad', 'centre of the angular window, CCW from the turret x '
               'axis, [0, 2pi)'),
-        Field('window', FLOAT64, 'rad', 'angular window width Phi_f - Phi_r'),
+        Field('window', FLOAT64, 'rad', 'angular window width Phi_f - Phi_r as measured '
+              '(falling - rising in turret angle), biased short by p0*phi0 (BeAMS eq. 24: '
+              '-0.0185 deg for C5 with an ideal receiver, -0.045 deg with the AND hypothesis); '
+              'add p0*phi0 for the true window'),
         Field('rising', FLOAT64, 'tick', 'absolute timer tick of the first rising edge',
               integral=True),
         Field('falling', FLOAT64, 'tick', 'absolute timer tick of the last falling edge',
               integral=True),
         Field('variance', FLOAT64, 'rad^2', 'variance of bearing (model bound + natural noise)'),
-        Field('status', UINT8, '-', '0 ok, 1 collision (never a valid bearing), 2 unknown'),
+        Field('status', UINT8, '-', '0 ok (the only valid bearing), 1 collision (several '
+              'codes or merged carriers), 2 unknown (no code, or too few votes/checksums), '
+              '3 invalid (one code with bad durations)'),
         Field('time', FLOAT64, 's', 'measurement instant relative to header.stamp'),
     ))
 

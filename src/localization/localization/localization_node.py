@@ -399,7 +399,7 @@ class LocalizationNode(Node):
         batch = self._records('bearings', batch)
         if batch is None or self._seen_before('bearings', msg):
             return
-        ok = batch[batch['status'] == layouts.STATUS_OK]     # collisions/unknown: not bearings
+        ok = batch[batch['status'] == layouts.STATUS_OK]     # collision/unknown/invalid: no bearing
         valid = (ok['variance'] > 0) & (ok['bearing'] >= 0) \
             & (ok['bearing'] < 2 * math.pi + 1e-9) \
             & (np.abs(ok['time']) <= self.core.config.history_s)
