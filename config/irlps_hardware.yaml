@@ -44,7 +44,12 @@ stage3_gain: 0.98                           # K03
 intermediate_frequency_hz: 8000.0           # f_L (LO 32 kHz divided by 4, USSB)
 demodulation_harmonics: 64                  # terms kept in the sums of eq. (8)-(10)
 f4_cutoff_hz: 32.0                          # F4 (I and Q), first order, 3 dB
+noise_bandwidth_hz: null                    # BW_N of eq. (10); null = (pi/2) x f4_cutoff_hz = 50.3 Hz
+noise_folding_factor: 1.4142135623730951    # K_N3 = this x K01 K02 K03; ASSUMPTION sqrt(2), in [1, 2]
 pll_loop_noise_bandwidth_hz: 1000.0         # ASSUMPTION; only matters below F4's 50 Hz BW_N
+pll_input_bandwidth_hz: null                # B_in: read Fig. 8's SNR_PLL as the PLL input SNR over
+                                            # B_in (loop SNR + 10 log10(B_in / min(B_L, BW_N)));
+                                            # null = literal (SNR_PLL is the loop SNR); docs/irlps.md
 
 # --- DPOA estimator hardware errors (eq. 14-15), Section V-A ---
 gain_mismatch_delta_k: 0.001                # Delta K <= 0.1 %

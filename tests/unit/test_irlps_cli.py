@@ -33,6 +33,33 @@ def test_precision_with_pll_and_single_phase(capsys):
     assert out['phases_deg'] == [10.0]
 
 
+def test_fig8_at_40_db_with_the_pll_input_bandwidth(capsys):
+    """Fig. 8: 65 dB, dK 0.1 %, SNR_PLL 40 dB -> 1 cm. Literal model (default): 40 dB is the loop
+    SNR, 0.57 deg of reference noise, 12 cm. Read as the PLL input SNR over B_in = 100 kHz, the
+    loop sees 40 + 10 log10(1e5/50.27) = 72.99 dB: sqrt(0.04311^2 + (180/pi 10^-3.649)^2) =
+    0.0450 deg = 0.936 cm, under the paper's 1 cm; the Monte Carlo worst case agrees with the
+    analytic value printed next to it."""
+    base = ['--snr-db', '65', '--delta-k', '0.001', '--snr-pll-db', '40', '--json',
+            '--samples', '20000']
+    literal = _json(capsys, precision_cli.main, base)
+    assert literal['range_std_m'] == pytest.approx(0.1196, rel=0.02)
+    assert literal['snr_pll_input_db'] is None and literal['snr_pll_db'] == 40.0
+    out = _json(capsys, precision_cli.main, base + ['--pll-input-bandwidth-hz', '1e5'])
+    assert out['snr_pll_input_db'] == 40.0
+    assert out['snr_pll_db'] == pytest.approx(72.987, abs=1e-3)
+    assert out['analytic_phase_std_deg'] == pytest.approx(0.04498, rel=1e-3)
+    assert out['analytic_range_std_m'] == pytest.approx(9.364e-3, rel=1e-3)
+    assert out['phase_std_deg'] == pytest.approx(out['analytic_phase_std_deg'], rel=0.03)
+    assert out['range_std_m'] < 0.01
+    assert precision_cli.main(['--snr-db', '65', '--snr-pll-db', '40', '--samples', '2000',
+                               '--pll-input-bandwidth-hz', '1e5']) == 0
+    text = capsys.readouterr().out
+    assert '40 dB at the input = 72.99 dB in the loop' in text and 'analytic 0.04' in text
+    assert precision_cli.main(['--snr-db', '65', '--pll-input-bandwidth-hz', '10']) == 2
+    assert '--pll-input-bandwidth-hz: must be between the loop bandwidth' in \
+        capsys.readouterr().err
+
+
 def test_precision_text_and_errors(capsys):
     assert precision_cli.main(['--snr-db', '55', '--samples', '2000']) == 0
     assert 'phase precision' in capsys.readouterr().out

@@ -34,6 +34,11 @@ def test_threshold_from_wanted_precision():
     # A 40 dB PLL (0.573 deg of phase noise) alone exceeds 0.048 deg: refused, naming the input.
     with pytest.raises(ValueError, match='wanted_range_std_m'):
         snr_threshold_for_precision(HW, 0.01, snr_pll_db=40.0)
+    # Read as the PLL input SNR over 100 kHz it is 72.99 dB in the loop (1/SNR 5.03e-8):
+    # 1/SNR = 4.5306e-7 - 5.0266e-8 = 4.0279e-7 -> 63.949 dB.
+    wide = HW.replace(pll_input_bandwidth_hz=1e5)
+    assert snr_threshold_for_precision(wide, 0.01, snr_pll_db=40.0) == \
+        pytest.approx(63.949, abs=1e-3)
     with pytest.raises(ValueError, match='wanted_range_std_m'):
         snr_threshold_for_precision(HW, -0.01)
 

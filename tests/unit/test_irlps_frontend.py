@@ -120,6 +120,21 @@ def test_snr_pll():
     assert narrow.snr_pll_db(1e-7) - fe.snr_pll_db(1e-7) == pytest.approx(7.0127, abs=1e-3)
 
 
+def test_noise_bandwidth_and_folding_keys_scale_the_noise_of_eq10():
+    """N = K_N3^2 BW_N sum(...): BW_N = 100 Hz costs 10 log10(100/50.27) = 2.987 dB of SNR_eff,
+    K_N3 = 1 x K01 K02 K03 (no folding) gains 10 log10(2) = 3.010 dB; the PLL loop SNR follows
+    BW_N (min(B_L, BW_N)) but not the folding (it tracks the carrier before the mixers)."""
+    fe = FrontEnd.from_hardware(HardwareParams())
+    wide = FrontEnd.from_hardware(HardwareParams(noise_bandwidth_hz=100.0))
+    single = FrontEnd.from_hardware(HardwareParams(noise_folding_factor=1.0))
+    assert fe.snr_eff_db(1e-7) - wide.snr_eff_db(1e-7) == pytest.approx(2.9868, abs=1e-3)
+    assert single.snr_eff_db(1e-7) - fe.snr_eff_db(1e-7) == pytest.approx(3.0103, abs=1e-3)
+    assert fe.snr_pll_db(1e-7) - wide.snr_pll_db(1e-7) == pytest.approx(2.9868, abs=1e-3)
+    assert single.snr_pll_db(1e-7) == pytest.approx(fe.snr_pll_db(1e-7), abs=1e-9)
+    # The threshold photocurrent of a given SNR moves by the same factor (eq. 17, 20 inverted).
+    assert single.photocurrent_for_snr(65.0) < fe.photocurrent_for_snr(65.0)
+
+
 def test_f4_lag_on_a_ramp_reaches_the_steady_state_lag():
     # Ramp x = 2 v t with v = 1 m/s through a 32 Hz first-order filter: after >> tau = 4.97 ms the
     # output trails by rate * tau = 2 / (2 pi 32) = 9.947 mm, at any sample period.

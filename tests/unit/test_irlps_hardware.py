@@ -74,6 +74,13 @@ def test_config_file_equals_the_dataclass_defaults():
     ('lens_enabled', 'yes', 'true or false'),
     ('demodulation_harmonics', 2.5, 'integer'),
     ('detector_area_mm2', True, 'number'),
+    ('noise_folding_factor', 0.9, '[1, 2]'),
+    ('noise_folding_factor', 'sqrt2', 'number'),
+    ('noise_bandwidth_hz', 0.0, 'must be > 0'),
+    ('noise_bandwidth_hz', 900.0, 'intermediate_frequency_hz/10'),
+    ('pll_input_bandwidth_hz', 20.0, 'loop bandwidth min(B_L, BW_N) = 50.2655 Hz'),
+    ('pll_input_bandwidth_hz', 5e6, 'and f0'),
+    ('pll_input_bandwidth_hz', float('inf'), 'finite'),
 ])
 def test_impossible_values_are_refused_naming_the_key(key, value, words):
     with pytest.raises(ConfigError) as exc:
@@ -117,3 +124,22 @@ def test_partial_file_keeps_defaults_and_is_frozen(tmp_path):
         (9, 30, 15.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         hw.detector_area_mm2 = 1.0
+
+
+def test_noise_and_pll_input_keys():
+    """BW_N and K_N3 (eq. 10) are explicit keys with the former fixed values as defaults; the PLL
+    input bandwidth turns Fig. 8's SNR_PLL into a loop SNR, off (null) by default."""
+    hw = HardwareParams()
+    assert hw.noise_bandwidth_hz is None and hw.pll_input_bandwidth_hz is None
+    assert hw.effective_noise_bandwidth_hz == pytest.approx(math.pi / 2 * 32.0)
+    assert hw.noise_folding_factor == math.sqrt(2.0)
+    assert hw.pll_phase_bandwidth_hz == pytest.approx(50.26548)      # min(1 kHz, BW_N)
+    assert hw.pll_loop_snr_db(40.0) == 40.0 and hw.pll_loop_snr_db(None) is None
+    wide = hw.replace(pll_input_bandwidth_hz=1e5)
+    # 40 dB over 100 kHz -> 40 + 10 log10(1e5 / 50.2655) = 72.987 dB in the loop
+    assert wide.pll_loop_snr_db(40.0) == pytest.approx(72.9873, abs=1e-4)
+    assert hw.replace(noise_bandwidth_hz=100.0, pll_loop_noise_bandwidth_hz=80.0) \
+        .pll_phase_bandwidth_hz == 80.0
+    path = default_hardware_path()
+    text = yaml.safe_load(path.read_text())
+    assert text['noise_folding_factor'] == math.sqrt(2.0) and text['noise_bandwidth_hz'] is None

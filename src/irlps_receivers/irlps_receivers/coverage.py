@@ -40,7 +40,9 @@ def snr_threshold_for_precision(hw: HardwareParams, wanted_range_std_m: float, *
     phases = np.radians(np.linspace(phase_range_deg[0], phase_range_deg[1], n_phases))
     bias = float(np.max(np.abs(dpoa.systematic_error(phases, dpoa.EstimatorErrors
                                                      .from_hardware(hw)))))
-    budget = target ** 2 - bias ** 2 - float(dpoa.pll_phase_std_rad(snr_pll_db)) ** 2
+    # Fig. 8's SNR_PLL, narrowed to the loop when pll_input_bandwidth_hz is set.
+    budget = target ** 2 - bias ** 2 - float(dpoa.pll_phase_std_rad(
+        hw.pll_loop_snr_db(snr_pll_db))) ** 2
     if budget <= 0:
         raise ValueError(f'wanted_range_std_m: {wanted_range_std_m} m '
                          f'({math.degrees(target):.4g} deg) is out of reach: the gain '

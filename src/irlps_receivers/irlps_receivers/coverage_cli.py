@@ -46,6 +46,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--lens-detector-mm', type=float, help="lens-to-detector distance s' [mm]")
     p.add_argument('--lens-radius-mm', type=float, help='lens radius R_l [mm]')
     p.add_argument('--no-lens', action='store_true', help='bare detector (A_s, its own FOV)')
+    p.add_argument('--noise-folding-factor', type=float, help='K_N3 / (K01 K02 K03) of eq. (10), '
+                   'in [1, 2] (default: hardware file, sqrt 2)')
+    p.add_argument('--noise-bandwidth-hz', type=float, help='BW_N of eq. (10) [Hz] (default: '
+                   'hardware file, (pi/2) x F4 cutoff = 50.3 Hz)')
     p.add_argument('--grid-m', type=float, default=0.01, help='subcell size [m] (default 0.01)')
     p.add_argument('--margin-m', type=float, default=0.0,
                    help='extend the mapped region beyond the cell by this much [m]')
@@ -64,7 +68,9 @@ def run(args) -> dict:
                      ('capacitance_pf', 'detector_capacitance_pf'),
                      ('lens_focal_mm', 'lens_focal_length_mm'),
                      ('lens_detector_mm', 'lens_detector_distance_mm'),
-                     ('lens_radius_mm', 'lens_radius_mm')):
+                     ('lens_radius_mm', 'lens_radius_mm'),
+                     ('noise_folding_factor', 'noise_folding_factor'),
+                     ('noise_bandwidth_hz', 'noise_bandwidth_hz')):
         v = getattr(args, arg)
         if v is not None:
             changes[key] = v
@@ -112,6 +118,8 @@ def run(args) -> dict:
         'detector_capacitance_pf': hw.detector_capacitance_pf,
         'lens': ({'focal_mm': hw.lens_focal_length_mm, 'detector_mm': hw.lens_detector_distance_mm,
                   'radius_mm': hw.lens_radius_mm} if hw.lens_enabled else None),
+        'noise_folding_factor': hw.noise_folding_factor,
+        'noise_bandwidth_hz': hw.effective_noise_bandwidth_hz,
         'area_ci_at_least_m2': {str(k): cmap_.area_at_least_m2(k)
                                 for k in range(1, receivers.shape[0] + 1)},
         'main_area_m2': {f'RP{k + 1}': a for k, a in cmap_.main_area_m2().items()},

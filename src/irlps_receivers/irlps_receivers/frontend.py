@@ -11,19 +11,23 @@ out, is added to the op-amp voltage noise (it is ~1e-21 V^2/Hz at 4 MHz: negligi
 
 Eq. (9)-(12): SNR_eff = (pi^2/16) K3^2 / N with K3 = I_p0 K01 K_Z K02 K03 (eq. 18) the stage-III
 amplitude and N = K_N3^2 BW_N sum_n eta_n / (2n+1)^2 (eq. 10) the noise after F4, eta_n = N_0,f at
-f0 + 2 n f_L. The two mixings fold the noise of both sides of every mixing product onto the same
-output frequency, hence K_N3 = sqrt(2) K01 K02 K03. With this, the normalised noise of eq. (14)
-has variance 10^(-SNR_eff/10) on each branch and the phase noise of one channel is
-sigma^2 = 1/SNR_eff [rad^2] (for a flat eta: SNR_eff = A^2 / (4 eta BW_N), A = I_p0 |Z|).
-BW_N is the noise bandwidth of the first-order F4: (pi/2) f_3dB (50.3 Hz at 32 Hz; its two-sided
-value pi f_3dB = 100 Hz is the "100 Hz" of the paper's conclusion). K01 is the table's K01 K_Z
+f0 + 2 n f_L. The paper gives neither K_N3 nor BW_N as numbers; both are hardware keys. By
+default the two mixings fold the noise of both sides of every mixing product onto the same
+output frequency, hence K_N3 = sqrt(2) K01 K02 K03 (``noise_folding_factor``). With this, the
+normalised noise of eq. (14) has variance 10^(-SNR_eff/10) on each branch and the phase noise of
+one channel is sigma^2 = 1/SNR_eff [rad^2] (for a flat eta: SNR_eff = A^2 / (4 eta BW_N),
+A = I_p0 |Z|). BW_N (``noise_bandwidth_hz``) defaults to the noise bandwidth of the first-order
+F4: (pi/2) f_3dB (50.3 Hz at 32 Hz; its two-sided value pi f_3dB = 100 Hz is the "100 Hz" of the
+paper's conclusion). K01 is the table's K01 K_Z
 divided by |Z(f0)| of eq. (4); it multiplies signal and noise alike and cancels in SNR_eff.
 K04 (F4's dc gain) is taken as 1: with it the estimator noise of eq. (14) matches eq. (11).
 
 PLL (main receiver): the linear PLL model of Proakis & Salehi gives a phase-noise variance
 1/SNR_PLL with SNR_PLL = carrier power / noise power in the loop noise bandwidth; only the part
 inside F4 reaches the DPOA, so the bandwidth used is min(B_L, BW_N):
-SNR_PLL = (A^2/2) / (eta(f0) min(B_L, BW_N)).
+SNR_PLL = (A^2/2) / (eta(f0) min(B_L, BW_N)). (Fig. 8 takes SNR_PLL as an input; with the
+hardware key ``pll_input_bandwidth_hz`` that input is read as the SNR at the PLL input and narrowed
+to the loop, ``HardwareParams.pll_loop_snr_db``.)
 """
 
 from __future__ import annotations
@@ -158,7 +162,7 @@ class FrontEnd:
     hw: HardwareParams
     kz_ohm: float             # |Z(j 2 pi f0)| of eq. (19)
     k01: float                # amplifier gain: (K01 K_Z) / |Z(f0)|
-    bw_n_hz: float            # F4 noise bandwidth
+    bw_n_hz: float            # BW_N of eq. (10) (hardware effective_noise_bandwidth_hz)
     noise_sum_base: float     # sum_n eta_n/(2n+1)^2 without shot noise [V^2/Hz]
     noise_sum_per_amp: float  # shot-noise part of that sum per ampere of dc photocurrent
     eta0_base: float          # N_0,f at f0 (PLL)
@@ -172,7 +176,7 @@ class FrontEnd:
         w = 1.0 / (2.0 * n + 1.0) ** 2
         b0, p0 = _noise_parts(hw, f0)
         kz = float(abs(transimpedance(hw, f0)))                    # eq. (19)
-        return cls(hw, kz, hw.transimpedance_gain_v_per_a / kz, f4_noise_bandwidth_hz(hw),
+        return cls(hw, kz, hw.transimpedance_gain_v_per_a / kz, hw.effective_noise_bandwidth_hz,
                    float(np.sum(base * w)), float(np.sum(per_amp * w)), float(b0), float(p0))
 
     def _dc(self, i_rms):
@@ -181,8 +185,9 @@ class FrontEnd:
 
     @property
     def noise_gain_kn3(self) -> float:
-        """K_N3 = sqrt(2) K01 K02 K03 (noise folded from both sides of each mixing product)."""
-        return math.sqrt(2.0) * self.k01 * self.hw.stage2_gain * self.hw.stage3_gain
+        """K_N3 = noise_folding_factor x K01 K02 K03 (sqrt(2): noise folded from both sides of
+        each mixing product)."""
+        return self.hw.noise_folding_factor * self.k01 * self.hw.stage2_gain * self.hw.stage3_gain
 
     def k3(self, i_rms):
         """Stage-III amplitude K3 = I_p0 K01 K_Z K02 K03 of eq. (18), I_p0 = sqrt(2) I_0 [V]."""
@@ -209,8 +214,7 @@ class FrontEnd:
         hw = self.hw
         amp = math.sqrt(2.0) * np.asarray(i_rms, dtype=float) * self.kz_ohm   # at the i-v output
         eta0 = self.eta0_base + self.eta0_per_amp * self._dc(i_rms)
-        bandwidth = min(hw.pll_loop_noise_bandwidth_hz, self.bw_n_hz)
-        return 0.5 * amp ** 2 / (eta0 * bandwidth)
+        return 0.5 * amp ** 2 / (eta0 * hw.pll_phase_bandwidth_hz)
 
     def snr_pll_db(self, i_rms):
         with np.errstate(divide='ignore'):

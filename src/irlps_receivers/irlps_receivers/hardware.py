@@ -67,7 +67,17 @@ class HardwareParams:
     intermediate_frequency_hz: float = 8.0e3            # f_L = LO 32 kHz / 4
     demodulation_harmonics: int = 64                    # terms of the sums of eq. (8)-(10)
     f4_cutoff_hz: float = 32.0                          # first-order F4 (I and Q), 3 dB
+    # BW_N of eq. (10) [Hz]; None = the one-sided noise bandwidth of the first-order F4,
+    # (pi/2) f4_cutoff_hz = 50.3 Hz (the paper gives no number but the conclusion's "100 Hz").
+    noise_bandwidth_hz: float | None = None
+    # K_N3 of eq. (10) = this x K01 K02 K03: sqrt(2) when both mixings fold the noise of both
+    # sides of each product onto the output (ASSUMPTION; the paper does not give K_N3), 1 = one.
+    noise_folding_factor: float = math.sqrt(2.0)
     pll_loop_noise_bandwidth_hz: float = 1000.0         # ASSUMPTION; only matters below F4's BW_N
+    # Fig. 8's SNR_PLL read as the SNR at the PLL input over this bandwidth [Hz]: the loop then
+    # sees SNR_PLL + 10 log10(B_in / min(B_L, BW_N)). None = the literal model (SNR_PLL is the
+    # loop SNR, phase variance 1/SNR_PLL).
+    pll_input_bandwidth_hz: float | None = None
     # --- DPOA estimator hardware errors (eq. 14-15) ---
     gain_mismatch_delta_k: float = 0.001                # Delta K between I and Q branches
     phase_offset_i_deg: float = 0.1                     # phi_4^I
@@ -105,6 +115,29 @@ class HardwareParams:
         """Range difference per radian of DPOA: c / (2 pi f0) (11.9 m/rad at 4 MHz)."""
         return SPEED_OF_LIGHT_M_PER_S / (2.0 * math.pi * self.modulation_frequency_hz)
 
+    @property
+    def effective_noise_bandwidth_hz(self) -> float:
+        """BW_N of eq. (10) [Hz]: ``noise_bandwidth_hz``, or the one-sided noise bandwidth
+        (pi/2) f_3dB of the first-order F4."""
+        if self.noise_bandwidth_hz is not None:
+            return self.noise_bandwidth_hz
+        return 0.5 * math.pi * self.f4_cutoff_hz
+
+    @property
+    def pll_phase_bandwidth_hz(self) -> float:
+        """Bandwidth of the PLL phase noise that reaches the DPOA: min(B_L, BW_N) [Hz]."""
+        return min(self.pll_loop_noise_bandwidth_hz, self.effective_noise_bandwidth_hz)
+
+    def pll_loop_snr_db(self, snr_pll_db: float | None) -> float | None:
+        """The loop SNR [dB] that sets the PLL phase noise for a given Fig. 8 SNR_PLL: the value
+        itself in the literal model (``pll_input_bandwidth_hz`` null), else the input SNR over
+        B_in narrowed to the loop: SNR_PLL + 10 log10(B_in / min(B_L, BW_N)). None stays None
+        (a noiseless reference)."""
+        if snr_pll_db is None or self.pll_input_bandwidth_hz is None:
+            return snr_pll_db
+        return snr_pll_db + 10.0 * math.log10(self.pll_input_bandwidth_hz
+                                              / self.pll_phase_bandwidth_hz)
+
     def replace(self, **changes: Any) -> 'HardwareParams':
         """A copy with some keys changed (validated like the original)."""
         unknown = sorted(set(changes) - set(KEYS))
@@ -116,7 +149,7 @@ class HardwareParams:
 KEYS: tuple[str, ...] = tuple(f.name for f in fields(HardwareParams))
 _BOOL_KEYS = {'lens_enabled', 'phase_offsets_calibrated'}
 _INT_KEYS = {'demodulation_harmonics'}
-_OPTIONAL_KEYS = {'detector_side_mm'}
+_OPTIONAL_KEYS = {'detector_side_mm', 'noise_bandwidth_hz', 'pll_input_bandwidth_hz'}
 
 
 def _check(where: str, key: str, ok: bool, rule: str, value: Any) -> None:
@@ -181,6 +214,21 @@ def _validate(p: HardwareParams, where: str) -> None:
     _check(where, 'f4_cutoff_hz', p.f4_cutoff_hz < p.intermediate_frequency_hz / 10.0,
            f'must be well below intermediate_frequency_hz/10 = '
            f'{p.intermediate_frequency_hz / 10.0:g} Hz (F4 extracts the dc term)', p.f4_cutoff_hz)
+    if p.noise_bandwidth_hz is not None:
+        _check(where, 'noise_bandwidth_hz',
+               0 < p.noise_bandwidth_hz < p.intermediate_frequency_hz / 10.0,
+               f'must be > 0 and below intermediate_frequency_hz/10 = '
+               f'{p.intermediate_frequency_hz / 10.0:g} Hz (or null for (pi/2) x f4_cutoff_hz)',
+               p.noise_bandwidth_hz)
+    _check(where, 'noise_folding_factor', 1.0 <= p.noise_folding_factor <= 2.0,
+           'must be in [1, 2] (noise amplitude folded onto the output: 1 = one side, '
+           'sqrt(2) = both sides of each mixing product)', p.noise_folding_factor)
+    if p.pll_input_bandwidth_hz is not None:
+        loop = p.pll_phase_bandwidth_hz
+        _check(where, 'pll_input_bandwidth_hz',
+               loop <= p.pll_input_bandwidth_hz < p.modulation_frequency_hz,
+               f'must be between the loop bandwidth min(B_L, BW_N) = {loop:g} Hz and f0 '
+               f'(or null for the literal model)', p.pll_input_bandwidth_hz)
     _check(where, 'gain_mismatch_delta_k', -0.5 < p.gain_mismatch_delta_k < 0.5,
            'must be in (-0.5, 0.5) (a relative I/Q gain error)', p.gain_mismatch_delta_k)
     for key in ('phase_offset_i_deg', 'phase_offset_q_deg'):
