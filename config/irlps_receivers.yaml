@@ -29,6 +29,8 @@
                            0.0, 2.5, 3.0,
                            1.5, 1.0, 3.0]
     receiver_ids: [1, 2, 3, 4, 5]
+    main_receiver_id: -1            # -1 = best signal; 5 = the centre RP5 wherever it is above
+                                    # threshold (the paper's Section VII; docs/irlps.md)
     emitter_offset_m: [0.0, 0.0, 0.5]   # IRED on base_link, 0.5 m above the floor (Table I)
     seed: -1                        # -1 = random noise; >= 0 reproducible
     frame_id: map

@@ -108,6 +108,10 @@ CASES = [
      r'irlps_receivers: unknown parameter\(s\) rate_hzz'),
     ('receivers_node', 'bad value', {'receiver_ids': [1, 2, 3]},
      r'irlps_receivers\.receiver_ids: expected 5 distinct ids'),
+    ('receivers_node', 'bad value', {'main_receiver_id': 7},
+     r'irlps_receivers\.main_receiver_id: 7 is not a receiver id \(1, 2, 3, 4, 5\)'),
+    ('receivers_node', 'out of range', {'main_receiver_id': -2},
+     r'irlps_receivers\.main_receiver_id: -2 is below the minimum -1'),
     # localization_node
     ('localization_node', 'wrong type', {'history_length': 'long'},
      r'localization\.history_length: expected float, got string'),
@@ -144,6 +148,19 @@ def test_bad_parameter_is_refused_naming_it(ros_context, tmp_path, node, kind, c
     path = write_params(tmp_path, node, change)
     with pytest.raises(ConfigError, match=message):
         build(ros_context, node, path)
+
+
+def test_receivers_main_receiver_id_fixes_the_cell_main(ros_context, tmp_path):
+    """The control of the main_receiver_id refusals: id 5 (the centre, Section VII) is receiver
+    index 4 of the cell; -1 (default) leaves the best signal."""
+    n = build(ros_context, 'receivers_node', write_params(tmp_path, 'receivers_node',
+                                                          {'main_receiver_id': 5}))
+    assert n.cell.main_receiver == 4
+    assert n.cell.evaluate([0.3, 0.0, 0.5]).main_index.tolist() == [4]
+    n.destroy_node()
+    n = build(ros_context, 'receivers_node', write_params(tmp_path, 'receivers_node', {}))
+    assert n.cell.main_receiver is None
+    n.destroy_node()
 
 
 @pytest.mark.parametrize('node, param, message', [

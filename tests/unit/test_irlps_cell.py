@@ -10,6 +10,7 @@ import pytest
 
 from irlps_receivers import dpoa
 from irlps_receivers.cell import ReceiverCell, square_cell
+from irlps_receivers.coverage import coverage_map
 from irlps_receivers.hardware import HardwareParams
 
 HW = HardwareParams()
@@ -99,3 +100,32 @@ def test_lagged_truth_replaces_geometry():
     shifted = np.where(s.pair_mask, s.range_difference_m + 0.05, np.nan)
     est = cell.draw_dpoa(s, np.random.default_rng(0), shifted) * HW.metres_per_radian
     assert np.all(np.abs(est[0, :4] - shifted[0, :4]) < 0.05)   # 5 sigma around the new truth
+
+
+def test_fixed_main_receiver_is_the_centre_wherever_it_is_above_threshold():
+    """Section VII: "the main RP is the one placed in the center of the BLC". With
+    main_receiver = 4 (RP5) the pairs are i vs RP5 wherever RP5 is above threshold, even where a
+    corner receives more; where RP5 is below threshold its PLL cannot track: best signal."""
+    best = ReceiverCell(HW, RECEIVERS)
+    centre = ReceiverCell(HW, RECEIVERS, main_receiver=4)
+    pts = [[0.3, 0.0, 0.5], [1.5, 1.0, 0.5], [-0.4, -0.9, 0.5]]
+    b, c = best.evaluate(pts), centre.evaluate(pts)
+    assert b.main_index.tolist()[:2] == [0, 4] and c.main_index.tolist()[:2] == [4, 4]
+    assert b.photocurrent_a[0, 0] > b.photocurrent_a[0, 4] and c.above_threshold[0, 4]
+    np.testing.assert_array_equal(c.pair_mask[0], c.above_threshold[0] & (np.arange(5) != 4))
+    np.testing.assert_allclose(c.range_difference_m[0, 0], c.ranges_m[0, 0] - c.ranges_m[0, 4])
+    assert c.snr_pll_db[0] < b.snr_pll_db[0]                  # RP5 is the weaker signal there
+    # Outside RP5's coverage (beyond the corner): the best signal, as without the option.
+    assert not c.above_threshold[2, 4] and c.main_index[2] == b.main_index[2] >= 0
+    # The CI does not depend on the main receiver; the coverage map follows the same rule.
+    np.testing.assert_array_equal(b.coverage_index, c.coverage_index)
+    cmap = coverage_map(HW, RECEIVERS, emitter_height_m=0.5, grid_m=0.05)
+    cmap5 = coverage_map(HW, RECEIVERS, emitter_height_m=0.5, grid_m=0.05, main_receiver=4)
+    rp5 = ReceiverCell(HW, RECEIVERS).evaluate(
+        np.column_stack([*(a.ravel() for a in np.meshgrid(*cmap.centres())),
+                         np.full(cmap.ci.size, 0.5)])).above_threshold[:, 4]
+    assert cmap5.main_area_m2()[4] == pytest.approx(rp5.sum() * 0.05 ** 2)
+    assert cmap5.main_area_m2()[4] > cmap.main_area_m2()[4]
+    for bad in (5, -1, 1.0, True):
+        with pytest.raises(ValueError, match='main_receiver'):
+            ReceiverCell(HW, RECEIVERS, main_receiver=bad)

@@ -2,7 +2,8 @@
 
 This is the one function the receivers node and the localization use: for M emitter positions
 (vectorised) it gives, per receiver, the photocurrent (eq. 1), SNR_eff (eq. 9-12), the
-above-threshold mask (eq. 21), the main receiver (best signal, Section II-A), the coverage index
+above-threshold mask (eq. 21), the main receiver (best signal, Section II-A, or a fixed one as in
+Section VII), the coverage index
 (eq. 22), and the one-sigma noise of each pair (i vs main).
 
 Noise of a pair. The paper's noise is per channel: receiver i's additive noise (variance
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dpoa
+from .coverage import check_main_receiver, choose_main
 from .frontend import FrontEnd
 from .hardware import HardwareParams
 from .radiometry import Optics, lens_arrangement, photocurrent_rms
@@ -51,7 +53,7 @@ class LinkState:
     snr_eff_db: np.ndarray              # eq. (9)-(12); -inf where nothing is received
     above_threshold: np.ndarray         # c_ik of eq. (21) (bool)
     coverage_index: np.ndarray          # (M,) CI_k of eq. (22)
-    main_index: np.ndarray              # (M,) best-signal receiver above threshold, -1 if none
+    main_index: np.ndarray              # (M,) main receiver (coverage.choose_main), -1 if none
     snr_pll_db: np.ndarray              # (M,) PLL loop SNR on the main receiver (-inf if none)
     phase_std_rad: np.ndarray           # sigma_i = 1/sqrt(SNR_eff,i), the channel part
     reference_phase_var_rad2: np.ndarray  # (M,) sigma_ref^2 = 1/SNR_PLL
@@ -71,10 +73,13 @@ class LinkState:
 
 class ReceiverCell:
     """N ceiling receivers (pointing down) and the hardware model, evaluated at emitter
-    positions."""
+    positions. ``main_receiver`` (a receiver index) fixes the main receiver wherever it is above
+    threshold, as the paper's Section VII does with the centre RP5; None (default) = the best
+    signal (Section II-A)."""
 
     def __init__(self, hw: HardwareParams, receivers: np.ndarray,
-                 receiver_normals: np.ndarray | None = None) -> None:
+                 receiver_normals: np.ndarray | None = None,
+                 main_receiver: int | None = None) -> None:
         receivers = np.atleast_2d(np.asarray(receivers, dtype=float))
         if receivers.ndim != 2 or receivers.shape[1] != 3 or receivers.shape[0] < 1:
             raise ValueError(f'receivers: expected an (N, 3) array of positions, got shape '
@@ -84,6 +89,7 @@ class ReceiverCell:
         self.hw = hw
         self.receivers = receivers
         self.receiver_normals = receiver_normals
+        self.main_receiver = check_main_receiver(main_receiver, receivers.shape[0])
         self.frontend = FrontEnd.from_hardware(hw)
         self.optics: Optics = lens_arrangement(hw)
         self.errors = dpoa.EstimatorErrors.from_hardware(hw)
@@ -111,19 +117,18 @@ class ReceiverCell:
         snr_db = fe.snr_eff_db(current)
         above = snr_db >= threshold                                           # eq. (21)
         ci = above.sum(axis=1)                                                # eq. (22)
-        # Main receiver = the best signal (Section II-A), provided it is above threshold.
-        best = np.argmax(np.where(above, current, -1.0), axis=1)
-        has_main = ci > 0
-        main = np.where(has_main, best, -1)
+        main = choose_main(current, above, self.main_receiver)
+        has_main = main >= 0
+        ref = np.maximum(main, 0)
         rows = np.arange(emitters.shape[0])
-        main_current = np.where(has_main, current[rows, best], 0.0)
+        main_current = np.where(has_main, current[rows, ref], 0.0)
         snr_pll_db = np.where(has_main, fe.snr_pll_db(main_current), -np.inf)
         with np.errstate(over='ignore'):
             phase_std = dpoa.channel_phase_std_rad(snr_db)
             ref_var = np.where(has_main, 10.0 ** (-snr_pll_db / 10.0), np.nan)
         pair = above & has_main[:, None] & (np.arange(self.n)[None, :] != main[:, None])
         k = hw.metres_per_radian
-        rd = np.where(pair, ranges - ranges[rows, best][:, None], np.nan)
+        rd = np.where(pair, ranges - ranges[rows, ref][:, None], np.nan)
         var = np.where(pair, (phase_std ** 2 + ref_var[:, None]) * k * k, np.nan)
         return LinkState(emitters=emitters, ranges_m=ranges, photocurrent_a=current,
                          snr_eff_db=snr_db, above_threshold=above, coverage_index=ci,

@@ -73,6 +73,30 @@ def threshold(hw: HardwareParams, snr_db: float | None = None) -> Threshold:
     return Threshold(snr_db, k3_th, noise, i0_th)
 
 
+def choose_main(current: np.ndarray, above: np.ndarray,
+                main_receiver: int | None = None) -> np.ndarray:
+    """Main receiver index per row of (M, N) photocurrents: the best signal above threshold
+    (the paper's dynamic "best-signal selection", Section II-A), or ``main_receiver`` (e.g. the
+    centre RP5, the main receiver of the paper's Section VII) wherever it is above threshold —
+    its PLL needs a signal to track, so elsewhere the best signal is used; -1 where none."""
+    best = np.argmax(np.where(above, current, -1.0), axis=1)
+    main = np.where(above.any(axis=1), best, -1)
+    if main_receiver is not None:
+        main = np.where(above[:, main_receiver], main_receiver, main)
+    return main
+
+
+def check_main_receiver(main_receiver: int | None, n: int) -> int | None:
+    """``main_receiver`` as a receiver index in [0, n), or None (best signal)."""
+    if main_receiver is None:
+        return None
+    if isinstance(main_receiver, bool) or not isinstance(main_receiver, (int, np.integer)) \
+            or not 0 <= main_receiver < n:
+        raise ValueError(f'main_receiver: expected a receiver index in [0, {n}) or None (best '
+                         f'signal), got {main_receiver!r}')
+    return int(main_receiver)
+
+
 @dataclass(frozen=True)
 class CoverageMap:
     """CI grid over the basic positioning region (row = y, column = x)."""
@@ -80,7 +104,7 @@ class CoverageMap:
     origin_xy: tuple[float, float]   # lower-left corner of the grid [m, map]
     resolution_m: float
     ci: np.ndarray                   # (ny, nx) int8: CI_k, -1 where excluded (wall band)
-    main: np.ndarray                 # (ny, nx) int8: best-signal receiver above threshold, -1
+    main: np.ndarray                 # (ny, nx) int8: main receiver (choose_main), -1 if none
     receivers: np.ndarray            # (N, 3)
     emitter_height_m: float
     threshold: Threshold
@@ -117,14 +141,16 @@ class CoverageMap:
 def coverage_map(hw: HardwareParams, receivers: np.ndarray, *, emitter_height_m: float,
                  grid_m: float, region: tuple[float, float, float, float] | None = None,
                  threshold_db: float | None = None, wall_margin_m: float = 0.0,
-                 chunk: int = 200_000) -> CoverageMap:
+                 chunk: int = 200_000, main_receiver: int | None = None) -> CoverageMap:
     """The CI map of eq. (21)-(22) for receivers (N, 3) and an emitter at ``emitter_height_m``.
 
     ``region`` = (x_min, x_max, y_min, y_max) [m], default the receivers' bounding box (the BLC).
     Subcells whose centre lies within ``wall_margin_m`` of the region's border are excluded (the
-    paper leaves a 70 cm band along walls uncovered because of multipath).
+    paper leaves a 70 cm band along walls uncovered because of multipath). ``main_receiver``:
+    see :func:`choose_main` (None = best signal).
     """
     receivers = np.atleast_2d(np.asarray(receivers, dtype=float))
+    main_receiver = check_main_receiver(main_receiver, receivers.shape[0])
     if not grid_m > 0:
         raise ValueError(f'grid_m: must be > 0, got {grid_m!r}')
     if not wall_margin_m >= 0:
@@ -152,8 +178,7 @@ def coverage_map(hw: HardwareParams, receivers: np.ndarray, *, emitter_height_m:
         current = photocurrent_rms(hw, points[start:start + chunk], receivers, optics=optics)
         covered = current >= th.photocurrent_a                                     # eq. (21)
         ci[start:start + chunk] = covered.sum(axis=1)                              # eq. (22)
-        best = np.argmax(np.where(covered, current, -1.0), axis=1)
-        main[start:start + chunk] = np.where(covered.any(axis=1), best, -1)
+        main[start:start + chunk] = choose_main(current, covered, main_receiver)
     ci = ci.reshape(ny, nx)
     main = main.reshape(ny, nx)
     if wall_margin_m > 0:

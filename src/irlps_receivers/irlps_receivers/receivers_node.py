@@ -5,7 +5,8 @@ Single robot (``robot_namespaces`` empty, the default): subscribes ``ground_trut
 and only when a new pose arrived, one ``irlps/dpoa`` batch (PointCloud2, layout ``layouts.DPOA``):
 one record per receiver pair (i vs main) with the noisy DPOA drawn from eq. (14) at the emitter's
 position, the range difference, SNR_eff and the variances. Only receivers above the SNR threshold
-appear; the main receiver is the best signal.
+appear; the main receiver is the best signal, or ``main_receiver_id`` wherever it is above
+threshold (the paper's Section VII uses the centre RP5).
 
 Several robots (``robot_namespaces: [/robot1, /robot2, ...]``, the node in the root namespace as
 shared infrastructure): the emitters share the 4 MHz carrier, so the cell measures one robot per
@@ -156,6 +157,10 @@ class ReceiversNode(Node):
                          'emitter position on base_link x, y, z [m] (Table I: 0.5 m high)')
         if len(offset) != 3:
             raise ConfigError(f'{where}.emitter_offset_m: expected [x, y, z], got {offset}')
+        main_id = declare(self, 'main_receiver_id', -1, 'main (reference) receiver: -1 = the best '
+                          'signal (Section II-A); a receiver id = that receiver wherever it is '
+                          'above threshold (Section VII: the centre RP5), else the best signal',
+                          min_value=-1, max_value=2 ** 32 - 1)
         seed = declare(self, 'seed', -1, 'noise seed (-1 = random)', min_value=-1)
         self.frame_id = declare(self, 'frame_id', frames.MAP, 'map frame of poses and receivers')
         self.pose_timeout_s = declare(self, 'pose_timeout_s', 1.0, 'no pose for this long = stale '
@@ -209,7 +214,11 @@ class ReceiversNode(Node):
             if np.any(receivers[:, 2] <= rb.offset[2]):
                 raise ConfigError(f'{where}.emitter_offset_m: the emitter of {rb.label} '
                                   f'({rb.offset[2]} m) must be below every receiver')
-        self.cell = ReceiverCell(self.hw, receivers)
+        if main_id >= 0 and main_id not in ids:
+            raise ConfigError(f'{where}.main_receiver_id: {main_id} is not a receiver id '
+                              f'({", ".join(map(str, ids))}); -1 = best signal')
+        main_index = list(ids).index(main_id) if main_id >= 0 else None
+        self.cell = ReceiverCell(self.hw, receivers, main_receiver=main_index)
         self.receiver_ids = np.asarray(ids, dtype=np.uint32)
         self.rng = np.random.default_rng(None if seed < 0 else seed)
         self.metres_per_rad = self.hw.metres_per_radian
@@ -247,7 +256,7 @@ class ReceiversNode(Node):
         heights = {float(rb.offset[2]) for rb in self.robots.values()}
         lo, hi = receivers.min(axis=0), receivers.max(axis=0)
         self.coverage = coverage_map(self.hw, receivers, emitter_height_m=float(first.offset[2]),
-                                     grid_m=grid, wall_margin_m=wall,
+                                     grid_m=grid, wall_margin_m=wall, main_receiver=main_index,
                                      region=(lo[0] - margin, hi[0] + margin,
                                              lo[1] - margin, hi[1] + margin))
         self._publish_coverage()
