@@ -117,3 +117,18 @@ def test_coverage_plot_and_refusals(tmp_path, capsys):
     assert '--grid-m' in capsys.readouterr().err
     assert coverage_cli.main(['--emitter-height-m', '3.5']) == 2
     assert '--emitter-height-m' in capsys.readouterr().err
+
+
+def test_coverage_noise_keys_and_lens_radius_flags(capsys):
+    """The sensitivity table's corner (docs/irlps.md, item 6): R_l 40 mm, no noise folding and
+    BW_N = 32 Hz put most of the Table I 3 m cell under CI >= 4 (87 % at 1 cm); our defaults 9 %."""
+    out = _json(capsys, coverage_cli.main, ['--json', '--grid-m', '0.05', '--lens-radius-mm', '40',
+                                            '--noise-folding-factor', '1',
+                                            '--noise-bandwidth-hz', '32'])
+    assert out['noise_folding_factor'] == 1.0 and out['noise_bandwidth_hz'] == 32.0
+    assert out['area_ci_at_least_m2']['4'] / 9.0 == pytest.approx(0.87, abs=0.02)
+    base = _json(capsys, coverage_cli.main, ['--json', '--grid-m', '0.05'])
+    assert base['noise_bandwidth_hz'] == pytest.approx(50.2655, abs=1e-4)
+    assert base['area_ci_at_least_m2']['4'] / 9.0 == pytest.approx(0.09, abs=0.02)
+    assert coverage_cli.main(['--noise-folding-factor', '3']) == 2
+    assert 'noise_folding_factor: must be in [1, 2]' in capsys.readouterr().err
