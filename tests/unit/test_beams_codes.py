@@ -42,7 +42,8 @@ def test_nine_codes_exceed_the_burst_limit():
 def test_nine_codes_fit_at_13_carrier_periods():
     """The paper's "up to 9 beacons" (V-A) needs T_b <= 500/17 = 29.4 us: 13 periods of 455 kHz
     (28.57 us; 17-bit burst 485.7 us, gap 28.6 us >= 26 us) are accepted, and the 20-bit codes
-    (571 us) still fit the 616 us minimum window; ten codes do not fit even then (19- and 18-bit bursts)."""
+    (571 us) still fit the 616 us minimum window; ten codes do not fit even then (19- and 18-bit
+    bursts)."""
     t13 = 13 / 455e3
     nine = [beams_code(i, 9) for i in range(1, 10)]
     with warnings.catch_warnings():
