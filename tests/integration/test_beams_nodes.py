@@ -215,6 +215,29 @@ def test_sensor_parameters_are_checked(ros_context, make_node):
         make_node(TurretSensorNode, source='edges', publish_edges=True)
 
 
+def test_statuses_are_published_and_counted_apart(ros_context, make_node):
+    """A collision (several codes) and an invalid group (one code, bad durations) are both
+    rejected but published with their own status (1, 3) and counted apart in the diagnostics
+    values; the decoder's names map onto the layout's codes one to one."""
+    from beams_sensor.decoder import STATUS_NAMES, Detection
+    assert {layouts.STATUS_NAMES[k] for k in range(4)} == set(STATUS_NAMES)
+    sensor = make_node(TurretSensorNode, source='edges', min_checksums=1)
+    assert sensor.decoder.min_checksums == 1
+    sent = []
+    sensor._bearings_pub.publish = sent.append
+    dets = [Detection(2, 'ok', 100, 500, 0.1, 0.05), Detection(None, 'collision', 900, 1400, 0.2,
+                                                              0.05),
+            Detection(None, 'invalid', 2000, 2400, 0.3, 0.04),
+            Detection(None, 'unknown', 3000, 3100, 0.4, 0.01)]
+    sensor._publish_bearings(dets, 10.0)
+    (rec,) = [unpack(layouts.BEARINGS, m) for m in sent]
+    assert rec['status'].tolist() == [layouts.STATUS_OK, layouts.STATUS_COLLISION,
+                                      layouts.STATUS_INVALID, layouts.STATUS_UNKNOWN] == [0, 1, 3, 2]
+    assert {k: sensor.counts[k] for k in ('detections_ok', 'collisions_rejected',
+                                          'invalid_rejected', 'unknown_groups')} == \
+        {'detections_ok': 1, 'collisions_rejected': 1, 'invalid_rejected': 1, 'unknown_groups': 1}
+
+
 def test_malformed_inputs_are_counted_and_dropped(ros_context, executor, make_node):
     sensor = make_node(TurretSensorNode, source='edges', diagnostics_period_s=0.2)
     src = Node('bad_source', context=ros_context)
