@@ -232,7 +232,8 @@ def test_statuses_are_published_and_counted_apart(ros_context, make_node):
     sensor._publish_bearings(dets, 10.0)
     (rec,) = [unpack(layouts.BEARINGS, m) for m in sent]
     assert rec['status'].tolist() == [layouts.STATUS_OK, layouts.STATUS_COLLISION,
-                                      layouts.STATUS_INVALID, layouts.STATUS_UNKNOWN] == [0, 1, 3, 2]
+                                      layouts.STATUS_INVALID, layouts.STATUS_UNKNOWN]
+    assert rec['status'].tolist() == [0, 1, 3, 2]
     assert {k: sensor.counts[k] for k in ('detections_ok', 'collisions_rejected',
                                           'invalid_rejected', 'unknown_groups')} == \
         {'detections_ok': 1, 'collisions_rejected': 1, 'invalid_rejected': 1, 'unknown_groups': 1}
