@@ -20,13 +20,21 @@ sys.path.insert(0, str(REPO / 'tests'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 if 'BEAMS_TEST_DOMAIN_ID' not in os.environ:
     os.environ['BEAMS_TEST_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 232))
-os.environ['ROS_DOMAIN_ID'] = os.environ['BEAMS_TEST_DOMAIN_ID']
+# A fresh seed per run for the randomised tests (random site, fuzzing), printed in the header;
+# set BEAMS_TEST_RANDOM_SEED to replay a run. Workers inherit it, so they collect the same tests.
+os.environ.setdefault('BEAMS_TEST_RANDOM_SEED', str(random.SystemRandom().randrange(1000, 10 ** 6)))
+# pytest-xdist workers (gw0, gw1, ...) inherit the run's id: each takes the next one, so the
+# workers of one run do not see each other's nodes either.
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0').lstrip('gw') or 0)
+os.environ['ROS_DOMAIN_ID'] = str(1 + (int(os.environ['BEAMS_TEST_DOMAIN_ID']) - 1 + _WORKER)
+                                  % 232)
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='beams-test-roslog-'))
 
 
 def pytest_report_header(config):
-    return (f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} '
-            f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+    return (f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} (+1 per worker) '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
+            f'BEAMS_TEST_RANDOM_SEED={os.environ["BEAMS_TEST_RANDOM_SEED"]}')
 
 
 @pytest.fixture

@@ -5,14 +5,14 @@ arguments the orchestrator gives them); a systematic mismatch between nodes beco
 
 Five fixed sites cover the cases a user brings (a BeAMS-only room, a single ceiling receiver, a
 fast robot among eight beacons, a large room on two receivers, three beacons whose circle the
-path crosses), plus a fresh random site every run, its seed printed. Print the figures with -s.
+path crosses), plus a fresh random site every run, its seed printed (the header's BEAMS_TEST_RANDOM_SEED;
+set it to replay). Print the figures with -s.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import random
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,7 @@ NODE_SEEDS = {'turret_sensor_node': {'seed': 12}, 'irlps_receivers': {'seed': 13
 # 46: 7.4 x 2.3 m, 6 beacons, no receiver; 18: one receiver (no IR-LPS); 20: 1.0 m/s among 8
 # beacons; 28: 7.1 x 5.5 m, 2 receivers, 0.98 m/s; 12: 3 beacons, the path crosses their circle.
 FIXED_SEEDS = [46, 18, 20, 28, 12]
-RANDOM_SEED = random.SystemRandom().randrange(1000, 10 ** 6)
+RANDOM_SEED = int(os.environ['BEAMS_TEST_RANDOM_SEED'])   # fresh each run (tests/conftest.py)
 RUN_S = 7.0
 
 
