@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import MAX_COORDINATE_M
 from .errors import LayoutError
 
 
@@ -82,31 +83,40 @@ def _finite_or_raise(where: str, **values: float) -> None:
             raise LayoutError(f'{where}: {name} is not finite ({v})', name)
 
 
-def odometry_to_pose2d(msg) -> Pose2D:
-    """nav_msgs/Odometry -> Pose2D (LayoutError on NaN/Inf or a non-unit quaternion)."""
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    _finite_or_raise('odometry', x=p.x, y=p.y, qx=q.x, qy=q.y, qz=q.z, qw=q.w)
-    norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
+def _planar_pose(where: str, pose) -> tuple[float, float, float]:
+    """(x, y, yaw) of a geometry_msgs/Pose; LayoutError on NaN/Inf (field = the value's name), a
+    position beyond ±MAX_COORDINATE_M ('pose.pose.position') or an orientation that is not a unit
+    quaternion ('pose.pose.orientation'). The norm is taken with hypot: squaring a component of
+    1e300 overflows (issue 15), hypot scales first."""
+    p, q = pose.position, pose.orientation
+    _finite_or_raise(where, x=p.x, y=p.y, qx=q.x, qy=q.y, qz=q.z, qw=q.w)
+    if not (abs(p.x) <= MAX_COORDINATE_M and abs(p.y) <= MAX_COORDINATE_M):
+        raise LayoutError(f'{where}: position ({p.x:g}, {p.y:g}) beyond ±{MAX_COORDINATE_M:g} m',
+                          'pose.pose.position')
+    norm = math.hypot(q.x, q.y, q.z, q.w)
     if abs(norm - 1.0) > 1e-3:
-        raise LayoutError(f'odometry: orientation quaternion has norm {norm:.6f}, expected 1',
+        raise LayoutError(f'{where}: orientation quaternion has norm {norm:.6g}, expected 1',
                           'pose.pose.orientation')
-    return Pose2D(stamp_to_seconds(msg.header.stamp), p.x, p.y, quaternion_to_yaw(q),
+    # normalised before use: within 1e-3 of unit, the yaw formula assumes a unit quaternion
+    return p.x, p.y, quaternion_to_yaw((q.x / norm, q.y / norm, q.z / norm, q.w / norm))
+
+
+def odometry_to_pose2d(msg) -> Pose2D:
+    """nav_msgs/Odometry -> Pose2D (LayoutError on NaN/Inf, an out-of-range position or a
+    non-unit quaternion; the covariance is passed on unchecked, see checks.covariance_problem)."""
+    x, y, yaw = _planar_pose('odometry', msg.pose.pose)
+    return Pose2D(stamp_to_seconds(msg.header.stamp), x, y, yaw,
                   cov6_to_cov3(msg.pose.covariance), msg.header.frame_id)
 
 
 def pose_with_covariance_to_pose2d(msg) -> Pose2D:
-    """geometry_msgs/PoseWithCovarianceStamped -> Pose2D (LayoutError on NaN/Inf)."""
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    _finite_or_raise('pose', x=p.x, y=p.y, qx=q.x, qy=q.y, qz=q.z, qw=q.w)
+    """geometry_msgs/PoseWithCovarianceStamped -> Pose2D (LayoutError as odometry_to_pose2d, and
+    on a non-finite covariance)."""
+    x, y, yaw = _planar_pose('pose', msg.pose.pose)
     cov = cov6_to_cov3(msg.pose.covariance)
     if not np.all(np.isfinite(cov)):
         raise LayoutError('pose: covariance is not finite', 'pose.covariance')
-    norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
-    if abs(norm - 1.0) > 1e-3:
-        raise LayoutError(f'pose: orientation quaternion has norm {norm:.6f}, expected 1',
-                          'pose.pose.orientation')
-    return Pose2D(stamp_to_seconds(msg.header.stamp), p.x, p.y, quaternion_to_yaw(q), cov,
-                  msg.header.frame_id)
+    return Pose2D(stamp_to_seconds(msg.header.stamp), x, y, yaw, cov, msg.header.frame_id)
 
 
 def fill_pose(pose_msg, x: float, y: float, yaw: float) -> None:

@@ -56,6 +56,8 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
+from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
+
 from . import bearing_ls, tdoa
 from .ekf import PoseEKF, chi2_threshold
 from .motion import (OdometryNoise, compose, compose_jacobians, interpolate_pose, inverse,
@@ -69,6 +71,14 @@ STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckonin
 
 _BEARING = 'bearing'
 _RD = 'range_difference'
+# Numeric domain of the inputs (the contract's, interfaces_py.checks): beyond it a value is no
+# measurement, and the squares and products the filter takes of it could overflow. Times are
+# message stamps (int32 seconds); measurements outside these bounds are counted 'invalid'.
+MAX_TIME_S = 2.0 ** 32
+
+
+def _in_domain(*values) -> bool:
+    return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in values)
 
 
 @dataclass(frozen=True)
@@ -256,8 +266,9 @@ class FusionCore:
         m: dict[int, tuple[float, float]] = {}
         for k, v in beacons.items():
             xy = tuple(float(a) for a in v)[:2]
-            if len(xy) != 2 or not all(math.isfinite(a) for a in xy):
-                raise ValueError(f'beacon map: beacon {k!r} needs finite (x, y) [m], got {v!r}')
+            if len(xy) != 2 or not _in_domain(*xy):
+                raise ValueError(f'beacon map: beacon {k!r} needs finite (x, y) [m] within '
+                                 f'±{MAX_COORDINATE_M:g}, got {v!r}')
             m[int(k)] = xy
         self._beacons = m
 
@@ -283,7 +294,7 @@ class FusionCore:
         """Add a wheel-odometry pose (odom frame) at time t [s]. Returns False (and counts
         'out_of_order' / 'invalid') if it was not used: odometry must arrive in time order."""
         t, x, y, yaw = float(t), float(x), float(y), float(yaw)
-        if not all(math.isfinite(v) for v in (t, x, y, yaw)):
+        if not (_in_domain(x, y) and math.isfinite(yaw) and abs(t) <= MAX_TIME_S):
             self._count('odometry', 'invalid')
             return False
         if self._odom_t and t <= self._odom_t[-1]:
@@ -316,6 +327,11 @@ class FusionCore:
             raise ValueError(f'set_pose: cov must be (3, 3), got {C.shape}')
         p = np.array([float(x), float(y), float(yaw)])
         t = float(t)
+        if not (_in_domain(p[0], p[1]) and math.isfinite(p[2]) and abs(t) <= MAX_TIME_S
+                and np.all(np.isfinite(C)) and np.max(np.abs(C)) <= MAX_VARIANCE
+                and np.linalg.eigvalsh(0.5 * (C + C.T))[0] >= MIN_VARIANCE):
+            raise ValueError(f'set_pose: pose, stamp or covariance out of range ({p}, {t}, '
+                             f'cov {C.tolist()})')
         if math.isfinite(self._latest_t) and (t <= 0.0 or
                                               t < self._latest_t - self.config.history_s):
             t = self._latest_t
@@ -356,8 +372,8 @@ class FusionCore:
         outcomes: list[str | None] = [None] * n
         usable = []
         for i in range(n):
-            if not (math.isfinite(tm[i]) and math.isfinite(z[i]) and math.isfinite(v[i])
-                    and v[i] > 0 and math.isfinite(t0)):
+            if not (abs(t0) <= MAX_TIME_S and abs(tm[i]) <= MAX_TIME_S and math.isfinite(z[i])
+                    and MIN_VARIANCE <= v[i] <= MAX_VARIANCE):
                 outcomes[i] = 'invalid'
             elif int(ids[i]) not in self._beacons:
                 outcomes[i] = 'unknown_beacon'
@@ -421,14 +437,16 @@ class FusionCore:
             raise ValueError(f'add_range_differences: receivers_xyz {ri.shape}, rd {d.shape}, '
                              f'variances {v.shape} must agree (N, 3)/(N,)/(N,); ref_xyz (3,)')
         rv = float(reference_variance)
-        keep = np.isfinite(d) & np.isfinite(v) & (v >= 0) & np.all(np.isfinite(ri), axis=1)
-        if (not math.isfinite(t) or not np.all(np.isfinite(r0)) or not math.isfinite(rv)
-                or rv < 0 or not keep.any()):
+        with np.errstate(invalid='ignore'):
+            keep = (np.abs(d) <= 2 * MAX_COORDINATE_M) & (v >= 0) & (v <= MAX_VARIANCE) \
+                & np.all(np.abs(ri) <= MAX_COORDINATE_M, axis=1)
+        if (not abs(t) <= MAX_TIME_S or not _in_domain(*r0) or not 0 <= rv <= MAX_VARIANCE
+                or not keep.any()):
             self._count(_RD, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         ri, d, v = ri[keep], d[keep], v[keep]
         Q = np.diag(v) + rv
-        if np.min(np.linalg.eigvalsh(Q)) <= 0.0:
+        if not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:   # its inverse weighs the update
             self._count(_RD, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         self._latest_t = max(self._latest_t, t)
@@ -559,7 +577,7 @@ class FusionCore:
         v = np.maximum(np.asarray(variances, dtype=float).reshape(-1),
                        self.config.bearing_variance_floor)
         ok = np.array([int(i) in self._beacons for i in ids], dtype=bool)
-        ok &= np.isfinite(tm) & np.isfinite(z) & np.isfinite(v) & (v > 0)
+        ok &= np.isfinite(tm) & np.isfinite(z) & (v >= MIN_VARIANCE) & (v <= MAX_VARIANCE)
         if ok.sum() < 3:
             return None
         return self._triangulate(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
