@@ -9,7 +9,9 @@ the same node with the beacon's measured position and code (drift 0).
 Start-up refuses, with a ConfigError (the process exits 2): an invalid code (validate_codes), or an
 id already used by another beacon. For the latter the node listens on ``/beams/beacons`` for
 ``startup_check_s`` before publishing; if two start together, the one with the later stamp gives
-way.
+way. Only a record describing a possible beacon counts as another beacon: a malformed message or a
+corrupted record (impossible code, power, phase, position: ``interfaces_py.checks``) is ignored
+and counted by reason, reported with the beacon's state on ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -17,22 +19,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.checks import beacon_record_problems
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
-from interfaces_py.diagnostics import DropCounter
+from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
 from .codes import BIT_PERIOD_S, MAX_CODE_BITS, beams_code, code_to_bits, validate_codes
 
 
-class BeaconNode(Node):
+class BeaconNode(ContainedNode):
     """Publishes one beacon's emission description (BEACONS layout) and its marker."""
 
     def __init__(self, **kwargs) -> None:
@@ -95,6 +99,8 @@ class BeaconNode(Node):
 
         self._pub = self.create_publisher(PointCloud2, topics.BEACONS, qos.LATCHED)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
+        self._diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.RELIABLE)
+        self.create_timer(self.DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_subscription(PointCloud2, topics.BEACONS, self._on_beacons, qos.LATCHED_SUB)
         if self.startup_check_s > 0:
             self._check_timer = self.create_timer(self.startup_check_s, self._after_check)
@@ -131,6 +137,17 @@ class BeaconNode(Node):
 
     # A record stamped further ahead of this node's clock than this is not a beacon's start [s].
     MAX_FUTURE_STAMP_S = 0.5
+    DIAGNOSTICS_PERIOD_S = 1.0
+
+    def _publish_diagnostics(self) -> None:
+        """What this beacon announces and the /beams/beacons messages it ignored, by reason."""
+        level, message = (OK, f'beacon {self.beacon_id} announced') if self.published else \
+            (WARN, f'beacon {self.beacon_id}: start-up check of its id')
+        values = {'beacon_id': self.beacon_id, 'code': self.code, 'published': self.published,
+                  **self.drops.as_values()}
+        level, message = self.callback_guard.report(level, message, values)
+        self._diag.publish(make_array(self.get_clock().now().to_msg(), [make_status(
+            f'{self.get_name()}: beacon', level, message, values, hardware_id='beams_beacon')]))
 
     def _ignore(self, reason: str, detail: str) -> None:
         self.drops.count(reason)
@@ -162,7 +179,13 @@ class BeaconNode(Node):
             recs = recs[finite]
         mine = (msg.header.stamp.sec, msg.header.stamp.nanosec) == \
             (self.stamp.sec, self.stamp.nanosec)
-        for rec in recs[recs['beacon_id'] == self.beacon_id]:
+        same_id = recs[recs['beacon_id'] == self.beacon_id]
+        # Only a record describing a possible beacon can make this one give way: a corrupted one
+        # (impossible code, power, phase, position) is no other beacon.
+        problems = beacon_record_problems(same_id)
+        for problem in filter(None, problems):
+            self._ignore('invalid_record', f'a record with id {self.beacon_id}: {problem}')
+        for rec in same_id[[p is None for p in problems]]:
             same = mine and np.isclose(rec['phase'], self.phase, rtol=0, atol=1e-15) and \
                 (float(rec['x']), float(rec['y']), float(rec['z'])) == self.position
             if same:

@@ -35,11 +35,12 @@ import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from beams_beacons.codes import bits_to_code
 from interfaces_py import diagnostics, frames, layouts, qos, topics
+from interfaces_py.checks import beacon_record_problems
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
@@ -55,7 +56,7 @@ _STATUS_CODE = {'ok': layouts.STATUS_OK, 'collision': layouts.STATUS_COLLISION,
                 'unknown': layouts.STATUS_UNKNOWN}
 
 
-class TurretSensorNode(Node):
+class TurretSensorNode(ContainedNode):
     """BeAMS turret: physics (or a real capture stream) + decoder -> bearings."""
 
     def __init__(self, **kwargs) -> None:
@@ -256,8 +257,11 @@ class TurretSensorNode(Node):
                        int(np.sum(~finite)))
             recs = recs[finite]
         changed = False
-        for rec in recs:
+        for rec, problem in zip(recs, beacon_record_problems(recs)):
             bid = int(rec['beacon_id'])
+            if problem is not None:
+                self._drop('beacon_invalid', f'beacon {bid}: {problem}')
+                continue
             try:
                 code = bits_to_code(int(rec['code_bits']), int(rec['code_length']))
                 emitter = BeaconEmitter(bid, float(rec['x']), float(rec['y']), float(rec['z']),
@@ -265,6 +269,10 @@ class TurretSensorNode(Node):
                                         power_w_sr=float(rec['power']),
                                         phase_s=float(rec['phase']),
                                         drift_ppm=float(rec['drift_ppm']), ref_time_s=stamp)
+                # before anything is stored: a code the model refuses must leave no trace
+                variance = bearing_variance(code, self.receiver, bit_period_s=self.bit_period_s,
+                                            timer_hz=self.timing.timer_hz,
+                                            ticks_per_turn=self.timing.ticks_per_turn)
             except ValueError as exc:
                 self._drop('beacon_invalid', f'beacon {bid}: {exc}')
                 continue
@@ -285,10 +293,7 @@ class TurretSensorNode(Node):
                                           f'differs from the decoder bit_period_s '
                                           f'{self.bit_period_s} s', throttle_duration_sec=30.0)
             self.beacons[bid] = (stamp, emitter)
-            self.variance[bid] = bearing_variance(code, self.receiver,
-                                                  bit_period_s=self.bit_period_s,
-                                                  timer_hz=self.timing.timer_hz,
-                                                  ticks_per_turn=self.timing.ticks_per_turn)
+            self.variance[bid] = variance
             changed = True
         if changed:
             self.decoder.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
@@ -645,6 +650,7 @@ class TurretSensorNode(Node):
             message = (f'turret speed {100 * slip:+.2f} % off nominal (motor slip: '
                        f'{self.turn_rate.ticks_per_turn:.1f} ticks/turn measured, angles {how}); '
                        f'{message}')
+        level, message = self.callback_guard.report(level, message, values)
         status = diagnostics.make_status(f'{self.get_name()}: BeAMS turret', level, message,
                                          values, hardware_id='beams_turret')
         self._diag_pub.publish(diagnostics.make_array(self.get_clock().now().to_msg(), [status]))

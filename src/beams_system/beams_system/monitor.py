@@ -1,6 +1,11 @@
 """The orchestrator's own node: watches the graph and the topics, and scores each robot's pose.
 
-It never publishes: it only observes what the system does, as a user's tool would.
+It never publishes: it only observes what the system does, as a user's tool would. What it scores
+against must be the simulator's truth, so a ground-truth message another publisher could have sent
+(another frame, a stamp not after the last one or ahead of the clock) is not taken as truth, and a
+beacon record that describes no possible beacon is not mapped; such messages are counted in
+``malformed``. Its callbacks are contained like every node's (a bug in scoring must not stop the
+orchestrator that runs it).
 """
 
 from __future__ import annotations
@@ -9,10 +14,11 @@ import time
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from interfaces_py import layouts, qos, topics
+from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.checks import beacon_record_problems
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
 from interfaces_py.errors import LayoutError
@@ -25,7 +31,7 @@ def _join(ns: str, name: str) -> str:
     return name if name.startswith('/') else (ns.rstrip('/') + '/' + name)
 
 
-class SystemMonitor(Node):
+class SystemMonitor(ContainedNode):
     """Counts sensor records per robot, keeps the beacon map and coverage, scores poses."""
 
     def __init__(self, robots: tuple[str, ...] = ('/',), warmup_s: float = 2.0, **kwargs) -> None:
@@ -60,10 +66,19 @@ class SystemMonitor(Node):
         self.create_subscription(PointCloud2, topics.BEACONS, self._beacons, qos.LATCHED_SUB)
         self.create_subscription(OccupancyGrid, topics.COVERAGE, self._coverage, qos.LATCHED_SUB)
 
+    # A true pose (or beacon record) stamped further ahead of the monitor's clock than this is
+    # not the simulator's.
+    MAX_FUTURE_STAMP_S = 0.5
+
     def _truth(self, robot: str, msg: Odometry) -> None:
         try:
             p = odometry_to_pose2d(msg)
         except LayoutError:
+            self.malformed += 1
+            return
+        track = self.tracks[robot].truth
+        if msg.header.frame_id not in ('', frames.MAP) or (track and p.t <= track[-1][0]) \
+                or p.t > self.stamp_now() + self.MAX_FUTURE_STAMP_S:
             self.malformed += 1
             return
         self.tracks[robot].add_truth(p.t, p.x, p.y, p.yaw)
@@ -116,8 +131,15 @@ class SystemMonitor(Node):
         except LayoutError:
             self.malformed += 1
             return
-        for rec in batch:
-            self.beacons[int(rec['beacon_id'])] = (float(rec['x']), float(rec['y']))
+        if msg.header.frame_id != frames.MAP or \
+                stamp_to_seconds(msg.header.stamp) > self.stamp_now() + self.MAX_FUTURE_STAMP_S:
+            self.malformed += 1
+            return
+        for rec, problem in zip(batch, beacon_record_problems(batch)):
+            if problem is None:
+                self.beacons.setdefault(int(rec['beacon_id']), (float(rec['x']), float(rec['y'])))
+            else:
+                self.malformed += 1
 
     def _coverage(self, msg: OccupancyGrid) -> None:
         self.coverage = msg

@@ -40,12 +40,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.checks import MAX_COORDINATE_M
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d
 from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
@@ -103,7 +104,7 @@ class _Robot:
             and times[-1] > times[0] else 0.0
 
 
-class ReceiversNode(Node):
+class ReceiversNode(ContainedNode):
     """The IR-LPS cell: true poses in; DPOA batches, coverage grid, markers, diagnostics out."""
 
     def __init__(self, **kwargs) -> None:
@@ -343,12 +344,16 @@ class ReceiversNode(Node):
         try:
             pose = odometry_to_pose2d(msg)
         except LayoutError as exc:
-            rb.drops.count('bad_orientation' if exc.field == 'pose.pose.orientation'
-                           else 'nonfinite_pose')
+            rb.drops.count({'pose.pose.orientation': 'bad_orientation',
+                            'pose.pose.position': 'out_of_range_pose'}.get(exc.field,
+                                                                           'nonfinite_pose'))
             return
         z = msg.pose.pose.position.z
         if not math.isfinite(z):
             rb.drops.count('nonfinite_pose')
+            return
+        if abs(z) > MAX_COORDINATE_M:      # the emitter height is squared in every range
+            rb.drops.count('out_of_range_pose')
             return
         if rb.latest is not None and pose.t < rb.latest[1]:
             rb.drops.count('stamp_backwards')
@@ -569,6 +574,7 @@ class ReceiversNode(Node):
         statuses = []
         if self.plan is None:
             level, message, values = self._robot_values(self.robots[''])
+            level, message = self.callback_guard.report(level, message, values)
             statuses.append(make_status(f'{NODE_NAME}: cell', level, message,
                                         {**base, **values}, hardware_id='irlps_cell'))
         else:
@@ -584,10 +590,11 @@ class ReceiversNode(Node):
             for ns in p.robots:
                 values[f'planned_rate_hz.{ns}'] = p.rate_hz(ns)
                 values[f'publish_rate_hz.{ns}'] = self.robots[ns].publish_rate_hz()
-            statuses.append(make_status(
-                f'{NODE_NAME}: cell', OK, f'{len(p.robots)} robots in {p.n_slots} slots of '
-                f'{p.slot_s * 1e3:g} ms ({p.cycle_s * 1e3:g} ms cycle)', values,
-                hardware_id='irlps_cell'))
+            level, message = self.callback_guard.report(
+                OK, f'{len(p.robots)} robots in {p.n_slots} slots of {p.slot_s * 1e3:g} ms '
+                f'({p.cycle_s * 1e3:g} ms cycle)', values)
+            statuses.append(make_status(f'{NODE_NAME}: cell', level, message, values,
+                                        hardware_id='irlps_cell'))
             for ns, rb in self.robots.items():
                 level, message, values = self._robot_values(rb)
                 values.update(namespace=ns, planned_rate_hz=p.rate_hz(ns),

@@ -32,10 +32,12 @@ import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.checks import (MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE,
+                                  beacon_record_problems, coordinates_ok, covariance_problem)
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
                                        pose_with_covariance_msg, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
@@ -61,7 +63,13 @@ _STATUS_TEXT = {
 }
 
 
-class LocalizationNode(Node):
+def _pose_reason(exc: LayoutError) -> str:
+    """Drop reason of a pose message the conversion refused (the field it names)."""
+    return {'pose.pose.orientation': 'malformed',
+            'pose.pose.position': 'out_of_range'}.get(exc.field, 'nonfinite')
+
+
+class LocalizationNode(ContainedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('localization', **kwargs)
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731 - local shorthand
@@ -307,8 +315,7 @@ class LocalizationNode(Node):
             if not all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.angular.z)):
                 raise LayoutError('odometry: twist is not finite', 'twist')
         except LayoutError as exc:
-            reason = 'malformed' if exc.field == 'pose.pose.orientation' else 'nonfinite'
-            self._drop('odom', reason, str(exc))
+            self._drop('odom', _pose_reason(exc), str(exc))
             return
         if not self._frame_ok('odom', p.frame_id, self.odom_frame):
             return
@@ -359,11 +366,11 @@ class LocalizationNode(Node):
             return
         beacons = self.core.beacon_map
         changed = False
-        for rec in batch:
+        for rec, problem in zip(batch, beacon_record_problems(batch)):
             bid = int(rec['beacon_id'])
             xyz = (float(rec['x']), float(rec['y']), float(rec['z']))
-            if bid > 2 ** 31 - 1:    # bearings carry an int32 id: this one could never match
-                self._drop('beacons', 'invalid_record', f'beacon id {bid} > 2^31-1')
+            if problem is not None:    # e.g. an id > 2^31-1: bearings carry an int32 id
+                self._drop('beacons', 'invalid_record', f'beacon {bid}: {problem}')
                 continue
             known = self._beacon_xyz.get(bid)
             if known is not None:
@@ -399,13 +406,20 @@ class LocalizationNode(Node):
         batch = self._records('bearings', batch)
         if batch is None or self._seen_before('bearings', msg):
             return
+        status_known = np.isin(batch['status'], list(layouts.STATUS_NAMES))
+        if not np.all(status_known):
+            self._drop('bearings', 'invalid_record', 'status not 0 (ok), 1 (collision) or 2 '
+                       '(unknown)', int(np.sum(~status_known)))
         ok = batch[batch['status'] == layouts.STATUS_OK]     # collisions/unknown: not bearings
-        valid = (ok['variance'] > 0) & (ok['bearing'] >= 0) \
+        valid = (ok['variance'] >= MIN_VARIANCE) & (ok['variance'] <= MAX_VARIANCE) \
+            & (ok['bearing'] >= 0) \
             & (ok['bearing'] < 2 * math.pi + 1e-9) \
             & (np.abs(ok['time']) <= self.core.config.history_s)
         if not np.all(valid):
-            self._drop('bearings', 'invalid_record', 'variance <= 0, bearing outside [0, 2pi) '
-                       'or time offset beyond history_length', int(np.sum(~valid)))
+            self._drop('bearings', 'invalid_record', f'variance outside [{MIN_VARIANCE:g}, '
+                       f'{MAX_VARIANCE:g}], '
+                       f'bearing outside [0, 2pi) or time offset beyond history_length',
+                       int(np.sum(~valid)))
             ok = ok[valid]
         if len(ok) == 0 or self._too_old('bearings', t0 + float(np.max(ok['time']))):
             return
@@ -456,6 +470,17 @@ class LocalizationNode(Node):
         if len(refs) != 1:
             self._drop('dpoa', 'mixed_references', f'reference ids {refs.tolist()}')
             return
+        # positions and differences a map can hold (without a receiver layout nothing else
+        # bounds them, and the filter squares them)
+        in_domain = coordinates_ok(batch['x'], batch['y'], batch['z'], batch['ref_x'],
+                                   batch['ref_y'], batch['ref_z']) \
+            & (np.abs(batch['range_difference']) <= 2 * MAX_COORDINATE_M)
+        if not np.all(in_domain):
+            self._drop('dpoa', 'invalid_record', f'position beyond ±{MAX_COORDINATE_M:g} m',
+                       int(np.sum(~in_domain)))
+            batch = batch[in_domain]
+            if len(batch) == 0:
+                return
         known = self._known_receivers(batch)
         if not np.all(known):
             bad = batch[~known]
@@ -466,14 +491,18 @@ class LocalizationNode(Node):
             if len(batch) == 0:
                 return
         own = batch['variance'] - batch['reference_variance']
-        if np.any(own < 0) or np.any(batch['reference_variance'] < 0):
-            self._drop('dpoa', 'invalid_variance', 'variance < reference_variance', len(batch))
+        if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
+                or np.any(batch['variance'] > MAX_VARIANCE) \
+                or np.any(batch['variance'] < MIN_VARIANCE):
+            self._drop('dpoa', 'invalid_variance', f'variance < reference_variance, or outside '
+                       f'[{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(batch))
             return
-        t = t0 + float(np.mean(batch['time']))
-        if abs(t - t0) > self.core.config.history_s:
-            self._drop('dpoa', 'invalid_record', f'time offset {t - t0:.3f} s beyond '
-                       f'history_length', len(batch))
+        if np.any(np.abs(batch['time']) > self.core.config.history_s):
+            self._drop('dpoa', 'invalid_record', f'time offset up to '
+                       f'{float(np.max(np.abs(batch["time"]))):.3g} s beyond history_length',
+                       len(batch))
             return
+        t = t0 + float(np.mean(batch['time']))     # |time| bounded above: the mean cannot overflow
         if self._too_old('dpoa', t):
             return
         ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
@@ -496,21 +525,21 @@ class LocalizationNode(Node):
         try:
             p = pose_with_covariance_to_pose2d(msg)
         except LayoutError as exc:
-            reason = 'malformed' if exc.field == 'pose.pose.orientation' else 'nonfinite'
-            self._drop('initialpose', reason, str(exc))
+            self._drop('initialpose', _pose_reason(exc), str(exc))
             return
         # AMCL's rule: an initial pose in another frame is refused, not silently re-interpreted.
         if not self._frame_ok('initialpose', p.frame_id, self.map_frame):
             return
         # Stamp 0 (tools that leave it unset) means "now"; a set stamp must be plausible: a pose
         # stamped ahead of the clock would move the filter into the future, one older than
-        # max_stamp_age_s no longer says where the robot is.
-        if p.t > 0 and not self._stamp_ok('initialpose', p.t):
+        # max_stamp_age_s (or negative) no longer says where the robot is.
+        if p.t != 0 and not self._stamp_ok('initialpose', p.t):
             return
-        if not np.all(np.linalg.eigvalsh(0.5 * (p.cov + p.cov.T)) > 0):
-            self._drop('initialpose', 'covariance_not_positive_definite')
+        problem = covariance_problem(p.cov)
+        if problem is not None:
+            self._drop('initialpose', problem, f'x, y, yaw covariance {p.cov.tolist()}')
             return
-        t = p.t if p.t > 0 else max(self.core.latest_time, self._now())
+        t = p.t if p.t != 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
 
@@ -582,6 +611,7 @@ class LocalizationNode(Node):
             message += f'; degraded: no {", ".join(silent)} for > {self.stream_timeout:g} s'
             level = max(level, WARN)
         values['degraded_inputs'] = ','.join(silent)
+        level, message = self.callback_guard.report(level, message, values)
         stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(make_array(stamp, [make_status(
             f'{self.get_fully_qualified_name()}: pose', level, message,

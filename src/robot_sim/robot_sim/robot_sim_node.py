@@ -3,8 +3,10 @@
 Topics (relative, so a namespace applies):
 - ``ground_truth/odom`` nav_msgs/Odometry in ``map`` -- evaluation and the sensor simulators only
 - ``odom`` nav_msgs/Odometry ``odom`` -> ``base_link`` with twist -- what a real base driver gives
-- ``ground_truth/teleport`` geometry_msgs/PoseWithCovarianceStamped -- moves the true robot
-  (kidnapping tests); odometry does not see it, as on a real robot
+- ``ground_truth/teleport`` geometry_msgs/PoseWithCovarianceStamped in ``map`` -- moves the true
+  robot (kidnapping tests); odometry does not see it, as on a real robot. A pose that does not
+  convert, or in another frame, is dropped and counted
+- ``/diagnostics``: ticks published and the dropped teleport requests by reason
 """
 
 from __future__ import annotations
@@ -12,13 +14,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 
 from interfaces_py import frames, qos, topics
+from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import fill_pose, pose_with_covariance_to_pose2d
-from interfaces_py.diagnostics import DropCounter
+from interfaces_py.diagnostics import OK, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
 from interfaces_py.runner import run_node
@@ -29,7 +32,9 @@ from .drive import OdometryNoise, PurePursuit, State, WheelOdometry, integrate
 TELEPORT = 'ground_truth/teleport'
 
 
-class RobotSimNode(Node):
+class RobotSimNode(ContainedNode):
+    DIAGNOSTICS_PERIOD_S = 1.0
+
     def __init__(self, **kwargs) -> None:
         super().__init__('robot_sim', **kwargs)
         scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (trajectory, initial '
@@ -64,6 +69,9 @@ class RobotSimNode(Node):
         self.dt = 1.0 / self.rate_hz
         self.last = self.get_clock().now()
         self.timer = self.create_timer(self.dt, self._tick)
+        self.ticks = 0
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.RELIABLE)
+        self.create_timer(self.DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.get_logger().info(f'scenario {sc.name!r}: {len(t.waypoints)} waypoints at '
                                f'{t.speed_mps} m/s, start ({x0:.2f}, {y0:.2f}, {yaw0:.2f})')
 
@@ -73,6 +81,11 @@ class RobotSimNode(Node):
         except LayoutError as exc:
             self.drops.count('malformed_teleport')
             self.get_logger().warn(f'teleport dropped: {exc}', throttle_duration_sec=5.0)
+            return
+        if p.frame_id != frames.MAP:      # the true pose lives in map; another frame is a mistake
+            self.drops.count('wrong_frame_teleport')
+            self.get_logger().warn(f'teleport dropped: frame_id {p.frame_id!r}, expected '
+                                   f'{frames.MAP!r}', throttle_duration_sec=5.0)
             return
         self.get_logger().warn(f'teleported to ({p.x:.2f}, {p.y:.2f}, {p.yaw:.2f})')
         self.state = State(p.x, p.y, p.yaw)
@@ -90,6 +103,7 @@ class RobotSimNode(Node):
         dyaw = w * dt
         self.odometry.step(ds, dyaw)
         stamp = now.to_msg()
+        self.ticks += 1
         self.truth_pub.publish(self._odometry_msg(stamp, frames.MAP, self.state.x, self.state.y,
                                                   self.state.yaw, v, w, None))
         if self.odom_enabled:
@@ -117,6 +131,15 @@ class RobotSimNode(Node):
                 cov[i] = 1e6
             msg.twist.covariance = cov
         return msg
+
+
+    def _publish_diagnostics(self) -> None:
+        values = {'ticks': self.ticks, 'publish_odom': self.odom_enabled,
+                  **self.drops.as_values()}
+        level, message = self.callback_guard.report(OK, f'simulating at {self.rate_hz:g} Hz',
+                                                    values)
+        self.diag_pub.publish(make_array(self.get_clock().now().to_msg(), [make_status(
+            f'{self.get_name()}: robot base', level, message, values, hardware_id='robot_sim')]))
 
 
 def main(args=None) -> None:
