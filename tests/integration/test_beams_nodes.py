@@ -223,14 +223,11 @@ def test_statuses_are_published_and_counted_apart(ros_context, make_node):
     assert {layouts.STATUS_NAMES[k] for k in range(4)} == set(STATUS_NAMES)
     sensor = make_node(TurretSensorNode, source='edges', min_checksums=1)
     assert sensor.decoder.min_checksums == 1
-    sent = []
-    sensor._bearings_pub.publish = sent.append
     dets = [Detection(2, 'ok', 100, 500, 0.1, 0.05), Detection(None, 'collision', 900, 1400, 0.2,
                                                               0.05),
             Detection(None, 'invalid', 2000, 2400, 0.3, 0.04),
             Detection(None, 'unknown', 3000, 3100, 0.4, 0.01)]
-    sensor._publish_bearings(dets, 10.0)
-    (rec,) = [unpack(layouts.BEARINGS, m) for m in sent]
+    rec = sensor.bearings.records(dets, 10.0)       # what the node publishes for them
     assert rec['status'].tolist() == [layouts.STATUS_OK, layouts.STATUS_COLLISION,
                                       layouts.STATUS_INVALID, layouts.STATUS_UNKNOWN]
     assert rec['status'].tolist() == [0, 1, 3, 2]

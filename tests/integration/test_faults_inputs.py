@@ -670,7 +670,7 @@ def test_row1_edges_into_the_edges_mode_turret(system):
 
 
 def test_row1_edge_stream_restart_is_followed(system):
-    """A driver restart resets its timer: after a silence (> EDGES_RESTART_S) a stream whose
+    """A driver restart resets its timer: after a silence (> BearingsDecoder.RESTART_S) a stream whose
     ticks went back is taken as new, decoding re-anchors and goes on (no lock-out, no crash)."""
     from beams_sensor.sensor_node import TurretSensorNode
     from rclpy.parameter import Parameter
@@ -699,8 +699,8 @@ def test_row1_edge_stream_restart_is_followed(system):
     feed(stream[-6:])                  # the newest revolutions
     ok_before = node.counts['detections_ok']
     assert ok_before > 0 and node.drops.total == 0
-    t_last = node._edges_last_rx
-    s.spin_until(lambda: node._clock_s() - t_last > node.EDGES_RESTART_S, 3.0, 'a silence')
+    t_last = node.bearings.last_accepted_s
+    s.spin_until(lambda: node._clock_s() - t_last > node.bearings.RESTART_S, 3.0, 'a silence')
     feed(stream[-16:-10])              # older ticks: the "restarted" driver
     assert node.counts.get('edges_stream_restarts') == 1
     assert node.counts['detections_ok'] > ok_before + 8

@@ -360,7 +360,7 @@ def test_row4_reflections_are_gated_out(ros_context, executor, make_node):
                            gated=loc.core.counters()['bearing'].get('gated', 0),
                            diag_gated=int(rec.diag_values(f'/{label}/localization: pose')
                                           .get('bearing.gated', 0)),
-                           injected=nodes['sensor'].fault_counts['reflections_injected'],
+                           injected=nodes['sensor'].simulator.counts['reflections_injected'],
                            skipped=nodes['sensor'].counts['revolutions_skipped'])
         print(f'row 4 | {label}: ' + ', '.join(f'{k} {v:.4g}' for k, v in runs[label].items()))
     clean, refl = runs['clean'], runs['shiny']
@@ -571,16 +571,16 @@ def test_row8_slip_is_measured_and_corrected_on_a_real_drivers_edge_stream(ros_c
                                                            stamp + float(r['time']))
                     out.append((e + math.pi) % (2 * math.pi) - math.pi)
         return np.degrees(out)
-    spin_until(executor, lambda: real.turn_rate.measured and len(errors()) >= 60, 30.0,
+    spin_until(executor, lambda: real.bearings.turn_rate.measured and len(errors()) >= 60, 30.0,
                '60 detections decoded from the edge stream')
     err = errors()[20:]                    # after the 8-turn period estimate has settled
-    print(f'row 8 | edge stream of a 1 % slow turret: {real.turn_rate.ticks_per_turn:.1f} '
+    print(f'row 8 | edge stream of a 1 % slow turret: {real.bearings.turn_rate.ticks_per_turn:.1f} '
           f'ticks/turn measured (62 400 / 0.99 = 63 030.3), speed error '
-          f'{real.turn_rate.speed_error:+.5f}; bearing error mean {err.mean():+.4f} deg, '
+          f'{real.bearings.turn_rate.speed_error:+.5f}; bearing error mean {err.mean():+.4f} deg, '
           f'RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {np.abs(err).max():.4f} deg over '
-          f'{len(err)} detections; zero-reference restarts {real.turn_rate.resets}')
-    assert real.turn_rate.ticks_per_turn == pytest.approx(62_400 / 0.99, abs=0.5)
-    assert real.turn_rate.resets == 0
+          f'{len(err)} detections; zero-reference restarts {real.bearings.turn_rate.resets}')
+    assert real.bearings.turn_rate.ticks_per_turn == pytest.approx(62_400 / 0.99, abs=0.5)
+    assert real.bearings.turn_rate.resets == 0
     # Uncorrected the bearings would be ε·θ off, 1.8° on average over the turn; corrected the
     # error is the noise's (mean within ~4 standard errors of 0.06°/sqrt(40)).
     assert abs(err.mean()) < 0.04 and np.sqrt(np.mean(err ** 2)) < 0.1

@@ -1,9 +1,11 @@
 """Turret sensor node: BeAMS bearings from the simulated turret or from a real capture stream.
 
 ``source: simulate`` — every turret revolution (62 400 ticks at 625 kHz = 99.84 ms), as soon as
-the ground truth covers it, it simulates the capture stream with :mod:`beams_sensor.turret` from the beacons on ``/beams/beacons`` and the
-robot's ground truth on ``ground_truth/odom`` (pose and twist, in map), optionally publishes that
-stream on ``beams/edges`` (``publish_edges``), and decodes it.
+the ground truth covers it, it simulates the capture stream (:mod:`beams_sensor.simulation`)
+from the beacons on ``/beams/beacons`` and the robot's ground truth on ``ground_truth/odom``
+(pose and twist, in map), turns it into the EDGES records a real driver publishes (optionally
+published on ``beams/edges``: ``publish_edges``), and decodes those records — the real-driver
+path (:mod:`beams_sensor.bearings`).
 ``source: edges`` — it decodes ``beams/edges`` from a real turret driver (codes from
 ``/beams/beacons``); nothing is simulated.
 
@@ -26,9 +28,7 @@ zero reference (of its first event if it has none).
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections import deque
 
 import numpy as np
 import rclpy.logging
@@ -48,12 +48,10 @@ from interfaces_py.scenario import load_scenario_param
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.runner import run_node
 
-from .decoder import STATUS_COLLISION, STATUS_INVALID, STATUS_OK, Detection, EdgeStreamDecoder
-from .motor import SlippingTurretTiming, TurnRateEstimator
-from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel, simulate_counts
-from .variance import bearing_variance
-
-_STATUS_CODE = {name: code for code, name in layouts.STATUS_NAMES.items()}
+from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
+from .motor import SlippingTurretTiming
+from .simulation import TurretFaults, TurretSimulator, capture_events
+from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
 
 
 class TurretSensorNode(ContainedNode):
@@ -153,37 +151,30 @@ class TurretSensorNode(ContainedNode):
             self.mount = (eff['mount_x'], eff['mount_y'], eff['mount_z'])
             self.bit_period_s = eff['bit_period_s']
 
-        self.rng = np.random.default_rng(seed if seed >= 0 else None)
+        rng = np.random.default_rng(seed if seed >= 0 else None)
         # Faults draw from their own stream so that switching one on leaves the physics' noise.
-        self.fault_rng = np.random.default_rng(seed + 1 if seed >= 0 else None)
-        zero_tick = int(self.rng.integers(0, ticks_per_turn))   # timer value at the first switch
+        fault_rng = np.random.default_rng(seed + 1 if seed >= 0 else None)
+        zero_tick = int(rng.integers(0, ticks_per_turn))   # timer value at the first switch
         self.t_start = self.get_clock().now().nanoseconds * 1e-9
         self.timing = SlippingTurretTiming(timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
                                            t0_s=self.t_start, zero_tick=zero_tick,
                                            speed_error=speed_error)
-        self.turn_rate = TurnRateEstimator(ticks_per_turn, timer_hz, window=turn_window)
-        self.fault_counts = {'reflections_injected': 0}
-        self._reflection_credit = 0.0
+        # The one path from edges to bearings (a real driver's stream or the simulator's).
+        self.bearings = BearingsDecoder(
+            timer_hz=timer_hz, ticks_per_turn=ticks_per_turn, bit_period_s=self.bit_period_s,
+            receiver=rx, settings=DecoderSettings(separation_bits, tolerance_bits, max_bad,
+                                                  min_votes, first_slack, min_checksums),
+            turn_rate_window=turn_window,
+            turn_rate_correction=self.fault['turn_rate_correction'])
+        self.simulator = TurretSimulator(self.timing, rx, self.mount, rng, fault_rng,
+                                         faults=self._faults(), max_catch_up=self.max_catch_up,
+                                         ground_truth_wait_s=self.gt_wait_s,
+                                         ground_truth_timeout_s=self.gt_timeout_s) \
+            if self.source == 'simulate' else None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.decoder = EdgeStreamDecoder({}, timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
-                                         bit_period_s=self.bit_period_s,
-                                         separation_bits=separation_bits,
-                                         tolerance_bits=tolerance_bits, max_bad=max_bad,
-                                         min_votes=min_votes, first_edge_slack_bits=first_slack,
-                                         min_checksums=min_checksums)
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
-        self.variance: dict[int, float] = {}
         self.pose = PoseHistory(max_age_s=2.0)
         self.drops = diagnostics.DropCounter()
-        self.counts = {'revolutions': 0, 'detections_ok': 0, 'collisions_rejected': 0,
-                       'invalid_rejected': 0, 'unknown_groups': 0, 'revolutions_skipped': 0}
-        self.seen: set[int] = set()
-        self.turn_rate_hz = float('nan')
-        self._zero_history: deque[int] = deque(maxlen=2)
-        self._origin: int | None = None      # tick of the zero reference used as angle 0
-        self._anchor: tuple[float, int] | None = None   # (time, tick) for tick -> time
-        self._next_rev = 0
-        self._last_edge_tick: int | None = None
 
         self.create_subscription(PointCloud2, topics.BEACONS, self._on_beacons, qos.LATCHED_SUB)
         self._bearings_pub = self.create_publisher(PointCloud2, topics.BEARINGS, qos.SENSOR_PUB)
@@ -210,14 +201,6 @@ class TurretSensorNode(ContainedNode):
     # Plausibility limits of the input checks (a message's stamp against this node's clock) [s].
     MAX_FUTURE_STAMP_S = 0.5
     MAX_STAMP_AGE_S = 5.0
-    # beams/edges: between consecutive messages the timer ticks must follow the stamps (625 kHz)
-    # within this much [s]; after EDGES_RESTART_S without an accepted message the stream is taken
-    # as restarted (a driver restart resets its timer) and decoding re-anchors.
-    EDGES_TICK_TOLERANCE_S = 0.25
-    EDGES_RESTART_S = 1.0
-    _edges_last_rx: float | None = None              # node clock of the last accepted message
-    _edges_anchor: tuple[float, int] | None = None   # (stamp, tick) of the last accepted message
-
     def _drop(self, reason: str, detail: str, n: int = 1) -> None:
         """Count ``n`` dropped inputs under ``reason`` (diagnostics 'dropped.<reason>') and log,
         throttled per reason (a logger object per reason: rclpy throttles per object)."""
@@ -283,9 +266,7 @@ class TurretSensorNode(ContainedNode):
                                         phase_s=float(rec['phase']),
                                         drift_ppm=float(rec['drift_ppm']), ref_time_s=stamp)
                 # before anything is stored: a code the model refuses must leave no trace
-                variance = bearing_variance(code, self.receiver, bit_period_s=self.bit_period_s,
-                                            timer_hz=self.timing.timer_hz,
-                                            ticks_per_turn=self.timing.ticks_per_turn)
+                self.bearings.bearing_variance(code)
             except ValueError as exc:
                 self._drop('beacon_invalid', f'beacon {bid}: {exc}')
                 continue
@@ -306,10 +287,11 @@ class TurretSensorNode(ContainedNode):
                                           f'differs from the decoder bit_period_s '
                                           f'{self.bit_period_s} s', throttle_duration_sec=30.0)
             self.beacons[bid] = (stamp, emitter)
-            self.variance[bid] = variance
             changed = True
         if changed:
-            self.decoder.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
+            self.bearings.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
+            if self.simulator is not None:
+                self.simulator.emitters = {bid: e for bid, (_, e) in self.beacons.items()}
 
     def _on_ground_truth(self, msg: Odometry) -> None:
         """The simulated robot's true pose and twist (map). NaN/Inf, a non-unit quaternion,
@@ -366,87 +348,23 @@ class TurretSensorNode(ContainedNode):
         if ev.size == 0:
             self._drop('edges_empty', 'no event')
             return None
-        zeros = ticks[ev['kind'] == layouts.EDGE_ZERO_REFERENCE]
-        ref_tick = int(zeros[0] if zeros.size else ticks[0])   # the event header.stamp dates
-        now = self._clock_s()
-        restarted = self._edges_last_rx is None or now - self._edges_last_rx > self.EDGES_RESTART_S
-        if not restarted:
-            if self._last_edge_tick is not None and ticks[0] < self._last_edge_tick:
-                self._drop('edges_out_of_order', f'tick {ticks[0]} goes back before the previous '
-                                                 f'message ({self._last_edge_tick})')
-                return None
-            t_a, tick_a = self._edges_anchor
-            lag = (ref_tick - tick_a) / self.timing.timer_hz - (stamp - t_a)
-            if abs(lag) > self.EDGES_TICK_TOLERANCE_S:
-                self._drop('edges_tick_jump', f'ticks {lag:+.3f} s off the stamps')
-                return None
-        elif self._last_edge_tick is not None and ticks[0] < self._last_edge_tick:
-            self.get_logger().warning(f'{topics.EDGES}: stream restarted (ticks back from '
-                                      f'{self._last_edge_tick} to {ticks[0]}): re-anchoring')
-            self.counts['edges_stream_restarts'] = self.counts.get('edges_stream_restarts', 0) + 1
-            self._origin = None
-            self._last_edge_tick = None
-            d = self.decoder
-            self.decoder = EdgeStreamDecoder(
-                {bid: e.code for bid, (_, e) in self.beacons.items()},
-                timer_hz=self.timing.timer_hz, ticks_per_turn=self.timing.ticks_per_turn,
-                bit_period_s=self.bit_period_s, separation_bits=d.separation / d.bit_ticks,
-                tolerance_bits=d.tolerance_bits, max_bad=d.max_bad, min_votes=d.min_votes,
-                first_edge_slack_bits=d.first_edge_slack_bits, min_checksums=d.min_checksums)
-        self._edges_last_rx = now
-        self._edges_anchor = (stamp, ref_tick)
+        restarts = self.bearings.counts['edges_stream_restarts']
+        reason = self.bearings.accept(ticks, ev['kind'], stamp, self._clock_s())
+        if reason is not None:
+            self._drop(reason, f'ticks from {ticks[0]} do not follow the stream')
+            return None
+        if self.bearings.counts['edges_stream_restarts'] > restarts:
+            self.get_logger().warning(f'{topics.EDGES}: stream restarted (ticks went back to '
+                                      f'{ticks[0]}): re-anchoring')
         return ev, ticks
 
     def _on_edges(self, msg: PointCloud2) -> None:
         accepted = self._accept_edges(msg)
         if accepted is None:
             return
-        ev, ticks = accepted
-        self._last_edge_tick = int(ticks[-1])
-        stamp = stamp_to_seconds(msg.header.stamp)
-        zeros = ticks[ev['kind'] == layouts.EDGE_ZERO_REFERENCE]
-        self._anchor = (stamp, int(zeros[0] if zeros.size else ticks[0]))
-        for z in zeros.tolist():
-            self._zero_reference(int(z))
-        capture = ev['kind'] == layouts.EDGE_CAPTURE
-        keep = capture & (ticks >= self._origin) if self._origin is not None else \
-            np.zeros_like(capture)
-        n_lost = int(np.sum(capture & ~keep))
-        if n_lost:
-            self.drops.count('edges_before_zero_reference', n_lost)
-        if self._origin is None:
-            return
-        rel = ticks[keep] - self._origin
-        dets = self.decoder.feed(zip(rel.tolist(), ev['level'][keep].tolist()),
-                                 now_tick=int(ticks[-1]) - self._origin)
-        self._publish_bearings(dets, stamp)
-
-    def _zero_reference(self, z: int) -> None:
-        # Angles come from the latest reference and the measured ticks per turn (a slipping
-        # motor's turn is not 62 400 ticks, see _turret_angles); only a reference that fits no
-        # whole number of measured turns (the stream jumped) re-anchors the decoder.
-        self._zero_history.append(z)
-        T = self.timing.ticks_per_turn
-        if self._origin is None:          # first reference, or the stream restarted
-            self.turn_rate.reset()
-        if self._origin is None or not self.turn_rate.fits(z):
-            if self._origin is not None:
-                self.get_logger().warning(f'zero reference at tick {z} is not a whole number of '
-                                          f'turns after {self._zero_history[0]}: re-anchoring '
-                                          f'the angle', throttle_duration_sec=5.0)
-                self._publish_bearings(self.decoder.flush(), None)
-                self.decoder = EdgeStreamDecoder(
-                    {bid: e.code for bid, (_, e) in self.beacons.items()},
-                    timer_hz=self.timing.timer_hz, ticks_per_turn=T,
-                    bit_period_s=self.bit_period_s,
-                    separation_bits=self.decoder.separation / self.decoder.bit_ticks,
-                    tolerance_bits=self.decoder.tolerance_bits, max_bad=self.decoder.max_bad,
-                    min_votes=self.decoder.min_votes,
-                    first_edge_slack_bits=self.decoder.first_edge_slack_bits,
-                    min_checksums=self.decoder.min_checksums)
-            self._origin = z
-        self.turn_rate.add(z)
-        self.turn_rate_hz = self.turn_rate.turn_rate_hz
+        batch = self.bearings.feed(accepted[0], stamp_to_seconds(msg.header.stamp))
+        if batch is not None:
+            self._publish(batch)
 
     # ---------------------------------------------------------------- simulation
     def _check_fault(self, name: str, value):
@@ -496,145 +414,65 @@ class TurretSensorNode(ContainedNode):
             self.get_logger().info('fault injection: ' + ', '.join(
                 f'{k} = {sorted(v) if isinstance(v, frozenset) else v}' for k, v in new.items()))
         self.fault.update(new)
+        self.bearings.turn_rate_correction = self.fault['turn_rate_correction']
+        if self.simulator is not None:
+            self.simulator.faults = self._faults()
         return SetParametersResult(successful=True)
 
-    def _simulated_emitters(self) -> list[BeaconEmitter]:
-        """What the turret can see this revolution: the beacons not occluded, plus mirror
-        images of some of them in the reflection wall: same code and clock (a valid identity),
-        position mirrored, intensity × reflection_gain, simulated with the same physics. For a
-        share r of the detections to be reflections, r / (1 − r) images per visible beacon are
-        due per revolution: the fraction accumulates and each whole image goes to a beacon drawn
-        at random (glints come and go; the count stays exact). Images carry the id −(id + 1) so
-        the capture's ground truth tells them apart."""
-        hidden = self.fault['occluded_beacons']
-        out = [e for bid, (_, e) in sorted(self.beacons.items()) if bid not in hidden]
-        rate = self.fault['reflection_rate']
-        if rate <= 0:
-            self._reflection_credit = 0.0
-        elif out:
-            self._reflection_credit += rate / (1.0 - rate) * len(out)
-            n = min(int(self._reflection_credit), len(out))
-            self._reflection_credit -= n
-            x1, y1, x2, y2 = self.fault['reflection_wall']
-            L = math.hypot(x2 - x1, y2 - y1)
-            nx, ny = -(y2 - y1) / L, (x2 - x1) / L          # unit normal of the mirror line
-            for i in self.fault_rng.choice(len(out), size=n, replace=False):
-                e = out[int(i)]
-                s = 2.0 * ((e.x - x1) * nx + (e.y - y1) * ny)
-                out.append(dataclasses.replace(
-                    e, beacon_id=-(e.beacon_id + 1), x=e.x - s * nx, y=e.y - s * ny,
-                    power_w_sr=e.power_w_sr * self.fault['reflection_gain']))
-        return out
-
-    def _turret_angles(self, det: Detection, origin: int) -> Detection:
-        """Φ_b and Φ_w (eq. 7, 23) from the detection's ticks, counted from the latest optical-
-        switch zero reference with the measured ticks per turn (or the nominal count when
-        turn_rate_correction is off): a slipping motor does not bias the bearings."""
-        corrected = self.fault['turn_rate_correction']
-        mid = det.mid_tick + origin
-        return dataclasses.replace(
-            det, bearing=self.turn_rate.angle(mid, corrected),
-            window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
+    def _faults(self) -> TurretFaults:
+        f = self.fault
+        return TurretFaults(f['occluded_beacons'], f['reflection_rate'], f['reflection_wall'],
+                            f['reflection_gain'])
 
     def _on_revolution_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
-        tm = self.timing
-        Tt = tm.true_ticks_per_turn          # a true turn [ticks] (motor slip: not 62 400)
-        # Revolutions that are complete by now.
-        done = math.floor((tm.count_at(now) - tm.zero_count) / Tt)
-        if done - self._next_rev > self.max_catch_up:
-            skip = done - self.max_catch_up - self._next_rev
-            self.counts['revolutions_skipped'] += skip
-            self._next_rev += skip
-        while self._next_rev < done:
-            k = self._next_rev
-            c0 = tm.revolution_start_count(k)
-            t0 = float(tm.time_at(c0))
-            t1 = float(tm.time_at(c0 + Tt))
-            last = self.pose.last_time
-            if last is not None and last < t1 and now - t1 < self.gt_wait_s:
-                return      # the pose at the end of the turn is on its way: next poll
-            self._next_rev += 1
-            if last is None:
-                self.drops.count('revolution_without_ground_truth')
-                continue
-            if t1 - last > self.gt_timeout_s:
-                self.drops.count('revolution_ground_truth_stale')
-                self.get_logger().warning(f'ground truth is {t1 - last:.2f} s old: not simulating',
-                                          throttle_duration_sec=5.0)
-                continue
-            cap = simulate_counts(self._simulated_emitters(), self.pose, c0, c0 + Tt,
-                                  timing=tm, receiver=self.receiver, mount=self.mount,
-                                  rng=self.rng)
-            self.fault_counts['reflections_injected'] += sum(w.beacon_id < 0
-                                                             for w in cap.windows)
-            for zt in cap.zero_ticks.tolist():
-                self.turn_rate.add(zt)
-            self.turn_rate_hz = self.turn_rate.turn_rate_hz
+        """Every revolution the ground truth covers, as soon as it is over: simulated, turned
+        into the capture stream a real driver publishes, and decoded from it."""
+        for rev in self.simulator.step(self._clock_s(), self.pose):
+            events = capture_events(rev.capture)
             if self._edges_pub is not None:
-                self._publish_capture(cap, t0)
-            self._anchor = (t0, c0 - 0.5)    # latched tick n <-> mean count n + 0.5
-            z = tm.zero_tick
-            dets = self.decoder.feed(zip((cap.ticks - z).tolist(), cap.levels.tolist()),
-                                     now_tick=int(math.floor(c0 + Tt)) - z)
-            self._origin = z
-            self._publish_bearings(dets, t0)
-
-    def _publish_capture(self, cap, t0: float) -> None:
-        n_e, n_z = cap.ticks.size, cap.zero_ticks.size
-        ev = layouts.EDGES.empty(n_e + n_z)
-        ev['tick'][:n_z] = cap.zero_ticks
-        ev['kind'][:n_z] = layouts.EDGE_ZERO_REFERENCE
-        ev['level'][:n_z] = 0
-        ev['tick'][n_z:] = cap.ticks
-        ev['level'][n_z:] = cap.levels
-        ev['kind'][n_z:] = layouts.EDGE_CAPTURE
-        ev = ev[np.argsort(ev['tick'], kind='stable')]
-        self._edges_pub.publish(pack(layouts.EDGES, ev, stamp=seconds_to_stamp(t0),
-                                     frame_id=frames.TURRET))
+                self._edges_pub.publish(pack(layouts.EDGES, events,
+                                             stamp=seconds_to_stamp(rev.t0),
+                                             frame_id=frames.TURRET))
+            batch = self.bearings.feed(events, rev.t0,
+                                       until_tick=int(math.floor(rev.capture.count_range[1])))
+            if batch is not None:
+                self._publish(batch)
 
     # ---------------------------------------------------------------- outputs
-    def _tick_time(self, tick: float) -> float:
-        t_a, tick_a = self._anchor
-        return t_a + (tick - tick_a) / self.timing.timer_hz
+    @property
+    def counts(self) -> dict[str, int]:
+        """Decoder counters (revolutions, detections by status) and the simulator's skips."""
+        out = dict(self.bearings.counts)
+        if self.simulator is not None:
+            out['revolutions_skipped'] = self.simulator.counts['revolutions_skipped']
+        return out
 
-    def _publish_bearings(self, dets: list[Detection], stamp: float | None) -> None:
-        origin = self._origin if self._origin is not None else 0
-        if self.turn_rate.started:
-            dets = [self._turret_angles(det, origin) for det in dets]
-        if stamp is None:
-            stamp = self._anchor[0] if self._anchor else self.get_clock().now().nanoseconds * 1e-9
-        rec = layouts.BEARINGS.empty(len(dets))
-        worst = max(self.variance.values(), default=float('nan'))
-        for i, det in enumerate(dets):
-            bid = det.beacon_id if det.beacon_id is not None else -1
-            rec['beacon_id'][i] = bid
-            rec['bearing'][i] = det.bearing
-            rec['x'][i], rec['y'][i] = math.cos(det.bearing), math.sin(det.bearing)
-            rec['window'][i] = det.window
-            rec['rising'][i] = det.rising_tick + origin
-            rec['falling'][i] = det.falling_tick + origin
-            rec['variance'][i] = self.variance.get(bid, worst) if det.status == STATUS_OK \
-                else worst
-            rec['status'][i] = _STATUS_CODE[det.status]
-            rec['time'][i] = (self._tick_time(det.mid_tick + origin) - stamp) if self._anchor \
-                else 0.0
-            if det.status == STATUS_OK:
-                self.counts['detections_ok'] += 1
-                self.seen.add(bid)
-            elif det.status == STATUS_COLLISION:     # overlapping beacons
-                self.counts['collisions_rejected'] += 1
-            elif det.status == STATUS_INVALID:       # one code, bad durations
-                self.counts['invalid_rejected'] += 1
-            else:
-                self.counts['unknown_groups'] += 1
-        self.counts['revolutions'] += 1
-        self._bearings_pub.publish(pack(layouts.BEARINGS, rec, stamp=seconds_to_stamp(stamp),
+    @property
+    def decoder(self):
+        """The edge decoder in use (``decoder.EdgeStreamDecoder``)."""
+        return self.bearings.decoder
+
+    def _drop_values(self) -> dict:
+        """Dropped inputs by reason: the node's checks, the decoder's stream gate, and the
+        simulated revolutions lost for want of ground truth."""
+        drops = diagnostics.DropCounter()
+        drops.by_reason.update(self.drops.by_reason)
+        drops.by_reason.update(self.bearings.drops)
+        if self.simulator is not None:
+            c = self.simulator.counts
+            for reason in ('revolution_without_ground_truth', 'revolution_ground_truth_stale'):
+                if c[reason]:
+                    drops.by_reason[reason] = c[reason]
+        return drops.as_values()
+
+    def _publish(self, batch: BearingBatch) -> None:
+        self._bearings_pub.publish(pack(layouts.BEARINGS, batch.records,
+                                        stamp=seconds_to_stamp(batch.stamp),
                                         frame_id=frames.TURRET))
 
     def _motor_and_fault_values(self) -> dict:
         """Measured turn rate (optical-switch period) and the fault-injection state."""
-        est = self.turn_rate
+        est = self.bearings.turn_rate
         out = {'ticks_per_turn_measured': est.ticks_per_turn if est.measured else math.nan,
                'turret_speed_error_measured': est.speed_error,
                'turn_rate_correction': self.fault['turn_rate_correction'],
@@ -642,12 +480,12 @@ class TurretSensorNode(ContainedNode):
         if self.source == 'simulate':
             out.update(turret_speed_error_simulated=self.timing.speed_error,
                        occluded_beacons=' '.join(map(str, sorted(self.fault['occluded_beacons']))),
-                       reflection_rate=self.fault['reflection_rate'], **self.fault_counts)
+                       reflection_rate=self.fault['reflection_rate'],
+                       reflections_injected=self.simulator.counts['reflections_injected'])
         return out
 
     def _publish_diagnostics(self) -> None:
-        seen = sorted(self.seen)
-        self.seen = set()
+        seen = self.bearings.take_seen()
         # A beacon of the map that gave no valid detection this period: out of the turret's
         # range (a large room), hidden, or its code colliding. Named per id.
         unseen = sorted(set(self.beacons) - set(seen))
@@ -655,22 +493,23 @@ class TurretSensorNode(ContainedNode):
             f'; unseen: {" ".join(map(str, unseen))} (out of range or hidden)' if unseen else '')
         if self.source == 'simulate' and self.pose.last_time is None:
             level, message = diagnostics.WARN, 'no ground truth yet'
-        elif self.source == 'edges' and self._origin is None:
+        elif self.source == 'edges' and self.bearings.origin is None:
             level, message = diagnostics.WARN, 'no zero reference yet'
         elif len(seen) < 3:
             level, message = diagnostics.WARN, (f'only {len(seen)} beacons seen (3 needed); '
                                                 f'unseen: {" ".join(map(str, unseen))}')
-        values = {'source': self.source, 'turn_rate_hz': self.turn_rate_hz,
+        values = {'source': self.source, 'turn_rate_hz': self.bearings.turn_rate.turn_rate_hz,
                   'beacons_known': len(self.beacons),
                   'beacons_seen': ' '.join(map(str, seen)),
                   'beacons_unseen': ' '.join(map(str, unseen)), **self.counts,
-                  **self.drops.as_values(), **self._motor_and_fault_values()}
+                  **self._drop_values(), **self._motor_and_fault_values()}
         slip = values.get('turret_speed_error_measured', math.nan)
         if level == diagnostics.OK and abs(slip) > 1e-3:   # > 0.1 %: the motor slips
             how = 'corrected' if self.fault['turn_rate_correction'] else 'NOT corrected'
             level = diagnostics.WARN
             message = (f'turret speed {100 * slip:+.2f} % off nominal (motor slip: '
-                       f'{self.turn_rate.ticks_per_turn:.1f} ticks/turn measured, angles {how}); '
+                       f'{self.bearings.turn_rate.ticks_per_turn:.1f} ticks/turn measured, '
+                       f'angles {how}); '
                        f'{message}')
         level, message = self.callback_guard.report(level, message, values)
         status = diagnostics.make_status(f'{self.get_name()}: BeAMS turret', level, message,
