@@ -36,8 +36,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 
 from interfaces_py import frames, layouts, qos, scenario_binding, topics
-from interfaces_py.checks import (MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE,
-                                  beacon_record_problems, coordinates_ok, covariance_problem)
+from interfaces_py.checks import beacon_record_problems, covariance_problem
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
                                        pose_with_covariance_msg, pose_with_covariance_to_pose2d,
@@ -51,6 +50,7 @@ from interfaces_py.scenario import NOISE_DEFAULTS, load_scenario_param
 
 from .consistency import ConsistencyConfig, ConsistencyMonitor
 from .fusion import FusionConfig, FusionCore
+from .measurements import LocalizationInputs
 from .motion import OdometryNoise
 
 # Without a scenario the filter models the default scenario's wheel odometry.
@@ -123,7 +123,7 @@ class LocalizationNode(ContainedNode):
                    'when scenario_file is set, else no check')
         rx_pos = d('receiver_positions_m', [], 'x, y, z [m] in map of each receiver of '
                    'receiver_ids (3 numbers per receiver)')
-        self.rx_tolerance = d('receiver_position_tolerance_m', 0.01, 'a DPOA record whose '
+        rx_tolerance = d('receiver_position_tolerance_m', 0.01, 'a DPOA record whose '
                               'receiver or reference position differs from the known layout by '
                               'more than this is dropped [m]', min_value=0.0, max_value=1.0)
         self.stream_timeout = d('stream_timeout_s', 1.0, 'an enabled input silent for longer '
@@ -183,6 +183,8 @@ class LocalizationNode(ContainedNode):
             raise ConfigError(f'node {self.get_fully_qualified_name()}: {exc}') from exc
         self.core = FusionCore(config)
         self.consistency = ConsistencyMonitor(ConsistencyConfig(window_s=consistency_window))
+        self.inputs = LocalizationInputs(self.core, self.consistency, self.receiver_layout,
+                                         rx_tolerance)
         # finding key -> (monotonic time it was logged, last time it was active)
         self._findings_logged: dict[str, tuple[float, float]] = {}
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
@@ -322,15 +324,9 @@ class LocalizationNode(ContainedNode):
         self._recent[source].append(key)
         return False
 
-    def _too_old(self, source: str, t: float) -> bool:
-        """Older than history_length behind the newest data: outside the rewind/replay window
-        (a measurement inside it is inserted in time order and the filter replays)."""
-        horizon = self.core.latest_time - self.core.config.history_s
-        if self.core.initialised and t < horizon:
-            self._drop(source, 'too_old', f'{horizon - t:.3f} s beyond the '
-                       f'{self.core.config.history_s:g} s history')
-            return True
-        return False
+    def _drops(self, source: str, outcome) -> None:
+        for d in outcome.drops:
+            self._drop(source, d.reason, d.detail, d.n)
 
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
@@ -432,60 +428,15 @@ class LocalizationNode(ContainedNode):
         batch = self._records('bearings', batch)
         if batch is None or self._seen_before('bearings', msg):
             return
-        status_known = np.isin(batch['status'], list(layouts.STATUS_NAMES))
-        if not np.all(status_known):
-            self._drop('bearings', 'invalid_record', 'status not 0 (ok), 1 (collision), 2 '
-                       '(unknown) or 3 (invalid)', int(np.sum(~status_known)))
-        ok = batch[batch['status'] == layouts.STATUS_OK]     # collision/unknown/invalid: no bearing
-        valid = (ok['variance'] >= MIN_VARIANCE) & (ok['variance'] <= MAX_VARIANCE) \
-            & (ok['bearing'] >= 0) \
-            & (ok['bearing'] < 2 * math.pi + 1e-9) \
-            & (np.abs(ok['time']) <= self.core.config.history_s)
-        if not np.all(valid):
-            self._drop('bearings', 'invalid_record', f'variance outside [{MIN_VARIANCE:g}, '
-                       f'{MAX_VARIANCE:g}], '
-                       f'bearing outside [0, 2pi) or time offset beyond history_length',
-                       int(np.sum(~valid)))
-            ok = ok[valid]
-        if len(ok) == 0 or self._too_old('bearings', t0 + float(np.max(ok['time']))):
+        out = self.inputs.bearings(t0, batch)
+        self._drops('bearings', out)
+        if not out.fused:
             return
-        result = self.core.add_bearings(t0, ok['time'], ok['beacon_id'], ok['bearing'],
-                                        ok['variance'])
-        known = self.core.beacon_map
-        self.consistency.add_bearings(t0, ok['beacon_id'],
-                                      [int(i) in known for i in ok['beacon_id']])
-        self._feed_innovations()
-        unknown = sum(o == 'unknown_beacon' for o in result.outcomes)
-        if unknown:
-            self._drop('bearings', 'unknown_beacon_id',
-                       f'{unknown} detection(s) of beacon(s) '
-                       f'{sorted(set(ok["beacon_id"].tolist()) - set(self.core.beacon_map))}',
-                       unknown)
-        if result.fix is not None:
-            f = result.fix
+        if out.fix is not None:
+            f = out.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
-            self.consistency.add_revolution_fix(
-                f.t, math.sqrt(max(f.cov[0, 0] + f.cov[1, 1], 0.0)) if f.good else math.inf)
         self._fused('bearings', info)
         self._publish_pose(None)
-
-    def _known_receivers(self, batch) -> tuple[np.ndarray, np.ndarray]:
-        """Per row: does its receiver, does its reference match the known layout (id and
-        position within receiver_position_tolerance_m)? All True when no layout is known."""
-        layout = self.receiver_layout
-        if layout is None:
-            return np.ones(len(batch), dtype=bool), np.ones(len(batch), dtype=bool)
-        nowhere = np.full(3, np.nan)
-
-        def match(ids, xyz) -> np.ndarray:
-            known = np.array([layout.get(int(i), nowhere) for i in ids]).reshape(-1, 3)
-            with np.errstate(invalid='ignore'):
-                return np.linalg.norm(known - xyz, axis=1) <= self.rx_tolerance
-
-        rx = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
-        ref = match(batch['reference_id'],
-                    np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
-        return rx, ref
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
@@ -498,56 +449,12 @@ class LocalizationNode(ContainedNode):
         batch = self._records('dpoa', batch)
         if batch is None or self._seen_before('dpoa', msg):
             return
-        refs = np.unique(batch['reference_id'])
-        if len(refs) != 1:
-            self._drop('dpoa', 'mixed_references', f'reference ids {refs.tolist()}')
+        out = self.inputs.dpoa(t0, batch)
+        self._drops('dpoa', out)
+        if not out.fused:
             return
-        # positions and differences a map can hold (without a receiver layout nothing else
-        # bounds them, and the filter squares them)
-        in_domain = coordinates_ok(batch['x'], batch['y'], batch['z'], batch['ref_x'],
-                                   batch['ref_y'], batch['ref_z']) \
-            & (np.abs(batch['range_difference']) <= 2 * MAX_COORDINATE_M)
-        if not np.all(in_domain):
-            self._drop('dpoa', 'invalid_record', f'position beyond ±{MAX_COORDINATE_M:g} m',
-                       int(np.sum(~in_domain)))
-            batch = batch[in_domain]
-            if len(batch) == 0:
-                return
-        rx_known, ref_known = self._known_receivers(batch)
-        self.consistency.add_receivers(t0, np.concatenate([batch['receiver_id'],
-                                                           batch['reference_id'][:1]]),
-                                       np.concatenate([rx_known, ref_known[:1]]))
-        known = rx_known & ref_known & (batch['receiver_id'] != batch['reference_id'])
-        if not np.all(known):
-            bad = batch[~known]
-            ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
-            self._drop('dpoa', 'unknown_receiver', f'receiver/reference ids {ids} not in the '
-                       f'layout or misplaced by > {self.rx_tolerance:g} m', int(np.sum(~known)))
-            batch = batch[known]
-            if len(batch) == 0:
-                return
-        own = batch['variance'] - batch['reference_variance']
-        if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
-                or np.any(batch['variance'] > MAX_VARIANCE) \
-                or np.any(batch['variance'] < MIN_VARIANCE):
-            self._drop('dpoa', 'invalid_variance', f'variance < reference_variance, or outside '
-                       f'[{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(batch))
-            return
-        if np.any(np.abs(batch['time']) > self.core.config.history_s):
-            self._drop('dpoa', 'invalid_record', f'time offset up to '
-                       f'{float(np.max(np.abs(batch["time"]))):.3g} s beyond history_length',
-                       len(batch))
-            return
-        t = t0 + float(np.mean(batch['time']))     # |time| bounded above: the mean cannot overflow
-        if self._too_old('dpoa', t):
-            return
-        ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
-        receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
-        result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
-                                                 own, float(batch['reference_variance'][0]))
-        self._feed_innovations()
-        if result.fix is not None:
-            f = result.fix
+        if out.fix is not None:
+            f = out.fix
             cov = np.array(f.cov, dtype=float)
             if not np.isfinite(cov[2, 2]):
                 cov[2, 2] = 1e6        # heading unknown to a TDOA fix alone
@@ -579,10 +486,6 @@ class LocalizationNode(ContainedNode):
         t = p.t if p.t != 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
-
-    def _feed_innovations(self) -> None:
-        for sensor, t, d2, dof in self.core.drain_innovations():
-            self.consistency.add_nis(sensor, t, d2, dof)
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish_pose(self, twist) -> bool:

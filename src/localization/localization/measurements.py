@@ -1,0 +1,190 @@
+"""Sensor records into the filter: the record-level rules of the localization's input (no ROS).
+
+The localization node decodes a message, checks its frame, its stamp against its clock and that
+it is no duplicate; what is left is a batch of records (``interfaces_py.layouts`` BEARINGS or
+DPOA) and the batch's stamp. ``LocalizationInputs`` applies the rules that depend on the records
+and on the filter — which records are bearings, which values a map can hold, which receivers
+belong to the known cell, how a DPOA row's variance splits into its own and the shared
+reference part, what is too old to replay — feeds FusionCore and the consistency monitor, and
+returns what it dropped, by reason. The node, the offline pipeline (``beams-sim``) and a
+recording's replay call this same code, so a figure measured offline speaks about the node.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from interfaces_py import layouts
+from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE, coordinates_ok
+
+from .consistency import ConsistencyMonitor
+from .fusion import Fix, FusionCore
+
+
+@dataclass(frozen=True)
+class Drop:
+    """``n`` records (or a whole batch) not fused, for ``reason`` (a diagnostics key)."""
+
+    reason: str
+    detail: str
+    n: int = 1
+
+
+@dataclass
+class Outcome:
+    """What one batch did: the drops, the stand-alone fix of the batch (ToTal / bearing LS, or
+    TDOA), and whether anything reached the filter."""
+
+    drops: list[Drop] = field(default_factory=list)
+    fix: Fix | None = None
+    fused: bool = False
+
+
+class LocalizationInputs:
+    """Bearings and DPOA batches into ``core`` (a FusionCore) and ``consistency``.
+
+    receiver_layout: {receiver id: (x, y, z)} of the known cell, or None (no check); a DPOA row
+    naming another receiver, or placing one more than ``receiver_tolerance_m`` away, is dropped
+    ('unknown_receiver')."""
+
+    def __init__(self, core: FusionCore, consistency: ConsistencyMonitor,
+                 receiver_layout: dict[int, np.ndarray] | None = None,
+                 receiver_tolerance_m: float = 0.01) -> None:
+        self.core = core
+        self.consistency = consistency
+        self.receiver_layout = receiver_layout
+        self.receiver_tolerance_m = float(receiver_tolerance_m)
+
+    def _too_old(self, t: float) -> Drop | None:
+        """Older than history_length behind the newest data: outside the rewind/replay window
+        (a measurement inside it is inserted in time order and the filter replays)."""
+        horizon = self.core.latest_time - self.core.config.history_s
+        if self.core.initialised and t < horizon:
+            return Drop('too_old', f'{horizon - t:.3f} s beyond the '
+                                   f'{self.core.config.history_s:g} s history')
+        return None
+
+    def _feed_innovations(self) -> None:
+        for sensor, t, d2, dof in self.core.drain_innovations():
+            self.consistency.add_nis(sensor, t, d2, dof)
+
+    # ---- BeAMS ----
+    def bearings(self, t0: float, batch: np.ndarray) -> Outcome:
+        """One revolution's BEARINGS records (finite values) stamped t0 [s]."""
+        out = Outcome()
+        status_known = np.isin(batch['status'], list(layouts.STATUS_NAMES))
+        if not np.all(status_known):
+            out.drops.append(Drop('invalid_record', 'status not 0 (ok), 1 (collision), '
+                                  '2 (unknown) or 3 (invalid)', int(np.sum(~status_known))))
+        ok = batch[batch['status'] == layouts.STATUS_OK]     # collision/unknown/invalid: none
+        valid = (ok['variance'] >= MIN_VARIANCE) & (ok['variance'] <= MAX_VARIANCE) \
+            & (ok['bearing'] >= 0) & (ok['bearing'] < 2 * math.pi + 1e-9) \
+            & (np.abs(ok['time']) <= self.core.config.history_s)
+        if not np.all(valid):
+            out.drops.append(Drop('invalid_record', f'variance outside [{MIN_VARIANCE:g}, '
+                                  f'{MAX_VARIANCE:g}], bearing outside [0, 2pi) or time offset '
+                                  f'beyond history_length', int(np.sum(~valid))))
+            ok = ok[valid]
+        if len(ok) == 0:
+            return out
+        old = self._too_old(t0 + float(np.max(ok['time'])))
+        if old is not None:
+            out.drops.append(old)
+            return out
+        result = self.core.add_bearings(t0, ok['time'], ok['beacon_id'], ok['bearing'],
+                                        ok['variance'])
+        known = self.core.beacon_map
+        self.consistency.add_bearings(t0, ok['beacon_id'],
+                                      [int(i) in known for i in ok['beacon_id']])
+        self._feed_innovations()
+        unknown = sum(o == 'unknown_beacon' for o in result.outcomes)
+        if unknown:
+            out.drops.append(Drop('unknown_beacon_id', f'{unknown} detection(s) of beacon(s) '
+                                  f'{sorted(set(ok["beacon_id"].tolist()) - set(known))}',
+                                  unknown))
+        if result.fix is not None:
+            f = result.fix
+            self.consistency.add_revolution_fix(
+                f.t, math.sqrt(max(f.cov[0, 0] + f.cov[1, 1], 0.0)) if f.good else math.inf)
+        out.fix, out.fused = result.fix, True
+        return out
+
+    # ---- IR-LPS ----
+    def known_receivers(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per row: does its receiver, does its reference match the known layout (id and
+        position within receiver_tolerance_m)? All True when no layout is known."""
+        layout = self.receiver_layout
+        if layout is None:
+            return np.ones(len(batch), dtype=bool), np.ones(len(batch), dtype=bool)
+        nowhere = np.full(3, np.nan)
+
+        def match(ids, xyz) -> np.ndarray:
+            known = np.array([layout.get(int(i), nowhere) for i in ids]).reshape(-1, 3)
+            with np.errstate(invalid='ignore'):
+                return np.linalg.norm(known - xyz, axis=1) <= self.receiver_tolerance_m
+
+        rx = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
+        ref = match(batch['reference_id'],
+                    np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
+        return rx, ref
+
+    def dpoa(self, t0: float, batch: np.ndarray) -> Outcome:
+        """One DPOA batch (finite values) stamped t0 [s], fused jointly with its covariance
+        diag(own variances) + reference_variance·11ᵀ."""
+        out = Outcome()
+        refs = np.unique(batch['reference_id'])
+        if len(refs) != 1:
+            out.drops.append(Drop('mixed_references', f'reference ids {refs.tolist()}'))
+            return out
+        # Positions and differences a map can hold (without a receiver layout nothing else
+        # bounds them, and the filter squares them).
+        in_domain = coordinates_ok(batch['x'], batch['y'], batch['z'], batch['ref_x'],
+                                   batch['ref_y'], batch['ref_z']) \
+            & (np.abs(batch['range_difference']) <= 2 * MAX_COORDINATE_M)
+        if not np.all(in_domain):
+            out.drops.append(Drop('invalid_record', f'position beyond ±{MAX_COORDINATE_M:g} m',
+                                  int(np.sum(~in_domain))))
+            batch = batch[in_domain]
+            if len(batch) == 0:
+                return out
+        rx_known, ref_known = self.known_receivers(batch)
+        self.consistency.add_receivers(t0, np.concatenate([batch['receiver_id'],
+                                                           batch['reference_id'][:1]]),
+                                       np.concatenate([rx_known, ref_known[:1]]))
+        known = rx_known & ref_known & (batch['receiver_id'] != batch['reference_id'])
+        if not np.all(known):
+            bad = batch[~known]
+            ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
+            out.drops.append(Drop('unknown_receiver', f'receiver/reference ids {ids} not in the '
+                                  f'layout or misplaced by > {self.receiver_tolerance_m:g} m',
+                                  int(np.sum(~known))))
+            batch = batch[known]
+            if len(batch) == 0:
+                return out
+        own = batch['variance'] - batch['reference_variance']
+        if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
+                or np.any(batch['variance'] > MAX_VARIANCE) \
+                or np.any(batch['variance'] < MIN_VARIANCE):
+            out.drops.append(Drop('invalid_variance', f'variance < reference_variance, or '
+                                  f'outside [{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(batch)))
+            return out
+        if np.any(np.abs(batch['time']) > self.core.config.history_s):
+            out.drops.append(Drop('invalid_record', f'time offset up to '
+                                  f'{float(np.max(np.abs(batch["time"]))):.3g} s beyond '
+                                  f'history_length', len(batch)))
+            return out
+        t = t0 + float(np.mean(batch['time']))     # |time| bounded above: no overflow
+        old = self._too_old(t)
+        if old is not None:
+            out.drops.append(old)
+            return out
+        ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
+        receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
+        result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
+                                                 own, float(batch['reference_variance'][0]))
+        self._feed_innovations()
+        out.fix, out.fused = result.fix, True
+        return out
