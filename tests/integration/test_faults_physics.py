@@ -524,7 +524,7 @@ def test_row8_clock_drift_motor_slip_and_wheel_radius_error(ros_context, executo
     assert float(diag['turn_rate_hz']) == pytest.approx(10.116, abs=1e-3)
     assert 'motor slip' in message
     # The wheel odometry over-reads by 2 % (plus its 1 cm/sqrt(m) random walk).
-    assert nodes['robot_sim'].odometry.noise.wheel_radius_error == 0.02
+    assert nodes['robot_sim'].base.odometry.noise.wheel_radius_error == 0.02
     assert 1.005 < odo_scale < 1.035, f'odometry / true distance {odo_scale:.4f}'
     assert rmse(good) < 0.01 and good[:, 1].max() < 0.015
     # Corrected, the bearings are as good as a healthy turret's (median 0.035 deg); without the

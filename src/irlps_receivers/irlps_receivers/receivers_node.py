@@ -59,7 +59,7 @@ from interfaces_py.scenario import load_scenario_param
 
 from .cell import ReceiverCell, square_cell
 from .coverage import coverage_map
-from .frontend import F4Lag
+from .measurement import SingleEmitterCell, dpoa_records, emitter_position
 from .hardware import default_hardware_path, load_hardware
 from .slots import PoseTrack, SharedF4, SlotPlan, SlotScheduler, settle_residual
 
@@ -85,7 +85,6 @@ class _Robot:
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
         self.arrival: float | None = None          # monotonic time of the last accepted pose
         self.used = True                           # single mode: latest pose already measured
-        self.lag: F4Lag | None = None              # single mode: the F4 follows this robot only
         self.last_state = None
         self.publish_times: deque[float] = deque()
         self.batches = 0
@@ -230,7 +229,6 @@ class ReceiversNode(ContainedNode):
         self.cell = ReceiverCell(self.hw, receivers, main_receiver=main_index)
         self.receiver_ids = np.asarray(ids, dtype=np.uint32)
         self.rng = np.random.default_rng(None if seed < 0 else seed)
-        self.metres_per_rad = self.hw.metres_per_radian
         self.drops = DropCounter()       # single mode: the robot's counter (kept for callers)
         self.batches = 0
         self.pub_dpoa = None
@@ -246,10 +244,12 @@ class ReceiversNode(ContainedNode):
                                            qos.SENSOR_PUB)
             self.create_subscription(Odometry, _topic(rb.namespace, topics.GROUND_TRUTH),
                                      lambda m, rb=rb: self._on_pose(rb, m), qos.RELIABLE)
+        self.single: SingleEmitterCell | None = None
         if self.plan is None:
             only = self.robots['']
             only.drops = self.drops
-            only.lag = F4Lag(self.hw.f4_cutoff_hz) if self.apply_lag else None
+            self.single = SingleEmitterCell(self.cell, self.receiver_ids, self.rng,
+                                            f4_lag=self.apply_lag)
             self.pub_dpoa = only.pub
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         else:
@@ -351,9 +351,8 @@ class ReceiversNode(ContainedNode):
                 # phasor has the new emitter's phase, i.e. the F4 restarts settled.
                 if self.f4 is not None:
                     self.f4.reset()
-                for rb in self.robots.values():
-                    if rb.lag is not None:
-                        rb.lag = F4Lag(self.hw.f4_cutoff_hz)
+                if self.single is not None:
+                    self.single.reset_lag()
         return SetParametersResult(successful=True)
 
     # ---- input ----
@@ -384,9 +383,7 @@ class ReceiversNode(ContainedNode):
             self.get_logger().warning(f'ground truth stamped {ahead:.3f} s ahead of the clock: '
                                       f'dropped', throttle_duration_sec=5.0)
             return
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        ox, oy, oz = rb.offset
-        emitter = np.array([pose.x + c * ox - s * oy, pose.y + s * ox + c * oy, z + oz])
+        emitter = emitter_position(pose.x, pose.y, pose.yaw, z, rb.offset)
         rb.latest = (msg.header.stamp, pose.t, emitter)
         rb.arrival = time.monotonic()
         rb.used = False
@@ -401,15 +398,15 @@ class ReceiversNode(ContainedNode):
             return
         stamp, t, emitter = rb.latest
         rb.used = True
-        state = self.cell.evaluate(emitter)
-        rb.last_state = state
-        truth = None
-        if rb.lag is not None:   # the F4 lag of a moving robot (Section V-B)
-            lagged = rb.lag.update(t, state.ranges_m[0])
-            main = state.main_index[0]
-            if main >= 0:
-                truth = (lagged - lagged[main])[None, :]
-        self._publish_batch(rb, state, truth, stamp, 0.0)
+        if self.blackout:                        # fault injection: no receiver gets the signal
+            self.blacked_out += 1
+            return
+        records = self.single.measure(t, emitter)
+        rb.last_state = self.single.last_state
+        if records is None:                      # CI < 2 at the robot: nothing to measure
+            rb.no_pair += 1
+            return
+        self._publish_records(rb, records, stamp)
 
     # ---- output: several robots, one per slot ----
     def _on_slot_timer(self) -> None:
@@ -478,29 +475,19 @@ class ReceiversNode(ContainedNode):
         return True
 
     def _publish_batch(self, rb: _Robot, state, truth, stamp, time_s: float) -> None:
-        """One DPOA batch of ``rb``: the pairs above threshold, eq. (14) noise, stamp + time."""
+        """One DPOA batch of ``rb`` (a time slot): the pairs above threshold, eq. (14) noise."""
         if self.blackout:                        # fault injection: no receiver gets the signal
             self.blacked_out += 1
             return
-        pairs = np.flatnonzero(state.pair_mask[0])
-        if pairs.size == 0:                      # CI < 2 at the robot: nothing to measure
+        if not state.pair_mask[0].any():         # CI < 2 at the robot: nothing to measure
             rb.no_pair += 1
             return
         est = self.cell.draw_dpoa(state, self.rng, truth)[0]
-        main = state.main_index[0]
-        rec = layouts.DPOA.empty(pairs.size)
-        pos = self.cell.receivers
-        rec['x'], rec['y'], rec['z'] = pos[pairs, 0], pos[pairs, 1], pos[pairs, 2]
-        rec['receiver_id'] = self.receiver_ids[pairs]
-        rec['reference_id'] = self.receiver_ids[main]
-        rec['ref_x'], rec['ref_y'], rec['ref_z'] = pos[main]
-        rec['dpoa'] = est[pairs]
-        rec['range_difference'] = est[pairs] * self.metres_per_rad
-        rec['snr_eff_db'] = state.snr_eff_db[0, pairs]
-        rec['variance'] = state.range_difference_var_m2[0, pairs]
-        rec['reference_variance'] = state.reference_var_m2[0]
-        rec['time'] = time_s
-        rb.pub.publish(pack(layouts.DPOA, rec, stamp=stamp, frame_id=self.frame_id))
+        self._publish_records(rb, dpoa_records(self.cell, state, est, self.receiver_ids,
+                                               time_s), stamp)
+
+    def _publish_records(self, rb: _Robot, records: np.ndarray, stamp) -> None:
+        rb.pub.publish(pack(layouts.DPOA, records, stamp=stamp, frame_id=self.frame_id))
         rb.batches += 1
         self.batches += 1
         rb.publish_times.append(time.monotonic())

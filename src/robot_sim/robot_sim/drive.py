@@ -139,3 +139,26 @@ class WheelOdometry:
         self.yaw = _wrap(self.yaw + dyaw_m)
         self.last_ds, self.last_dyaw = ds_m, dyaw_m
         return ds_m, dyaw_m
+
+
+class SimulatedBase:
+    """A differential-drive base following its trajectory: the true state and the wheel
+    odometry after each control period. The robot_sim node and the offline pipeline step it."""
+
+    def __init__(self, waypoints, speed_mps: float, loop: bool, max_yaw_rate_rps: float,
+                 initial_pose: tuple[float, float, float], noise: OdometryNoise,
+                 rng: np.random.Generator) -> None:
+        self.follower = PurePursuit(waypoints, speed_mps, loop, max_yaw_rate_rps=max_yaw_rate_rps)
+        self.state = State(*initial_pose)
+        self.odometry = WheelOdometry(noise, rng)
+
+    def step(self, dt: float) -> tuple[float, float]:
+        """Advance by dt [s]: the commanded (v [m/s], ω [rad/s]) it drove with."""
+        v, w = self.follower.command(self.state)
+        self.state = integrate(self.state, v, w, dt)
+        self.odometry.step(v * dt, w * dt)
+        return v, w
+
+    def teleport(self, x: float, y: float, yaw: float) -> None:
+        """Move the true robot (a kidnapping); the odometry does not see it."""
+        self.state = State(x, y, yaw)

@@ -25,7 +25,7 @@ from interfaces_py.params import declare, reject_unknown
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
 
-from .drive import OdometryNoise, PurePursuit, State, WheelOdometry, integrate
+from .drive import OdometryNoise, SimulatedBase
 
 TELEPORT = 'ground_truth/teleport'
 
@@ -49,12 +49,10 @@ class RobotSimNode(ContainedNode):
         sc = load_scenario_param(self, scenario_file)
         robot = sc.robot(self.get_namespace())
         t = robot.trajectory
-        self.follower = PurePursuit(t.waypoints, t.speed_mps, t.loop,
-                                    max_yaw_rate_rps=t.max_yaw_rate_rps)
         x0, y0, yaw0 = robot.initial_pose
-        self.state = State(x0, y0, yaw0)
-        self.odometry = WheelOdometry(OdometryNoise(**sc.noise['odometry']),
-                                      np.random.default_rng(None if seed < 0 else seed))
+        self.base = SimulatedBase(t.waypoints, t.speed_mps, t.loop, t.max_yaw_rate_rps,
+                                  robot.initial_pose, OdometryNoise(**sc.noise['odometry']),
+                                  np.random.default_rng(None if seed < 0 else seed))
         self.drops = DropCounter()
         self.truth_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH, qos.RELIABLE)
         self.odom_pub = self.create_publisher(Odometry, topics.ODOM, qos.SENSOR_PUB)
@@ -82,7 +80,7 @@ class RobotSimNode(ContainedNode):
                                    f'{frames.MAP!r}', throttle_duration_sec=5.0)
             return
         self.get_logger().warn(f'teleported to ({p.x:.2f}, {p.y:.2f}, {p.yaw:.2f})')
-        self.state = State(p.x, p.y, p.yaw)
+        self.base.teleport(p.x, p.y, p.yaw)
 
     def _tick(self) -> None:
         now = self.get_clock().now()
@@ -90,18 +88,14 @@ class RobotSimNode(ContainedNode):
         self.last = now
         if dt <= 0.0 or dt > 1.0:      # first tick or a stalled process: do not jump
             dt = self.dt
-        v, w = self.follower.command(self.state)
-        before = self.state
-        self.state = integrate(before, v, w, dt)
-        ds = v * dt
-        dyaw = w * dt
-        self.odometry.step(ds, dyaw)
+        v, w = self.base.step(dt)
+        st = self.base.state
         stamp = now.to_msg()
         self.ticks += 1
-        self.truth_pub.publish(self._odometry_msg(stamp, frames.MAP, self.state.x, self.state.y,
-                                                  self.state.yaw, v, w, None))
+        self.truth_pub.publish(self._odometry_msg(stamp, frames.MAP, st.x, st.y, st.yaw, v, w,
+                                                  None))
         if self.odom_enabled:
-            o = self.odometry
+            o = self.base.odometry
             self.odom_pub.publish(self._odometry_msg(stamp, frames.ODOM, o.x, o.y, o.yaw,
                                                      o.last_ds / dt, o.last_dyaw / dt, dt))
 
@@ -115,7 +109,7 @@ class RobotSimNode(ContainedNode):
         msg.twist.twist.linear.x = float(v)
         msg.twist.twist.angular.z = float(w)
         if dt is not None:
-            n = self.odometry.noise
+            n = self.base.odometry.noise
             var_v = (n.linear_std_per_m ** 2) * abs(v) / dt + 1e-8
             var_w = (n.angular_std_per_rad ** 2 * abs(w) + n.angular_std_per_m ** 2 * abs(v)) \
                 / dt + 1e-8
