@@ -326,6 +326,7 @@ class PoseHistory:
             raise ValueError(f'max_age_s must be > 0, got {max_age_s}')
         self.max_age_s = float(max_age_s)
         self._rows: list[tuple[float, float, float, float, float, float, float]] = []
+        self._array: np.ndarray | None = None      # _rows as an array, built when asked
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -348,12 +349,15 @@ class PoseHistory:
         self._rows.append((t, x, y, yaw, vx, vy, wz))
         while len(self._rows) > 2 and self._rows[0][0] < t - self.max_age_s:
             self._rows.pop(0)
+        self._array = None
 
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self._rows:
             raise ValueError('pose history is empty')
         t = np.asarray(t, dtype=float)
-        a = np.asarray(self._rows)
+        if self._array is None:
+            self._array = np.asarray(self._rows)
+        a = self._array
         x = np.interp(t, a[:, 0], a[:, 1])
         y = np.interp(t, a[:, 0], a[:, 2])
         yaw = np.interp(t, a[:, 0], a[:, 3])

@@ -54,16 +54,22 @@ class PurePursuit:
         u = (s - self.cum[i]) / self.seg_len[i] if self.seg_len[i] > 0 else 0.0
         return self.points[i] + u * (self.points[i + 1] - self.points[i])
 
+    def points_at(self, s: np.ndarray) -> np.ndarray:
+        """(N, 2) path points at arc lengths ``s`` (vectorised :meth:`point_at`)."""
+        s = np.asarray(s, dtype=float)
+        s = s % self.length if self.loop else np.clip(s, 0.0, self.length)
+        return np.column_stack([np.interp(s, self.cum, self.points[:, 0]),
+                                np.interp(s, self.cum, self.points[:, 1])])
+
+    # Where the closest path point is searched, around the progress so far [m].
+    _SEARCH = np.linspace(-0.1, 0.5, 61)
+
     def _project(self, x: float, y: float) -> float:
         """Arc length of the closest point of the path near the current progress."""
-        best_s, best_d = self.progress, float('inf')
-        for ds in np.linspace(-0.1, 0.5, 61):
-            s = self.progress + ds
-            p = self.point_at(s)
-            d = (p[0] - x) ** 2 + (p[1] - y) ** 2
-            if d < best_d:
-                best_s, best_d = s, d
-        return max(best_s, self.progress)
+        s = self.progress + self._SEARCH
+        p = self.points_at(s)
+        d = (p[:, 0] - x) ** 2 + (p[:, 1] - y) ** 2
+        return max(float(s[int(np.argmin(d))]), self.progress)
 
     def command(self, st: State) -> tuple[float, float]:
         """(v, omega) toward the look-ahead point."""
