@@ -21,6 +21,7 @@ setup(
             'beams-system = beams_system.cli:main',
             'beams-topic = beams_system.topic_cli:main',
             'beams-site = beams_system.sites:main',
+            'beams-sim = beams_system.sim_cli:main',
         ],
     },
 )

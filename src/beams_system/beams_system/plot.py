@@ -69,3 +69,28 @@ def plot_run(report: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_runs(report: dict, path: str) -> None:
+    """``beams-sim``'s figure: each run's position RMSE with the mean and its 95 % interval."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    p = report['position_rmse_m']
+    vals = np.array([np.nan if v is None else 100 * v for v in p['per_run']], dtype=float)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.bar(np.arange(vals.size), vals, color='tab:blue', alpha=0.7, label='run')
+    if p['mean'] is not None:
+        ax.axhline(100 * p['mean'], color='k', label=f'mean {100 * p["mean"]:.3f} cm')
+        lo, hi = (100 * v for v in p['ci95'])
+        if math.isfinite(lo) and math.isfinite(hi):
+            ax.axhspan(lo, hi, color='k', alpha=0.15, label='95 % interval of the mean')
+    ax.set_xlabel('run')
+    ax.set_ylabel('position RMSE [cm]')
+    ax.set_title(f'beams-sim: {report["runs"]} runs of {report["duration_s"]:g} s '
+                 f'({report["speedup"]:.0f}x real time)')
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

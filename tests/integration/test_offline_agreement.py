@@ -1,0 +1,39 @@
+"""The fast path is evidence about the real one: the live graph's position RMSE on the default
+scenario falls inside the spread of 30 offline runs of the same length (their 95 % prediction
+interval for one run: mean ± t·s·√(1 + 1/n)), and the offline mean is as good as the live run
+within that spread. Print the figures with -s."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import t as student
+
+from beams_system import inprocess
+from beams_system.offline import simulate
+from beams_system.system_file import load_system
+
+pytestmark = pytest.mark.integration
+
+SYSTEM = Path(__file__).resolve().parents[2] / 'config' / 'system_default.yaml'
+LIVE_S = 8.0
+N_OFFLINE = 30
+
+
+def test_live_rmse_falls_inside_the_offline_spread():
+    spec = load_system(SYSTEM)
+    live = inprocess.run(spec, LIVE_S, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    live_rmse = live['robots']['/']['position_rmse_m']
+    duration = LIVE_S + (live['first_pose_s'] or 0.0)     # the live run scores from its start
+    offline = np.array([simulate(spec, duration, seed).fused['position_rmse_m']
+                        for seed in range(N_OFFLINE)])
+    m, s = float(offline.mean()), float(offline.std(ddof=1))
+    half = float(student.ppf(0.975, N_OFFLINE - 1)) * s * math.sqrt(1 + 1 / N_OFFLINE)
+    print(f'\nlive RMSE {100 * live_rmse:.3f} cm; offline {N_OFFLINE} runs of {duration:.1f} s: '
+          f'mean {100 * m:.3f} cm, sd {100 * s:.3f} cm, 95 % prediction interval '
+          f'[{100 * (m - half):.3f}, {100 * (m + half):.3f}] cm')
+    assert m - half <= live_rmse <= m + half
