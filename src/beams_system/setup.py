@@ -14,12 +14,13 @@ setup(
     zip_safe=True,
     maintainer='BeAMS / IR-LPS localization team',
     maintainer_email='robotics@example.org',
-    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), run report and plot.',
+    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), input fuzzer (beams-fuzz), run report and plot.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'beams-system = beams_system.cli:main',
             'beams-topic = beams_system.topic_cli:main',
+            'beams-fuzz = beams_system.fuzz:main',
         ],
     },
 )

@@ -5,64 +5,16 @@ counts the restarts and the seconds without a pose. With restarts disabled, the 
 diagnostics report the degraded mode."""
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import threading
-import time
 from pathlib import Path
 
-import psutil
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
-from helpers import Collector, spin_until
+from helpers import Collector, Run, spin_until
 
 REPO = Path(__file__).resolve().parents[2]
-BIN = Path(sys.executable).parent
 SYSTEM = REPO / 'config' / 'system_default.yaml'
-
-
-class Run:
-    """beams-system run as a subprocess whose output lines are events to wait for."""
-
-    def __init__(self, tmp_path, *args, system=SYSTEM):
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        self.report = tmp_path / 'report.json'
-        self.proc = subprocess.Popen([str(BIN / 'beams-system'), 'run', '--system', str(system),
-                                      '--report', str(self.report), '--log-dir',
-                                      str(tmp_path / 'log'), *args], env=env,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.lines, self.cond = [], threading.Condition()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            with self.cond:
-                self.lines.append(line)
-                self.cond.notify_all()
-
-    def wait_for(self, text, timeout_s, count=1):
-        deadline = time.monotonic() + timeout_s
-        with self.cond:
-            while sum(text in line for line in self.lines) < count:
-                left = deadline - time.monotonic()
-                if left <= 0 or self.proc.poll() is not None:
-                    raise AssertionError(f'{text!r} x{count} not seen in {timeout_s} s:\n'
-                                         + ''.join(self.lines[-60:]))
-                self.cond.wait(min(left, 0.5))
-
-    def kill(self, node_name):
-        for child in psutil.Process(self.proc.pid).children(recursive=True):
-            if f'__node:={node_name}' in child.cmdline():
-                child.send_signal(signal.SIGKILL)
-                return child.pid
-        raise AssertionError(f'no process for node {node_name}')
-
-    def finish(self, timeout_s=90):
-        self.proc.wait(timeout=timeout_s)
-        return ''.join(self.lines)
 
 
 def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path, ros_context, executor):

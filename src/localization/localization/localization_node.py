@@ -162,6 +162,9 @@ class LocalizationNode(ContainedNode):
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
+        # messages that passed every check and reached the filter: received - used were all
+        # counted under a drop reason (none vanishes silently; the live fuzz test checks it)
+        self.used = {k: 0 for k in self.drops}
         # monotonic time of the last *accepted* message of each input (degraded-mode check:
         # a stream of garbage must not make a dead input look alive)
         self.last_arrival = {k: None for k in self.drops}
@@ -346,6 +349,7 @@ class LocalizationNode(ContainedNode):
         self._last_odom_t = p.t
         self.last_arrival['odom'] = time.monotonic()
         self._odom_stamps.append(p.t)
+        self.used['odom'] += 1
         self._publish_pose(msg.twist.twist)
 
     def _on_beacons(self, msg: PointCloud2) -> None:
@@ -365,7 +369,7 @@ class LocalizationNode(ContainedNode):
         if batch is None:
             return
         beacons = self.core.beacon_map
-        changed = False
+        changed = usable = False
         for rec, problem in zip(batch, beacon_record_problems(batch)):
             bid = int(rec['beacon_id'])
             xyz = (float(rec['x']), float(rec['y']), float(rec['z']))
@@ -380,15 +384,19 @@ class LocalizationNode(ContainedNode):
                         f' but mapped at ({known[0]:.3f}, {known[1]:.3f}, {known[2]:.3f}): '
                         f'keeping the first position', throttle_duration_sec=5.0)
                     self._drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
+                else:
+                    usable = True      # a known beacon announced again (a restart, a late join)
                 continue
             self._beacon_xyz[bid] = xyz
             beacons[bid] = xyz[:2]
-            changed = True
+            changed = usable = True
         if changed:
             self.core.set_beacon_map(beacons)
+        self.used['beacons'] += usable
 
     def _fused(self, source: str, info) -> None:
         """Note that a message of ``source`` was fused; its latency ends at the next pose."""
+        self.used[source] += 1
         self.last_arrival[source] = time.monotonic()
         sent = info.get('source_timestamp') if isinstance(info, dict) else None
         if sent:
@@ -541,6 +549,7 @@ class LocalizationNode(ContainedNode):
             return
         t = p.t if p.t != 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)
+        self.used['initialpose'] += 1
         self.get_logger().info(f'initial pose set to ({p.x:.3f}, {p.y:.3f}, {p.yaw:.3f})')
 
     # -- outputs -------------------------------------------------------------------------------
@@ -583,6 +592,7 @@ class LocalizationNode(ContainedNode):
         values['poses_published'] = self.published
         for source, counter in self.drops.items():
             values[f'{source}.received'] = self.received[source]
+            values[f'{source}.used'] = self.used[source]
             values.update(counter.as_values(f'{source}.dropped'))
         values['beacons_known'] = len(self.core.beacon_map)
         for source, lat in self.latency_ms.items():
