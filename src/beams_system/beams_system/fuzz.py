@@ -32,7 +32,7 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from interfaces_py import frames, layouts, topics
-from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE
+from interfaces_py.checks import MAX_COORDINATE_M
 from interfaces_py.conversions import fill_pose, seconds_to_stamp
 from interfaces_py.layouts import FLOAT32, FLOAT64, UINT8, UINT16, Layout
 

@@ -8,6 +8,8 @@
 - ``conversions``: angles, stamps, planar poses <-> standard messages
 - ``params``: typed, validated parameter declaration; unknown-parameter refusal
 - ``diagnostics``: drop counters and DiagnosticStatus building
+- ``checks``: value domains of the inputs (coordinates, variances, beacon records, covariances)
+- ``containment``: ``ContainedNode``, the base of every node: no callback exception ends a node
 - ``scenario``: the validated scenario file of a simulated run
 - ``runner``: the common ``main()`` of every node process
 - ``errors``: ``ConfigError`` (bad configuration) and ``LayoutError`` (bad message)
