@@ -217,7 +217,7 @@ def consumers(n: Nodes, topic: str) -> list[tuple]:
                  lambda: len(n.monitor.tracks['/'].truth), True)]
     if topic == 'ground_truth/teleport':
         out.append(('robot_sim', n.robot._teleport, lambda: n.robot.drops.total,
-                    lambda: n.robot.state, True))
+                    lambda: n.robot.base.state, True))
     if topic == topics.BEACONS:
         for t in (n.turret, n.turret_edges):
             out.append((t.get_name(), t._on_beacons, lambda t=t: t.drops.total,
@@ -233,8 +233,7 @@ def consumers(n: Nodes, topic: str) -> list[tuple]:
     if topic == topics.EDGES:
         t = n.turret_edges
         out.append(('turret_edges', t._on_edges, lambda: t.drops.total,
-                    lambda: (t._last_edge_tick, t._edges_anchor, t._origin,
-                             t.counts['revolutions']), True))
+                    lambda: (t.bearings.stream_state, t.counts['revolutions']), True))
     return out
 
 
@@ -265,7 +264,7 @@ def assert_state_finite(n: Nodes) -> None:
         assert all(math.isfinite(v) for row in t.pose._rows for v in row)
     rb = n.receivers.robots['']
     assert rb.latest is None or np.all(np.isfinite(rb.latest[2]))
-    s = n.robot.state
+    s = n.robot.base.state
     assert all(math.isfinite(v) for v in (s.x, s.y, s.yaw)), s
 
 

@@ -160,6 +160,6 @@ def test_robot_sim_refuses_a_teleport_outside_map(make_node):
     from robot_sim.robot_sim_node import RobotSimNode
 
     sim = make_node(RobotSimNode, scenario_file=str(SCENARIO), seed=1)
-    before = sim.state
+    before = sim.base.state
     sim._teleport(pose_with_covariance_msg(0.0, frames.ODOM, 2.0, 1.0, 0.0, np.eye(3) * 1e-4))
-    assert sim.state == before and sim.drops.by_reason == {'wrong_frame_teleport': 1}
+    assert sim.base.state == before and sim.drops.by_reason == {'wrong_frame_teleport': 1}

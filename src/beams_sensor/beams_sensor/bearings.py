@@ -125,6 +125,12 @@ class BearingsDecoder:
         """The receiving clock [s] of the last message the stream gate accepted."""
         return self._last_rx
 
+    @property
+    def stream_state(self) -> tuple:
+        """What the next message is judged against: (last tick, (stamp, tick) anchor of the last
+        accepted message, angle origin tick); a refused message leaves it unchanged."""
+        return (self._last_tick, self._stream_anchor, self.origin)
+
     # ---- the stream gate ----
     def _drop(self, reason: str, n: int = 1) -> None:
         self.drops[reason] = self.drops.get(reason, 0) + n
