@@ -11,17 +11,13 @@ publisher of the topic (transient_local when they latch, best effort otherwise).
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 import time
 
 from interfaces_py import layouts
 
-
-def _message_class(type_name: str):
-    pkg, _, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+from .recording import message_class
 
 
 def _layout_for(topic: str):
@@ -129,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
                 return 1
         type_name = infos[0].topic_type
-        cls = _message_class(type_name)
+        cls = message_class(type_name)
         latched = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
         profile = QoSProfile(depth=64,
                              reliability=ReliabilityPolicy.RELIABLE if latched
