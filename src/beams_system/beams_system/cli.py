@@ -1,9 +1,14 @@
 """``beams-system``: the orchestrator's command line (ROS ``launch`` is not available as a wheel).
 
     beams-system run [--system FILE] [--scenario FILE] [--duration S] [--report FILE.json]
-                     [--plot FILE.png] [--param NODE.NAME=VALUE ...]
-    beams-system check [--system FILE] [--scenario FILE] [--param ...]
+                     [--plot FILE.png] [--param NODE.NAME=VALUE ...] [--record DIR]
+                     [--use-sim-time]
+    beams-system check [--system FILE] [--scenario FILE] [--param ...] [--use-sim-time]
                                               validate, print what each node will run with
+
+--record DIR writes every topic of the run into a rosbag2 directory (beams-bag record);
+--use-sim-time starts every node with use_sim_time:=true: their clocks follow /clock, which
+`beams-bag play` publishes (nothing else does: the nodes' timers wait for it).
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from pathlib import Path
 
 from interfaces_py.errors import ConfigError
 
-from .system_file import load_system
+from .system_file import load_system, recorder_spec, with_sim_time
 
 
 def default_system_file() -> Path:
@@ -114,17 +119,29 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                      help='override a node parameter (YAML value), e.g. '
                           'localization.use_beams=false; repeatable')
+    run.add_argument('--record', type=Path, default=None, metavar='DIR',
+                     help='record every topic of the run into DIR (rosbag2: metadata.yaml + '
+                          'MCAP; must not exist)')
+    run.add_argument('--use-sim-time', action='store_true',
+                     help='start every node with use_sim_time:=true (clock from /clock, e.g. '
+                          'beams-bag play)')
     check = sub.add_parser('check', help='validate a system file, print each node\'s command '
                                          'and the values the scenario decides for it, and exit')
     check.add_argument('--system', type=Path, default=None)
     check.add_argument('--scenario', type=Path, default=None)
     check.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE')
+    check.add_argument('--use-sim-time', action='store_true')
     args = parser.parse_args(argv)
 
     path = args.system or default_system_file()
     try:
         overrides = parse_overrides(args.param)
         spec = load_system(path, overrides, args.scenario)
+        if args.use_sim_time:
+            spec = with_sim_time(spec)
+        recorder = None
+        if args.command == 'run' and args.record is not None:
+            recorder = recorder_spec(args.record, args.use_sim_time)
     except ConfigError as exc:
         print(f'beams-system: {exc}', file=sys.stderr)
         print('beams-system: nothing was started', file=sys.stderr)
@@ -137,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from .supervisor import Supervisor
 
-    return Supervisor(spec, log_dir=args.log_dir).run(args.duration, args.report, args.plot)
+    return Supervisor(spec, log_dir=args.log_dir, recorder=recorder).run(
+        args.duration, args.report, args.plot)
 
 
 if __name__ == '__main__':

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TextIO
 
 from .process import ManagedProcess, clean_fastdds_shm
-from .system_file import SystemSpec
+from .system_file import NodeSpec, SystemSpec
 
 
 def child_environment(log_dir: str) -> dict[str, str]:
@@ -32,7 +32,8 @@ def child_environment(log_dir: str) -> dict[str, str]:
 
 class Supervisor:
     def __init__(self, spec: SystemSpec, out: TextIO = sys.stdout, log_dir: str | None = None,
-                 sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 3.0) -> None:
+                 sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 3.0,
+                 recorder: NodeSpec | None = None) -> None:
         self.spec = spec
         self.out = out
         self.log_dir = log_dir or tempfile.mkdtemp(prefix='beams-system-')
@@ -45,6 +46,13 @@ class Supervisor:
         env = child_environment(self.log_dir)
         self.procs = [ManagedProcess(n, env, out, self.log_file, on_killed=self._killed)
                       for n in spec.nodes]
+        # --record: the recorder is the first process started and the last one stopped, so the
+        # recording holds the whole run, start-up and shutdown included.
+        self.recorder = None
+        if recorder is not None:
+            self.recorder = ManagedProcess(recorder, env, out, self.log_file,
+                                           on_killed=self._killed)
+            self.procs.insert(0, self.recorder)
 
     def say(self, text: str) -> None:
         line = f'[beams-system] {text}\n'
@@ -88,12 +96,20 @@ class Supervisor:
                      f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {self.log_dir}')
             for name, why in self.spec.skipped:
                 self.say(f'not starting {name}: {why}')
+            if self.spec.nodes and all(n.parameters.get('use_sim_time') is True
+                                       for n in self.spec.nodes):
+                self.say('use_sim_time: every node\'s clock follows /clock (beams-bag play); '
+                         'their timers stand still until it arrives')
             for p in self.procs:
                 p.start()
                 self.say(f'started {p.spec.fqn} (pid {p.pid}): {" ".join(p.spec.argv()[1:])}')
+                if p is self.recorder and not self._wait_for_recorder(executor, monitor, t_start):
+                    problems.append('the recorder did not start')
+                    self.say(problems[-1])
+                    break
             deadline = t_start + self.spec.startup_timeout_s
             missing = list(self.spec.expect_topics)
-            while not self.stop_requested:
+            while not self.stop_requested and not problems:
                 executor.spin_once(timeout_sec=0.05)
                 self._supervise(False)
                 missing = monitor.missing_publishers(self.spec.expect_topics)
@@ -122,7 +138,7 @@ class Supervisor:
                         last_note = now
                         self.say(f'running {now - t_up:.0f} s')
                 run_s = time.monotonic() - t_up
-            elif not self.stop_requested:
+            elif not self.stop_requested and not problems:
                 why = (f'expected topics without a publisher after '
                        f'{self.spec.startup_timeout_s} s: {", ".join(missing)}'
                        if not self._required_gave_up() else 'a required node failed at start')
@@ -142,7 +158,10 @@ class Supervisor:
             if r.exit_code not in (0, None) and not (r.stopped_by_us and r.exit_code == 0):
                 if p.spec.required or r.gave_up:
                     problems.append(f'{r.name} exited with code {r.exit_code}')
+        recording = self._recording_summary(problems)
         report = self._report(monitor, up, startup_s, run_s, topics_seen, problems)
+        if recording is not None:
+            report['recording'] = recording
         executor.remove_node(monitor)
         monitor.destroy_node()
         executor.shutdown()
@@ -159,6 +178,35 @@ class Supervisor:
         self.log_file.close()
         ok = up and not problems and self.stop_requested in (None, 'SIGINT', 'SIGTERM')
         return 0 if ok else 1
+
+    def _wait_for_recorder(self, executor, monitor, t_start: float) -> bool:
+        """Spin until the recorder's node is in the graph (it then discovers every topic as it
+        appears), or it died, or the start-up deadline passed."""
+        name = self.recorder.spec.name
+        while time.monotonic() < t_start + self.spec.startup_timeout_s and \
+                not self.stop_requested:
+            executor.spin_once(timeout_sec=0.05)
+            if not self.recorder.running:
+                return False
+            if any(n == name for n, _ in monitor.get_node_names_and_namespaces()):
+                self.say(f'recording into {self.recorder.spec.command[-1]}')
+                return True
+        return False
+
+    def _recording_summary(self, problems: list[str]) -> dict | None:
+        """The report's ``recording`` section, read back from the finished recording."""
+        if self.recorder is None:
+            return None
+        from interfaces_py.errors import ConfigError
+
+        from .recording import recording_info
+
+        path = self.recorder.spec.command[-1]
+        try:
+            return recording_info(path).as_dict()
+        except ConfigError as exc:
+            problems.append(f'recording {path} unreadable: {exc}')
+            return {'path': path, 'error': str(exc)}
 
     def _supervise(self, stopping: bool) -> None:
         for p in self.procs:

@@ -25,6 +25,7 @@ the key, and what to do about it.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import json
 import re
@@ -371,6 +372,34 @@ def load_system(path: str | Path, overrides: dict | None = None,
     expect = [t for t in expect if t not in skipped_topics]
     return SystemSpec(path, str(name), tuple(nodes), tuple(expect), float(timeout), scenario,
                       tuple(robots), tuple(skipped))
+
+
+def with_sim_time(spec: SystemSpec) -> SystemSpec:
+    """Every node started with ``-p use_sim_time:=true`` (``beams-system run --use-sim-time``):
+    rclpy's own parameter, the node clock then follows ``/clock`` (``beams-bag play``)."""
+    nodes = tuple(dataclasses.replace(n, parameters={**n.parameters, 'use_sim_time': True})
+                  for n in spec.nodes)
+    return dataclasses.replace(spec, nodes=nodes)
+
+
+RECORDER_NAME = 'beams_bag_recorder'
+
+
+def recorder_spec(record_dir: str | Path, use_sim_time: bool = False) -> NodeSpec:
+    """The recorder process of ``beams-system run --record DIR``: ``beams-bag record DIR`` as one
+    more supervised node (never restarted: a second recorder could not reuse DIR)."""
+    command = resolve_executable('beams_system', 'beams-bag')
+    if command is None:
+        raise ConfigError('--record: the beams-bag command of package beams_system is not '
+                          'installed. Fix: bash tools/ensure_venv.sh')
+    path = Path(record_dir)
+    if path.exists():
+        raise ConfigError(f'--record {path}: exists already; a recording is never overwritten. '
+                          f'Fix: give a new directory')
+    params = {'use_sim_time': True} if use_sim_time else {}
+    return NodeSpec(RECORDER_NAME, 'beams_system', 'beams-bag',
+                    tuple(command) + ('record', str(path.resolve())), '/', (), params,
+                    RestartPolicy('never', 0))
 
 
 def _resolve(namespace: str, topic: str) -> str:
