@@ -82,7 +82,7 @@ class _Robot:
         self.drops = DropCounter()
         self.track = PoseTrack(max_age_s=history_s)
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
-        self.arrival: float | None = None          # monotonic time of the last accepted pose
+        self.arrival: float | None = None          # node-clock time of the last accepted pose
         self.used = True                           # single mode: latest pose already measured
         self.lag: F4Lag | None = None              # single mode: the F4 follows this robot only
         self.last_state = None
@@ -383,7 +383,7 @@ class ReceiversNode(Node):
         ox, oy, oz = rb.offset
         emitter = np.array([pose.x + c * ox - s * oy, pose.y + s * ox + c * oy, z + oz])
         rb.latest = (msg.header.stamp, pose.t, emitter)
-        rb.arrival = time.monotonic()
+        rb.arrival = self._now_s()            # node clock: follows /clock under use_sim_time
         rb.used = False
         rb.track.add(pose.t, emitter)
         if self.plan is not None:
@@ -572,7 +572,7 @@ class ReceiversNode(Node):
             else:
                 message = f'CI {ci} at the robot'
         if rb.arrival is not None:
-            age = time.monotonic() - rb.arrival
+            age = self._now_s() - rb.arrival
             values['pose_age_s'] = age
             if age > self.pose_timeout_s:
                 level, message = WARN, f'no pose for {age:.1f} s (stale)'

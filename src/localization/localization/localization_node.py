@@ -180,7 +180,7 @@ class LocalizationNode(Node):
         self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
                                                  'initialpose')}
         self.received = {k: 0 for k in self.drops}
-        # monotonic time of the last *accepted* message of each input (degraded-mode check:
+        # node-clock time of the last *accepted* message of each input (degraded-mode check:
         # a stream of garbage must not make a dead input look alive)
         self.last_arrival = {k: None for k in self.drops}
         self.last_published_t = -math.inf
@@ -363,7 +363,7 @@ class LocalizationNode(Node):
             self._drop('odom', 'out_of_order', f'stamp {p.t:.6f}')
             return
         self._last_odom_t = p.t
-        self.last_arrival['odom'] = time.monotonic()
+        self.last_arrival['odom'] = self._now()
         self._odom_stamps.append(p.t)
         self._publish_pose(msg.twist.twist)
 
@@ -408,7 +408,7 @@ class LocalizationNode(Node):
 
     def _fused(self, source: str, info) -> None:
         """Note that a message of ``source`` was fused; its latency ends at the next pose."""
-        self.last_arrival[source] = time.monotonic()
+        self.last_arrival[source] = self._now()
         sent = info.get('source_timestamp') if isinstance(info, dict) else None
         if sent:
             self._pending.append((source, sent))
@@ -609,7 +609,8 @@ class LocalizationNode(Node):
         if not self.use_beams and not self.use_irlps:
             message = 'no absolute sensor enabled: odometry only, covariance growing'
         # Degraded mode: an enabled input stream that fell silent (its driver died or hangs).
-        now = time.monotonic()
+        # Node clock, not wall time: under use_sim_time a paused or fast replay is not a fault.
+        now = self._now()
         silent = []
         for source, enabled in (('odom', True), ('bearings', self.use_beams),
                                 ('dpoa', self.use_irlps)):
