@@ -152,3 +152,24 @@ def test_beams_bag_info(bag, capsys):
     assert bag_cli.main(['info', str(path), '--json']) == 0
     assert json.loads(capsys.readouterr().out)['topics']['/odom']['type'] == \
         'nav_msgs/msg/Odometry'
+
+
+def test_use_sim_time_and_record_options_of_the_orchestrator(tmp_path, capsys):
+    from beams_system import cli
+    from beams_system.system_file import load_system, recorder_spec, with_sim_time
+
+    repo = Path(__file__).resolve().parents[2]
+    spec = with_sim_time(load_system(repo / 'config' / 'system_default.yaml'))
+    assert len(spec.nodes) == 8
+    assert all('use_sim_time:=true' in n.argv() for n in spec.nodes)
+    rec = recorder_spec(tmp_path / 'rec', use_sim_time=True)
+    argv = rec.argv()
+    assert argv[0].endswith('beams-bag') and argv[1:3] == ['record', str(tmp_path / 'rec')]
+    assert '__node:=beams_bag_recorder' in argv and 'use_sim_time:=true' in argv
+    assert rec.restart.policy == 'never'
+    assert cli.main(['check', '--use-sim-time']) == 0
+    assert capsys.readouterr().out.count('use_sim_time:=true') == 8
+    (tmp_path / 'taken').mkdir()
+    assert cli.main(['run', '--record', str(tmp_path / 'taken'), '--duration', '1']) == 2
+    err = capsys.readouterr().err
+    assert f'--record {tmp_path / "taken"}: exists already' in err and 'nothing was started' in err
