@@ -41,10 +41,12 @@ import math
 import sys
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from beams_beacons.codes import TABLE2_CODES
+from interfaces_py.progress import add_progress_arguments, progress
 
 from .decoder import decode_batch
 from .turret import (BIT_PERIOD_S, BeaconEmitter, ReceiverModel, TurretTiming,
@@ -124,11 +126,13 @@ def natural_receiver(natural_var_rad2: float, *, timing: TurretTiming) -> Receiv
 def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: ReceiverModel,
                   timing: TurretTiming, rng: np.random.Generator, phase_model: str = 'random',
                   drift_ppm: float = 30.0, bit_period_s: float = BIT_PERIOD_S,
-                  capture: str = DEFAULT_CAPTURE, exact: bool = True) -> CodeResult:
+                  capture: str = DEFAULT_CAPTURE, exact: bool = True,
+                  step: Callable[[int], None] | None = None) -> CodeResult:
     """Sweep the windows for one code; n_turns turns per window. ``capture`` = ``continuous``
     (unlatched counts: the theory's and, as far as the paper says, its simulator's) or
     ``latched`` (integer ticks, what the PIC gives). ``exact``: also evaluate each window without
-    sampling noise (:func:`exact_window_statistics`) when the receiver is noise-free."""
+    sampling noise (:func:`exact_window_statistics`) when the receiver is noise-free.
+    ``step(1)`` is called after each window of each pass (progress bars)."""
     if phase_model not in ('random', 'continuous'):
         raise ValueError(f'phase_model must be random or continuous, got {phase_model!r}')
     _check_capture(capture)
@@ -156,6 +160,8 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
                                          bit_period_s=bit_period_s)
         ok = res.status == 0
         rejected += int(np.sum(~ok))
+        if step is not None:
+            step(1)
         if np.sum(ok) < 2:
             continue
         err = (phi_b[ok] - bearing + math.pi) % (2 * math.pi) - math.pi
@@ -172,6 +178,8 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
             ex_mean[m], ex_var[m] = exact_window_statistics(
                 code, float(w), float(bearings[m]), receiver=receiver, timing=timing,
                 bit_period_s=bit_period_s, capture=capture)
+            if step is not None:
+                step(1)
     return CodeResult(np.asarray(windows, dtype=float), mean_w, var_b, rejected,
                       stats.window_bias, stats.max_bearing_variance + natural, stats.p0,
                       stats.phi0, bearings, ex_mean, ex_var)
@@ -282,9 +290,10 @@ def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = Fals
         natural_var_deg2: float = PAPER_NATURAL_VAR_DEG2, phase_model: str = 'random',
         drift_ppm: float = 30.0, seed: int = 0, wmin_deg: float | None = None,
         wmax_deg: float | None = None, capture: str = DEFAULT_CAPTURE,
-        exact: bool = True) -> dict[str, CodeResult]:
+        exact: bool = True, step: Callable[[int], None] | None = None) -> dict[str, CodeResult]:
     """Run the whole sweep for the four codes of Table II (``exact``: with the noise-free phase
-    integral of every window next to the Monte Carlo, ideal receiver only)."""
+    integral of every window next to the Monte Carlo, ideal receiver only). ``step``: see
+    :func:`simulate_code`; :func:`sweep_steps` is the total."""
     if n_turns < 2:
         raise ValueError(f'--turns must be >= 2, got {n_turns}')
     if n_windows < 1:
@@ -301,8 +310,14 @@ def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = Fals
     rng = np.random.default_rng(seed)
     return {name: simulate_code(code, windows, n_turns, receiver=receiver, timing=timing, rng=rng,
                                 phase_model=phase_model, drift_ppm=drift_ppm, capture=capture,
-                                exact=exact)
+                                exact=exact, step=step)
             for name, code in TABLE2_CODES.items()}
+
+
+def sweep_steps(n_windows: int, *, natural_noise: bool = False, exact: bool = True) -> int:
+    """How many ``step(1)`` calls :func:`run` makes (a Monte Carlo pass per code, and the exact
+    pass when the receiver is ideal)."""
+    return len(TABLE2_CODES) * n_windows * (2 if exact and not natural_noise else 1)
 
 
 def _deg(x: float | None, power: int = 1) -> float | None:
@@ -424,13 +439,17 @@ def main(argv: list[str] | None = None) -> int:
                     help='smallest window (default: beacon at 6 m, ~20 bits)')
     ap.add_argument('--wmax-deg', type=float, default=None,
                     help='largest window (default: beacon at 1 m)')
+    add_progress_arguments(ap)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        results = run(args.turns, args.windows, natural_noise=args.natural_noise,
-                      natural_var_deg2=args.natural_variance_deg2, phase_model=args.phase_model,
-                      drift_ppm=args.drift_ppm, seed=args.seed, wmin_deg=args.wmin_deg,
-                      wmax_deg=args.wmax_deg, capture=args.capture)
+        with progress(sweep_steps(max(args.windows, 0), natural_noise=args.natural_noise),
+                      'beams-table2', args.progress, 'window') as step:
+            results = run(args.turns, args.windows, natural_noise=args.natural_noise,
+                          natural_var_deg2=args.natural_variance_deg2,
+                          phase_model=args.phase_model, drift_ppm=args.drift_ppm,
+                          seed=args.seed, wmin_deg=args.wmin_deg, wmax_deg=args.wmax_deg,
+                          capture=args.capture, step=step)
     except ValueError as exc:
         print(f'beams-table2: {exc}', file=sys.stderr)
         return 2

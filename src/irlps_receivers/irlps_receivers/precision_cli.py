@@ -20,10 +20,12 @@ import argparse
 import json
 import math
 import sys
+from typing import Callable
 
 import numpy as np
 
 from interfaces_py.errors import ConfigError
+from interfaces_py.progress import add_progress_arguments, progress
 
 from . import dpoa
 from .coverage import PAPER_PHASE_RANGE_DEG
@@ -57,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
                    '(or the --snr-db value)')
     p.add_argument('--plot', metavar='FILE.png', help='with --sweep: draw the curves (Fig. 8a)')
     p.add_argument('--json', action='store_true', help='print JSON')
+    add_progress_arguments(p)
     return p
 
 
@@ -121,8 +124,10 @@ def point(snr_db: float, errors: dpoa.EstimatorErrors, f0_hz: float, *,
     }
 
 
-def sweep(snrs, errors, f0_hz: float, *, snr_pll_db, samples: int, seed: int) -> list[dict]:
-    """Precision curves vs true DPOA (0..80 deg, 2 deg steps) for each SNR_eff (Fig. 8a)."""
+def sweep(snrs, errors, f0_hz: float, *, snr_pll_db, samples: int, seed: int,
+          step: Callable[[int], None] | None = None) -> list[dict]:
+    """Precision curves vs true DPOA (0..80 deg, 2 deg steps) for each SNR_eff (Fig. 8a);
+    ``step(1)`` after each curve (progress bars)."""
     phases_deg = np.arange(PAPER_PHASE_RANGE_DEG[0], PAPER_PHASE_RANGE_DEG[1] + 1e-9, 2.0)
     out = []
     rng = np.random.default_rng(seed)
@@ -132,6 +137,8 @@ def sweep(snrs, errors, f0_hz: float, *, snr_pll_db, samples: int, seed: int) ->
         out.append({'snr_db': float(snr), 'phase_deg': phases_deg.tolist(),
                     'phase_std_deg': np.degrees(prec.rms_rad).tolist(),
                     'range_std_m': dpoa.phase_to_range(prec.rms_rad, f0_hz).tolist()})
+        if step is not None:
+            step(1)
     return out
 
 
@@ -159,8 +166,10 @@ def main(argv: list[str] | None = None) -> int:
         loop_db = hw.pll_loop_snr_db(args.snr_pll_db)
         if args.sweep:
             snrs = (args.snr_db,) if args.snr_db is not None else SWEEP_SNR_DB
-            curves = sweep(snrs, errors, f0, snr_pll_db=loop_db,
-                           samples=args.samples, seed=args.seed)
+            with progress(len(snrs), 'irlps-precision --sweep', args.progress,
+                          'curve') as step:
+                curves = sweep(snrs, errors, f0, snr_pll_db=loop_db,
+                               samples=args.samples, seed=args.seed, step=step)
             if args.plot:
                 from .plotting import plot_precision
                 pll = _pll_text(args.snr_pll_db, loop_db)
