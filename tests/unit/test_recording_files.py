@@ -164,7 +164,9 @@ def test_use_sim_time_and_record_options_of_the_orchestrator(tmp_path, capsys):
     assert all('use_sim_time:=true' in n.argv() for n in spec.nodes)
     rec = recorder_spec(tmp_path / 'rec', use_sim_time=True)
     argv = rec.argv()
-    assert argv[0].endswith('beams-bag') and argv[1:3] == ['record', str(tmp_path / 'rec')]
+    assert argv[0].endswith('beams-bag') and argv[1:4] == ['record', str(tmp_path / 'rec'),
+                                                            '--system-topics']
+    assert argv[4] == '/'
     assert '__node:=beams_bag_recorder' in argv and 'use_sim_time:=true' in argv
     assert rec.restart.policy == 'never'
     assert cli.main(['check', '--use-sim-time']) == 0

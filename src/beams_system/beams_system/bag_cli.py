@@ -1,6 +1,6 @@
 """``beams-bag``: record, replay and inspect rosbag2 recordings (``ros2 bag`` has no wheel).
 
-    beams-bag record DIR [--topics T ...] [--duration S]
+    beams-bag record DIR [--topics T ...] [--duration S] [--system-topics [NS ...]]
                         every topic of the running graph (or the listed ones) into DIR
                         (metadata.yaml + MCAP), until SIGINT/SIGTERM or --duration
     beams-bag play DIR [--rate R] [--topics T ...] [--start S] [--delay S] [--clock-hz HZ]
@@ -40,6 +40,10 @@ def _parser() -> argparse.ArgumentParser:
                      help='record only these topics (default: every topic)')
     rec.add_argument('--duration', type=float, default=None,
                      help='stop after S seconds (default: until SIGINT/SIGTERM)')
+    rec.add_argument('--system-topics', nargs='*', default=None, metavar='NAMESPACE',
+                     help='subscribe to this project\'s own topics (for these robot namespaces, '
+                          'default /) from the start rather than once discovered, so a node\'s '
+                          'first messages are not lost (beams-system run --record does)')
     play = sub.add_parser('play', help='republish a recording with /clock')
     play.add_argument('dir', type=Path, help='a rosbag2 directory (with metadata.yaml)')
     play.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
@@ -124,7 +128,7 @@ def _record(args, ros_args: list[str]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from .recorder import Recorder
+    from .recorder import Recorder, system_topics
 
     if args.duration is not None and args.duration <= 0:
         raise ConfigError(f'--duration {args.duration:g}: must be > 0')
@@ -138,7 +142,9 @@ def _record(args, ros_args: list[str]) -> int:
         print(f'[beams-bag] recording into {args.dir}'
               + (f' for {args.duration:g} s' if args.duration else ' until SIGINT'),
               file=sys.stderr, flush=True)
-        node = Recorder(args.dir, args.topics)
+        expected = None if args.system_topics is None else \
+            system_topics(args.system_topics or ['/'])
+        node = Recorder(args.dir, args.topics, expected=expected)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         t_end = None if args.duration is None else time.monotonic() + args.duration
@@ -147,7 +153,7 @@ def _record(args, ros_args: list[str]) -> int:
         _drain(executor, node)
         node.close()
         total = sum(node.counts.values())
-        print(f'[beams-bag] recorded {total} messages on {len(node.counts)} topics into '
+        print(f'[beams-bag] recorded {total} messages on {len(node.connections)} topics into '
               f'{args.dir}', file=sys.stderr, flush=True)
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)

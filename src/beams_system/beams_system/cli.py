@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
             spec = with_sim_time(spec)
         recorder = None
         if args.command == 'run' and args.record is not None:
-            recorder = recorder_spec(args.record, args.use_sim_time)
+            recorder = recorder_spec(args.record, args.use_sim_time, spec.robots)
     except ConfigError as exc:
         print(f'beams-system: {exc}', file=sys.stderr)
         print('beams-system: nothing was started', file=sys.stderr)

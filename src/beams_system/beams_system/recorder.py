@@ -57,13 +57,40 @@ def subscription_qos(publisher_profiles: list) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
+def system_topics(namespaces: Iterable[str] = ('/',)) -> dict[str, tuple[str, bool]]:
+    """This project's own topics (interfaces_py.topics) for the given robot namespaces:
+    {name: (type, latched)}. ``beams-system run --record`` subscribes to them from the start, so
+    that the first messages of a node are not lost while the recorder discovers its topics."""
+    from interfaces_py import topics as t
+
+    cloud, odom = 'sensor_msgs/msg/PointCloud2', 'nav_msgs/msg/Odometry'
+    pose = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+    out = {t.BEACONS: (cloud, True), t.COVERAGE: ('nav_msgs/msg/OccupancyGrid', True),
+           t.MARKERS: ('visualization_msgs/msg/MarkerArray', True),
+           t.DIAGNOSTICS: ('diagnostic_msgs/msg/DiagnosticArray', False)}
+    for ns in namespaces or ('/',):
+        for name, type_name in ((t.EDGES, cloud), (t.BEARINGS, cloud), (t.DPOA, cloud),
+                                (t.ODOM, odom), (t.GROUND_TRUTH, odom), (t.POSE, pose),
+                                (t.ODOMETRY, odom), (t.TRIANGULATED_POSE, pose),
+                                (t.IRLPS_POSITION, pose), (t.INITIAL_POSE, pose)):
+            out[ns.rstrip('/') + '/' + name] = (type_name, False)
+    return out
+
+
+def _same_policy(a: QoSProfile, b: QoSProfile) -> bool:
+    return a.reliability == b.reliability and a.durability == b.durability
+
+
 class Recorder(Node):
     """Writes every (or every listed) topic of the graph into ``path``; ``close()`` finishes it.
 
-    ``path`` must not exist yet (a recording is never overwritten)."""
+    ``path`` must not exist yet (a recording is never overwritten). ``expected``: topics to
+    subscribe to before they are discovered, {name: (type, latched)} (see system_topics); their
+    QoS is adapted once their publishers are known, like any other topic's."""
 
     def __init__(self, path: str | Path, topics: Iterable[str] | None = None,
-                 discovery_period_s: float = 0.1, node_name: str = NODE_NAME, **kwargs) -> None:
+                 discovery_period_s: float = 0.1, node_name: str = NODE_NAME,
+                 expected: dict[str, tuple[str, bool]] | None = None, **kwargs) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
@@ -80,66 +107,108 @@ class Recorder(Node):
                              storage_plugin=StoragePlugin.MCAP)
         self.writer.set_custom_data('recorded_by', 'beams-bag record (beams_system)')
         self.writer.open()
-        self.connections: dict[str, object] = {}
+        self.connections: dict[str, object] = {}      # created at a topic's first message
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
-        self._subs = []
+        self.types: dict[str, str] = {}
+        self._subs: dict[str, tuple[object, QoSProfile]] = {}
+        self._adapted: set[str] = set()               # QoS matched to the known publishers
         self.closed = False
+        for topic, (type_name, latched) in (expected or {}).items():
+            if self._wanted(topic) and self._type_ok(topic, type_name):
+                self._subscribe(topic, type_name, subscription_qos(
+                    [QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                else DurabilityPolicy.VOLATILE)]))
         self._discover()
         self.create_timer(discovery_period_s, self._discover)
+
+    def _wanted(self, topic: str) -> bool:
+        return topic not in NOT_RECORDED and (self.wanted is None or topic in self.wanted)
 
     def _skip(self, topic: str, why: str) -> None:
         if topic not in self.skipped:
             self.skipped[topic] = why
             self.get_logger().warning(f'not recording {topic}: {why}')
 
+    def _type_ok(self, topic: str, type_name: str) -> bool:
+        if type_name not in self.typestore.fielddefs:
+            self._skip(topic, f'type {type_name} unknown to the Jazzy type store (no message '
+                              f'definition to write)')
+            return False
+        try:
+            message_class(type_name)
+        except RecordingError as exc:
+            self._skip(topic, str(exc))
+            return False
+        return True
+
+    def _subscribe(self, topic: str, type_name: str, profile: QoSProfile) -> None:
+        old = self._subs.pop(topic, None)
+        if old is not None:
+            self.destroy_subscription(old[0])
+        sub = self.create_subscription(message_class(type_name), topic,
+                                       lambda data, t=topic: self._write(t, data), profile,
+                                       raw=True)
+        self._subs[topic] = (sub, profile)
+        self.types[topic] = type_name
+        self.counts.setdefault(topic, 0)
+
     def _discover(self) -> None:
         if self.closed:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.connections or topic in self.skipped or topic in NOT_RECORDED:
-                continue
-            if self.wanted is not None and topic not in self.wanted:
-                continue
-            if len(types) != 1:
-                self._skip(topic, f'published with several types {types}')
+            if topic in self._adapted or topic in self.skipped or not self._wanted(topic):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue              # only subscribers so far: nothing to record yet
+            if len(types) != 1:
+                self._skip(topic, f'published with several types {types}')
+                continue
             type_name = types[0]
-            if type_name not in self.typestore.fielddefs:
-                self._skip(topic, f'type {type_name} unknown to the Jazzy type store (no '
-                                  f'message definition to write)')
+            if topic in self.types and self.types[topic] != type_name:
+                if topic in self.connections:
+                    self._skip(topic, f'now published as {type_name}, recorded as '
+                                      f'{self.types[topic]}')
+                    continue
+                self.get_logger().warning(f'{topic}: published as {type_name}, not '
+                                          f'{self.types[topic]}')
+            elif topic not in self.types and not self._type_ok(topic, type_name):
                 continue
-            try:
-                cls = message_class(type_name)
-            except RecordingError as exc:
-                self._skip(topic, str(exc))
-                continue
-            msgdef, _ = self.typestore.generate_msgdef(type_name, ros_version=2)
-            ours = self.typestore.hash_rihs01(type_name)
-            announced = next((i.topic_type_hash for i in infos
-                              if str(i.topic_type_hash).startswith('RIHS01_')), '')
-            if announced and str(announced) != ours:
-                self.get_logger().warning(f'{topic}: the graph announces type hash {announced}, '
-                                          f'the Jazzy definition of {type_name} hashes to {ours}')
-            profiles = [i.qos_profile for i in infos]
-            conn = self.writer.add_connection(
-                topic, type_name, msgdef=msgdef, rihs01=str(announced or ours),
-                serialization_format='cdr',
-                offered_qos_profiles=[_to_rosbags_qos(p) for p in profiles])
-            self.connections[topic] = conn
-            self.counts[topic] = 0
-            self._subs.append(self.create_subscription(
-                cls, topic, lambda data, t=topic: self._write(t, data),
-                subscription_qos(profiles), raw=True))
-            self.get_logger().info(f'recording {topic} [{type_name}]')
+            wanted_qos = subscription_qos([i.qos_profile for i in infos])
+            current = self._subs.get(topic)
+            if current is None or self.types[topic] != type_name or \
+                    not _same_policy(current[1], wanted_qos):
+                self._subscribe(topic, type_name, wanted_qos)
+                self.get_logger().info(f'recording {topic} [{type_name}]')
+            self._adapted.add(topic)
+
+    def _connection(self, topic: str):
+        """The topic's rosbag2 connection, made at its first message with the QoS its
+        publishers offer (metadata.yaml's offered_qos_profiles, which the player follows)."""
+        type_name = self.types[topic]
+        infos = self.get_publishers_info_by_topic(topic)
+        msgdef, _ = self.typestore.generate_msgdef(type_name, ros_version=2)
+        ours = self.typestore.hash_rihs01(type_name)
+        announced = next((str(i.topic_type_hash) for i in infos
+                          if str(i.topic_type_hash).startswith('RIHS01_')), '')
+        if announced and announced != ours:
+            self.get_logger().warning(f'{topic}: the graph announces type hash {announced}, '
+                                      f'the Jazzy definition of {type_name} hashes to {ours}')
+        # no publisher listed yet (the graph cache lags the data): what we subscribed with
+        profiles = [i.qos_profile for i in infos] or [self._subs[topic][1]]
+        conn = self.writer.add_connection(
+            topic, type_name, msgdef=msgdef, rihs01=announced or ours,
+            serialization_format='cdr',
+            offered_qos_profiles=[_to_rosbags_qos(p) for p in profiles])
+        self.connections[topic] = conn
+        return conn
 
     def _write(self, topic: str, data: bytes) -> None:
         if self.closed:
             return
-        self.writer.write(self.connections[topic], self.get_clock().now().nanoseconds, data)
+        conn = self.connections.get(topic) or self._connection(topic)
+        self.writer.write(conn, self.get_clock().now().nanoseconds, data)
         self.counts[topic] += 1
 
     def close(self) -> None:
@@ -147,7 +216,7 @@ class Recorder(Node):
         if self.closed:
             return
         self.closed = True
-        for sub in self._subs:
+        for sub, _ in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
         self.writer.close()

@@ -189,9 +189,13 @@ class Supervisor:
             if not self.recorder.running:
                 return False
             if any(n == name for n, _ in monitor.get_node_names_and_namespaces()):
-                self.say(f'recording into {self.recorder.spec.command[-1]}')
+                self.say(f'recording into {self._recording_path()}')
                 return True
         return False
+
+    def _recording_path(self) -> str:
+        command = self.recorder.spec.command
+        return command[command.index('record') + 1]
 
     def _recording_summary(self, problems: list[str]) -> dict | None:
         """The report's ``recording`` section, read back from the finished recording."""
@@ -201,7 +205,7 @@ class Supervisor:
 
         from .recording import recording_info
 
-        path = self.recorder.spec.command[-1]
+        path = self._recording_path()
         try:
             return recording_info(path).as_dict()
         except ConfigError as exc:

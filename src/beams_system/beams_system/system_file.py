@@ -385,9 +385,11 @@ def with_sim_time(spec: SystemSpec) -> SystemSpec:
 RECORDER_NAME = 'beams_bag_recorder'
 
 
-def recorder_spec(record_dir: str | Path, use_sim_time: bool = False) -> NodeSpec:
+def recorder_spec(record_dir: str | Path, use_sim_time: bool = False,
+                  robots: tuple[str, ...] = ()) -> NodeSpec:
     """The recorder process of ``beams-system run --record DIR``: ``beams-bag record DIR`` as one
-    more supervised node (never restarted: a second recorder could not reuse DIR)."""
+    more supervised node (never restarted: a second recorder could not reuse DIR), subscribed to
+    the system's topics of every robot namespace from the start."""
     command = resolve_executable('beams_system', 'beams-bag')
     if command is None:
         raise ConfigError('--record: the beams-bag command of package beams_system is not '
@@ -398,8 +400,8 @@ def recorder_spec(record_dir: str | Path, use_sim_time: bool = False) -> NodeSpe
                           f'Fix: give a new directory')
     params = {'use_sim_time': True} if use_sim_time else {}
     return NodeSpec(RECORDER_NAME, 'beams_system', 'beams-bag',
-                    tuple(command) + ('record', str(path.resolve())), '/', (), params,
-                    RestartPolicy('never', 0))
+                    tuple(command) + ('record', str(path.resolve()), '--system-topics')
+                    + (tuple(robots) or ('/',)), '/', (), params, RestartPolicy('never', 0))
 
 
 def _resolve(namespace: str, topic: str) -> str:
