@@ -92,20 +92,15 @@ def format_info(info) -> str:
     return '\n'.join(lines)
 
 
-class _Stop:
-    """SIGINT/SIGTERM -> a flag the loops poll (see interfaces_py.runner: never raise from the
-    handler, it could land inside rclpy)."""
+def _stop_on_signals():
+    """SIGINT/SIGTERM -> a flag the loops poll (the nodes' own handler: it never raises, an
+    exception from a handler could land inside rclpy)."""
+    from interfaces_py.runner import _StopRequest
 
-    def __init__(self) -> None:
-        self.signal = None
-        signal.signal(signal.SIGINT, self)
-        signal.signal(signal.SIGTERM, self)
-
-    def __call__(self, signum, frame) -> None:  # noqa: ARG002
-        self.signal = signum
-
-    def __bool__(self) -> bool:
-        return self.signal is not None
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    return lambda: stop.signal is not None
 
 
 def _drain(executor, recorder, quiet_s: float = 0.2, max_s: float = 2.0) -> None:
@@ -136,7 +131,7 @@ def _record(args, ros_args: list[str]) -> int:
         raise ConfigError(f'{args.dir}: exists already; a recording is never overwritten: give '
                           f'a new directory')
     rclpy.init(args=['beams-bag'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _Stop()
+    stopped = _stop_on_signals()
     node = None
     try:
         print(f'[beams-bag] recording into {args.dir}'
@@ -148,7 +143,7 @@ def _record(args, ros_args: list[str]) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         t_end = None if args.duration is None else time.monotonic() + args.duration
-        while rclpy.ok() and not stop and (t_end is None or time.monotonic() < t_end):
+        while rclpy.ok() and not stopped() and (t_end is None or time.monotonic() < t_end):
             executor.spin_once(timeout_sec=0.1)
         _drain(executor, node)
         node.close()
@@ -173,7 +168,7 @@ def _play(args, ros_args: list[str]) -> int:
     check_play(args.dir, args.topics, args.rate, args.start, args.delay, args.clock_hz,
                args.wait_for_subscribers)
     rclpy.init(args=['beams-bag'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _Stop()
+    stopped = _stop_on_signals()
     node = None
     try:
         node = Player(args.dir, args.topics, rate=args.rate, start_s=args.start,
@@ -183,7 +178,7 @@ def _play(args, ros_args: list[str]) -> int:
               f'recording, {len(node.topics)} topics) at rate {args.rate:g} with /clock',
               file=sys.stderr, flush=True)
         with progress(node.message_total(), 'beams-bag play', args.progress, 'msg') as step:
-            result = node.play(lambda: bool(stop), step)
+            result = node.play(stopped, step)
         if args.wait_for_subscribers and node.unmatched:
             print(f'[beams-bag] warning: no subscriber on {", ".join(node.unmatched)} after '
                   f'{args.wait_for_subscribers:g} s: played anyway', file=sys.stderr, flush=True)
