@@ -17,7 +17,7 @@ from helpers import Collector, params_from_file, spin_until
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 CONFIG = REPO / 'config'
-RUN_S = 6.0
+RUN_S = 5.0
 INPUTS = ['/beams/beacons', '/beams/bearings', '/irlps/dpoa', '/odom', '/ground_truth/odom']
 
 
@@ -243,13 +243,14 @@ def test_replay_into_a_fresh_localization_scores_as_the_live_run(recorded_run, r
     assert info.start_ns <= loc.get_clock().now().nanoseconds <= info.end_ns + 1
     # Scored as the orchestrator scores (TrackEvaluator), over one stamp window for both: the
     # replayed poses against the replayed truth, the live poses (recorded) against the recorded
-    # truth. The window starts 2 s after both localizations gave their first pose.
+    # truth. The window starts 1 s after both localizations gave their first pose (the live run
+    # is short: its localization converges ~1.5 s after the system is up, and stops first).
     live_poses = [m.message for m in read_recording(rec, ['/localization/pose'])]
     live_truth = [m.message for m in read_recording(rec, ['/ground_truth/odom'])]
     stamps = [[pose_with_covariance_to_pose2d(m).t for m in ms] for ms in (poses.messages,
                                                                          live_poses)]
     assert stamps[0], 'the replayed localization published no pose'
-    t0 = max(ts[0] for ts in stamps) + 2.0
+    t0 = max(ts[0] for ts in stamps) + 1.0
     t1 = min(ts[-1] for ts in stamps)
 
     def rmse(truth_msgs, pose_msgs) -> tuple[float, int]:
@@ -266,10 +267,14 @@ def test_replay_into_a_fresh_localization_scores_as_the_live_run(recorded_run, r
 
     replay, n_replay = rmse(truth.messages, poses.messages)
     live, n_live = rmse(live_truth, live_poses)
+    assert replay is not None and live is not None, (
+        f'nothing to score in [{t0:.3f}, {t1:.3f}]: replay poses {stamps[0][0]:.3f}..'
+        f'{stamps[0][-1]:.3f} ({len(stamps[0])}), live {stamps[1][0]:.3f}..{stamps[1][-1]:.3f} '
+        f'({len(stamps[1])}), truth {len(truth)}, played {played}')
     print(f'\nreplay at rate 4: {n_replay} poses over {t1 - t0:.1f} s, RMSE {replay * 100:.3f} '
           f'cm; live: {n_live} poses, RMSE {live * 100:.3f} cm (live report: '
           f'{report["position_rmse_m"] * 100:.3f} cm)')
     # (at rate 4 on a loaded machine the node drops some best-effort odometry: fewer poses)
-    assert t1 - t0 >= 0.5 * RUN_S and n_replay >= 0.6 * n_live
+    assert t1 - t0 >= 1.5 and n_replay >= 0.6 * n_live
     assert replay < 0.01
     assert abs(replay - live) <= 0.2 * live

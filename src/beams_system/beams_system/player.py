@@ -79,6 +79,7 @@ class PlayResult:
     clock_messages: int = 0
     waited_s: float = 0.0          # for subscribers (wait_for_subscribers_s)
     wall_s: float = 0.0
+    drain_s: float = 0.0           # waiting for the last acknowledgements
     recording_s: float = 0.0       # span of recording time played
     interrupted: bool = False
 
@@ -86,6 +87,7 @@ class PlayResult:
         return {'published': dict(sorted(self.published.items())),
                 'messages': sum(self.published.values()), 'clock_messages': self.clock_messages,
                 'waited_s': round(self.waited_s, 3), 'wall_s': round(self.wall_s, 3),
+                'drain_s': round(self.drain_s, 3),
                 'recording_s': round(self.recording_s, 3), 'interrupted': self.interrupted}
 
 
@@ -185,7 +187,9 @@ class Player(Node):
                 on_message(1)
         self.result.wall_s = time.monotonic() - wall0
         self.result.recording_s = (last_ns - t0) * 1e-9
+        t_drain = time.monotonic()
         self._drain()
+        self.result.drain_s = time.monotonic() - t_drain
         return self.result
 
     def _drain(self, timeout_s: float = 2.0) -> None:

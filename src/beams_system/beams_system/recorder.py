@@ -107,7 +107,8 @@ class Recorder(Node):
                              storage_plugin=StoragePlugin.MCAP)
         self.writer.set_custom_data('recorded_by', 'beams-bag record (beams_system)')
         self.writer.open()
-        self.connections: dict[str, object] = {}      # created at a topic's first message
+        # created once a topic's publishers are known, or at its first message if earlier
+        self.connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
         self.types: dict[str, str] = {}
@@ -181,6 +182,8 @@ class Recorder(Node):
                     not _same_policy(current[1], wanted_qos):
                 self._subscribe(topic, type_name, wanted_qos)
                 self.get_logger().info(f'recording {topic} [{type_name}]')
+            if topic not in self.connections:
+                self._connection(topic)     # in the recording even if it never publishes
             self._adapted.add(topic)
 
     def _connection(self, topic: str):
