@@ -178,11 +178,13 @@ def test_run_recording_holds_every_topic_of_the_run(recorded_run):
                       if n}
     assert report['recording']['message_count'] == len(msgs)
     assert counts['/beams/beacons'] == 4 and counts['/irlps/coverage'] == 1
-    # the recorder runs from before the first node to after the last: it has every pose the
-    # orchestrator's monitor received (both reliable subscribers), plus those published while
-    # the system stopped (the monitor no longer listens then; ~70 poses/s, < 2 s)
+    # the recorder runs from before the first node to after the last: it has the poses the
+    # orchestrator's monitor received (both reliable subscribers, subscribed from the start),
+    # plus those published while the system stopped (the monitor no longer listens then), minus
+    # at most the first ones its DDS participant took longer to match than the monitor's (seen
+    # up to 0.7 s under load, ~70 poses/s)
     poses = report['robots']['/']['poses_received']
-    assert poses <= counts['/localization/pose'] <= poses + 140
+    assert poses - 105 <= counts['/localization/pose'] <= poses + 140
     assert counts['/odom'] >= 45 * RUN_S
     # stamps: header stamps in time order, received (log time) within 0.5 s of them
     for topic in ('/odom', '/ground_truth/odom', '/localization/pose'):
