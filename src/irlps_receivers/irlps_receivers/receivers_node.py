@@ -83,7 +83,7 @@ class _Robot:
         self.drops = DropCounter()
         self.track = PoseTrack(max_age_s=history_s)
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
-        self.arrival: float | None = None          # monotonic time of the last accepted pose
+        self.arrival: float | None = None          # node-clock time of the last accepted pose
         self.used = True                           # single mode: latest pose already measured
         self.last_state = None
         self.publish_times: deque[float] = deque()
@@ -385,7 +385,7 @@ class ReceiversNode(ContainedNode):
             return
         emitter = emitter_position(pose.x, pose.y, pose.yaw, z, rb.offset)
         rb.latest = (msg.header.stamp, pose.t, emitter)
-        rb.arrival = time.monotonic()
+        rb.arrival = self._now_s()            # node clock: follows /clock under use_sim_time
         rb.used = False
         rb.track.add(pose.t, emitter)
         if self.plan is not None:
@@ -564,7 +564,7 @@ class ReceiversNode(ContainedNode):
             else:
                 message = f'CI {ci} at the robot'
         if rb.arrival is not None:
-            age = time.monotonic() - rb.arrival
+            age = self._now_s() - rb.arrival
             values['pose_age_s'] = age
             if age > self.pose_timeout_s:
                 level, message = WARN, f'no pose for {age:.1f} s (stale)'
