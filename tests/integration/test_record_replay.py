@@ -280,3 +280,35 @@ def test_replay_into_a_fresh_localization_scores_as_the_live_run(recorded_run, r
     assert t1 - t0 >= 1.5 and n_replay >= 0.6 * n_live
     assert replay < 0.01
     assert abs(replay - live) <= 0.2 * live
+
+
+def test_offline_replay_of_the_recording_scores_as_the_live_report(recorded_run):
+    """``beams-sim --replay``: the recording's inputs through the localization's own rules and
+    filter without DDS, far faster than real time, scored against the recorded ground truth:
+    within 10 % of the live run's report."""
+    from beams_system.replay import replay
+    from beams_system.system_file import load_system
+
+    rec, report = recorded_run
+    out = replay(rec, load_system(CONFIG / 'system_default.yaml'))
+    live = report['position_rmse_m']
+    print(f'\noffline replay: {out["duration_s"]:.1f} s in {out["wall_s"]:.2f} s '
+          f'({out["speedup"]:.0f}x); RMSE {100 * out["fused"]["position_rmse_m"]:.3f} cm vs the '
+          f'live report {100 * live:.3f} cm; inputs {out["messages_fused"]}')
+    assert out['source'] == 'bearings' and out['messages_fused']['beacons'] >= 1
+    assert out['messages_fused']['bearings'] > 20 and out['messages_fused']['dpoa'] > 20
+    assert abs(out['fused']['position_rmse_m'] - live) <= 0.1 * live
+    assert out['speedup'] > 5
+
+
+def test_offline_replay_takes_parameter_overrides_and_refuses_bad_ones(recorded_run, capsys):
+    from beams_system.sim_cli import main as sim_main
+
+    rec, _ = recorded_run
+    assert sim_main(['--replay', str(rec), '--json', '--param',
+                     'localization.use_irlps=false']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['messages_fused']['dpoa'] == 0 and out['messages_fused']['bearings'] > 20
+    assert sim_main(['--replay', str(rec), '--param', 'localization.turret_offset=[0.5, 0, 0]']) == 2
+    assert 'contradicts the scenario' in capsys.readouterr().err
+    assert sim_main(['--replay', str(rec.parent / 'nothing')]) == 2

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -109,6 +108,18 @@ def _fusion_config(p: dict, scenario: Scenario, robot) -> FusionConfig:
         bearing_variance_floor=p.get('bearing_variance_floor', d.bearing_variance_floor))
 
 
+def localization(system: SystemSpec, robot) -> tuple[FusionCore, LocalizationInputs]:
+    """The localization node's filter and input rules, with its parameters from ``system``."""
+    sc = system.scenario
+    p = node_parameters(system, 'localization_node') or {}
+    core = FusionCore(_fusion_config(p, sc, robot))
+    layout = {r.id: np.array([r.x, r.y, r.z]) for r in sc.receivers} if sc.receivers else None
+    inputs = LocalizationInputs(core, ConsistencyMonitor(ConsistencyConfig(
+        window_s=p.get('consistency_window_s', 3.0))), layout,
+        p.get('receiver_position_tolerance_m', 0.01))
+    return core, inputs
+
+
 def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
              warmup_s: float = 2.0) -> RunResult:
     """Run ``system``'s scenario for ``duration_s`` simulated seconds (see the module doc)."""
@@ -186,12 +197,8 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
                                                    robot.emitter_offset.z]) if rx_p else None
 
     # The localization, on the same record-level rules as its node.
-    core = FusionCore(_fusion_config(loc_p, sc, robot))
+    core, inputs = localization(system, robot)
     core.set_beacon_map({b.id: (b.x, b.y) for b in sc.beacons})
-    layout = {r.id: np.array([r.x, r.y, r.z]) for r in sc.receivers} if sc.receivers else None
-    inputs = LocalizationInputs(core, ConsistencyMonitor(ConsistencyConfig(
-        window_s=loc_p.get('consistency_window_s', 3.0))), layout,
-        loc_p.get('receiver_position_tolerance_m', 0.01))
 
     fused = TrackEvaluator(warmup_s=warmup_s)
     fixes = {'bearings': TrackEvaluator(warmup_s=warmup_s), 'tdoa': TrackEvaluator(warmup_s)}

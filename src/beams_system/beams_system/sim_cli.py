@@ -3,6 +3,8 @@
     beams-sim [--system FILE] [--scenario FILE] [--duration S] [--runs N] [--seed K]
               [--workers W | --dask ADDRESS|local] [--json] [--plot F.png]
     beams-sim --random-sites N [--site-seed K] ...     N generated sites, one run each
+    beams-sim --replay DIR [--robot NS] [--param NODE.NAME=VALUE ...] [--json]
+                                                       a recording's inputs through the filter
 
 Each run is ``beams_system.offline.simulate`` (the nodes' cores in simulated time, no DDS) with
 its own seed; runs fan out over a process pool (``--workers``) or a ``dask.distributed`` cluster
@@ -138,9 +140,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--workers', type=int, default=1, help='processes (or dask workers)')
     parser.add_argument('--dask', default=None, metavar='ADDRESS|local',
                         help='run on a dask.distributed scheduler (or a LocalCluster)')
+    parser.add_argument('--replay', type=Path, default=None, metavar='DIR',
+                        help='a rosbag2 recording: feed its inputs through the localization '
+                             '(beams_system.replay) and score them against its ground truth')
+    parser.add_argument('--robot', default='/', help='with --replay: the robot\'s namespace')
+    parser.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
+                        help='override a node parameter (e.g. localization.'
+                             'mahalanobis_gate_probability=0.99); repeatable')
     parser.add_argument('--json', action='store_true')
     parser.add_argument('--plot', default=None, help='per-run RMSE figure (PNG)')
     args = parser.parse_args(argv)
+    if args.replay is not None:
+        return _replay_main(args)
     if args.duration <= 0 or args.runs < 1 or args.workers < 1 or args.random_sites < 0:
         print('beams-sim: --duration must be > 0, --runs and --workers >= 1', file=sys.stderr)
         return 2
@@ -148,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from .system_file import load_system
 
+        if args.param:
+            raise ConfigError('--param goes with --replay (runs take the system file\'s '
+                              'parameters; edit it or pass another --system)')
         load_system(system, None, args.scenario)        # refuse a bad file before any work
         if args.random_sites:
             from .sites import random_site, write_site
@@ -182,6 +196,30 @@ def main(argv: list[str] | None = None) -> int:
         if p['mean'] is not None:
             print(f'position RMSE {100 * p["mean"]:.3f} cm (95 % CI {100 * p["ci95"][0]:.3f} .. '
                   f'{100 * p["ci95"][1]:.3f}), heading RMSE {math.degrees(h["mean"]):.3f} deg')
+    return 0
+
+
+def _replay_main(args) -> int:
+    from .cli import default_system_file, parse_overrides
+    from .replay import replay
+    from .system_file import load_system
+
+    try:
+        spec = load_system(args.system or default_system_file(), parse_overrides(args.param),
+                           args.scenario)
+        out = replay(args.replay, spec, args.robot)
+    except ConfigError as exc:
+        print(f'beams-sim: {exc}', file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        print(f'{out["recording"]}: {out["duration_s"]:.1f} s replayed in {out["wall_s"]:.2f} s '
+              f'({out["speedup"]:.0f}x), inputs {out["messages_fused"]}')
+        for k in ('fused', 'live'):
+            if k in out and out[k].get('position_rmse_m') is not None:
+                print(f'  {k}: position RMSE {100 * out[k]["position_rmse_m"]:.3f} cm, heading '
+                      f'{math.degrees(out[k]["heading_rmse_rad"]):.3f} deg')
     return 0
 
 
