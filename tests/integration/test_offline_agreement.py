@@ -24,9 +24,29 @@ LIVE_S = 8.0
 N_OFFLINE = 30
 
 
+def _lost_real_time(result: dict) -> dict:
+    """What a live run lost by not keeping real time (a starved process): turret revolutions
+    skipped or simulated without ground truth, measurements too old to fuse."""
+    lost = {}
+    for name, (_, _, values) in result['diagnostics'].items():
+        for key in ('revolutions_skipped', 'dropped.revolution_ground_truth_stale',
+                    'bearings.dropped.too_old', 'dpoa.dropped.too_old'):
+            if float(values.get(key, 0) or 0) > 0:
+                lost[f'{name}: {key}'] = values[key]
+    return lost
+
+
 def test_live_rmse_falls_inside_the_offline_spread():
     spec = load_system(SYSTEM)
-    live = inprocess.run(spec, LIVE_S, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    # The comparison holds for a live run that kept real time; one that did not (the machine
+    # starved it: revolutions skipped, bearings too old) is reported and run once more.
+    for attempt in range(2):
+        live = inprocess.run(spec, LIVE_S, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        lost = _lost_real_time(live)
+        if not lost:
+            break
+        print(f'\nlive run {attempt + 1} did not keep real time: {lost}')
+    assert not lost, f'the live graph did not keep real time twice: {lost}'
     live_rmse = live['robots']['/']['position_rmse_m']
     duration = LIVE_S + (live['first_pose_s'] or 0.0)     # the live run scores from its start
     offline = np.array([simulate(spec, duration, seed).fused['position_rmse_m']

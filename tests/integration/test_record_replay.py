@@ -285,16 +285,18 @@ def test_replay_into_a_fresh_localization_scores_as_the_live_run(recorded_run, r
 def test_offline_replay_of_the_recording_scores_as_the_live_report(recorded_run):
     """``beams-sim --replay``: the recording's inputs through the localization's own rules and
     filter without DDS, far faster than real time, scored against the recorded ground truth:
-    within 10 % of the live run's report."""
+    within 10 % of the live localization's poses (recorded) over the same stamps."""
     from beams_system.replay import replay
     from beams_system.system_file import load_system
 
     rec, report = recorded_run
     out = replay(rec, load_system(CONFIG / 'system_default.yaml'))
-    live = report['position_rmse_m']
+    live = out['live']['position_rmse_m']
     print(f'\noffline replay: {out["duration_s"]:.1f} s in {out["wall_s"]:.2f} s '
           f'({out["speedup"]:.0f}x); RMSE {100 * out["fused"]["position_rmse_m"]:.3f} cm vs the '
-          f'live report {100 * live:.3f} cm; inputs {out["messages_fused"]}')
+          f'live poses {100 * live:.3f} cm over the same stamps {out["window_s"]} (the live '
+          f'report, over its own window: {100 * report["position_rmse_m"]:.3f} cm); inputs '
+          f'{out["messages_fused"]}')
     assert out['source'] == 'bearings' and out['messages_fused']['beacons'] >= 1
     assert out['messages_fused']['bearings'] > 20 and out['messages_fused']['dpoa'] > 20
     assert abs(out['fused']['position_rmse_m'] - live) <= 0.1 * live

@@ -71,7 +71,7 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
         name['dpoa'] = None
     use_edges = name['bearings'] not in info.topics and name['edges'] in info.topics
     decoder = BearingsDecoder() if use_edges else None
-    fused, live = TrackEvaluator(warmup_s=warmup_s), TrackEvaluator(warmup_s=warmup_s)
+    fused, live = TrackEvaluator(), TrackEvaluator()    # windowed below, on common stamps
     counts = {k: 0 for k in ('odom', 'bearings', 'dpoa', 'beacons', 'initialpose', 'truth')}
     beacons: dict[int, tuple[float, float]] = {}
     last_pose_t = -math.inf
@@ -140,7 +140,26 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
            'wall_s': time.perf_counter() - wall0, 'messages_fused': counts,
            'source': 'edges' if use_edges else 'bearings', 'counters': core.counters()}
     out['speedup'] = span / out['wall_s'] if out['wall_s'] > 0 else None
-    if counts['truth']:
-        out['fused'] = fused.summary(span)
-        out['live'] = live.summary(span)
+    if counts['truth'] and fused.estimates:
+        # Both over one window of stamps: from warmup_s after the later of the two first poses
+        # to the earlier last one (the live localization may have started later or stopped
+        # first), so the replay and the live run are scored on the same instants.
+        t0 = fused.estimates[0][0] if not live.estimates else max(fused.estimates[0][0],
+                                                                   live.estimates[0][0])
+        t1 = fused.estimates[-1][0] if not live.estimates else min(fused.estimates[-1][0],
+                                                                    live.estimates[-1][0])
+        out['window_s'] = [t0 + warmup_s, t1]
+        for key, ev in (('fused', fused), ('live', live)):
+            if ev.estimates:
+                out[key] = _windowed(ev, t0 + warmup_s, t1).summary(max(t1 - t0 - warmup_s, 0.0))
+    return out
+
+
+def _windowed(ev: TrackEvaluator, t0: float, t1: float) -> TrackEvaluator:
+    """``ev`` with only the estimates stamped in [t0, t1]."""
+    out = TrackEvaluator()
+    out.truth = ev.truth
+    keep = [k for k, e in enumerate(ev.estimates) if t0 <= e[0] <= t1]
+    out.estimates = [ev.estimates[k] for k in keep]
+    out.receive_times = [ev.receive_times[k] for k in keep]
     return out
