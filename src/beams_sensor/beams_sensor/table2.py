@@ -151,13 +151,8 @@ def simulate_code(code: str, windows: np.ndarray, n_turns: int, *, receiver: Rec
                                bit_period_s=bit_period_s, phase_s=rng.uniform(0.0, period),
                                drift_ppm=drift)
         offsets = rng.uniform(0.0, period, n_turns) if phase_model == 'random' else None
-        edges = simulate_static_turns(beacon, float(w), bearing, turns, timing=timing,
-                                      receiver=receiver, rng=rng, phase_offsets_s=offsets)
-        rise, fall = _decoder_input(edges, capture)
-        res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
-                                         timer_hz=timing.timer_hz,
-                                         ticks_per_turn=timing.ticks_per_turn,
-                                         bit_period_s=bit_period_s)
+        res, phi_b, phi_w = _simulate_and_decode(beacon, float(w), bearing, turns, offsets,
+                                                 timing, receiver, capture, rng)
         ok = res.status == 0
         rejected += int(np.sum(~ok))
         if step is not None:
@@ -261,13 +256,9 @@ def exact_window_statistics(code: str, window_rad: float, bearing_rad: float, *,
                                          capture=capture)
     beacon = BeaconEmitter(0, math.cos(bearing_rad), math.sin(bearing_rad), 0.0, code,
                            bit_period_s=bit_period_s)
-    edges = simulate_static_turns(beacon, window_rad, bearing_rad, np.zeros(offsets.size),
-                                  timing=timing, receiver=receiver, phase_offsets_s=offsets)
-    rise, fall = _decoder_input(edges, capture)
-    res, phi_b, phi_w = decode_batch(rise, fall, edges.n_bursts, {0: code},
-                                     timer_hz=timing.timer_hz,
-                                     ticks_per_turn=timing.ticks_per_turn,
-                                     bit_period_s=bit_period_s)
+    res, phi_b, phi_w = _simulate_and_decode(beacon, window_rad, bearing_rad,
+                                             np.zeros(offsets.size), offsets, timing, receiver,
+                                             capture)
     ok = res.status == 0
     w = weights[ok]
     if w.sum() <= 0:
@@ -284,6 +275,17 @@ def _decoder_input(edges, capture: str) -> tuple[np.ndarray, np.ndarray]:
         return edges.ticks()
     return (np.where(np.isfinite(edges.rise), edges.rise, -1.0),
             np.where(np.isfinite(edges.fall), edges.fall, -1.0))
+
+
+def _simulate_and_decode(beacon: BeaconEmitter, window_rad: float, bearing_rad: float,
+                         turns: np.ndarray, offsets, timing, receiver, capture: str, rng=None):
+    """One beacon seen through a fixed window on each of ``turns``: the same turret physics and
+    decoder as the sensor node. Returns decode_batch's (result, Φ_b, Φ_w)."""
+    edges = simulate_static_turns(beacon, window_rad, bearing_rad, turns, timing=timing,
+                                  receiver=receiver, rng=rng, phase_offsets_s=offsets)
+    rise, fall = _decoder_input(edges, capture)
+    return decode_batch(rise, fall, edges.n_bursts, {0: beacon.code}, timer_hz=timing.timer_hz,
+                        ticks_per_turn=timing.ticks_per_turn, bit_period_s=beacon.bit_period_s)
 
 
 def run(n_turns: int = 1000, n_windows: int = 100, *, natural_noise: bool = False,

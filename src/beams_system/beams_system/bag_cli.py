@@ -19,13 +19,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import time
 from pathlib import Path
 
 from interfaces_py.errors import ConfigError
 from interfaces_py.progress import add_progress_arguments, progress
+from interfaces_py.runner import shut_down, stop_on_signals
 
 EXIT_BAD_INPUT = 2
 
@@ -95,11 +95,7 @@ def format_info(info) -> str:
 def _stop_on_signals():
     """SIGINT/SIGTERM -> a flag the loops poll (the nodes' own handler: it never raises, an
     exception from a handler could land inside rclpy)."""
-    from interfaces_py.runner import _StopRequest
-
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    stop = stop_on_signals()
     return lambda: stop.signal is not None
 
 
@@ -151,11 +147,7 @@ def _record(args, ros_args: list[str]) -> int:
         print(f'[beams-bag] recorded {total} messages on {len(node.connections)} topics into '
               f'{args.dir}', file=sys.stderr, flush=True)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return 0
 
 
@@ -188,11 +180,7 @@ def _play(args, ros_args: list[str]) -> int:
         if args.json:
             print(json.dumps(result.as_dict(), indent=2))
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return 0
 
 

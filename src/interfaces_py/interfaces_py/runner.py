@@ -38,9 +38,7 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    stop = stop_on_signals()
     node = None
     code = 0
     try:
@@ -59,9 +57,26 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
         print(f'[{name}] configuration error: {exc}', file=sys.stderr, flush=True)
         code = EXIT_CONFIG_ERROR
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     sys.exit(code)
+
+
+def stop_on_signals() -> '_StopRequest':
+    """SIGINT/SIGTERM set the returned request's ``signal`` (a flag the spin loop polls: the
+    handler never raises, an exception from a handler could land inside rclpy)."""
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    return stop
+
+
+def shut_down(node=None) -> None:
+    """The end of a node process: ignore further SIGINT/SIGTERM (a second Ctrl-C must not
+    interrupt the teardown), destroy ``node`` if there is one, shut rclpy down."""
+    import rclpy
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
