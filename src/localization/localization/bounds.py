@@ -1,10 +1,24 @@
-"""Fisher information of the measurements, and the Cramér–Rao bound of a pose (no ROS).
+"""Fisher information of the measurements, and the Cramér–Rao bounds of a pose (no ROS).
 
 The best any unbiased estimator can do from a set of measurements is the inverse of their Fisher
 information J (the Cramér–Rao bound). For Gaussian measurements z = h(x) + n, n ~ N(0, R), it is
 J = Hᵀ R⁻¹ H with H = ∂h/∂x, here for the pose x = (x, y, θ) of base_link in map. The same
-measurement models as the filter (``bearing_ls.bearing_model``) are used, so the bound speaks about the
-estimator we run.
+measurement models as the filter (``bearing_ls.bearing_model``, ``ekf.range_difference_model``)
+are used, so the bound speaks about the estimator we run.
+
+- One BeAMS bearing: R = its variance (the sensor model's: BeAMS eq. 22 bound + natural noise,
+  Pierlot & Van Droogenbroeck, "BeAMS: a Beacon based Angle Measurement Sensor for mobile robot
+  positioning"), :func:`bearing_information`.
+- One IR-LPS DPOA batch: the differences d_i = |e − r_i| − |e − r_ref| share the reference
+  receiver's noise, R = diag(σ_i²) + σ_ref²·11ᵀ (Martín-Gorostiza et al., "Coverage-Mapping Method
+  Based on a Hardware Model for Mobile-Robot Positioning in Intelligent Spaces", eq. 14: each
+  channel's phase noise and the main receiver's PLL noise), :func:`range_difference_information`.
+  Marginalising the common reference term gives the same information from the ranges themselves
+  (:func:`range_difference_information_grid`, the vectorised form of the planner).
+- Odometry: the increment noise of ``motion.OdometryNoise``; :class:`PosteriorBound` is the
+  recursive posterior CRLB of Tichavský, Muravchik & Nehorai ("Posterior Cramér–Rao bounds for
+  discrete-time nonlinear filtering", IEEE TSP 46(5), 1998) for that motion model and these
+  measurements, evaluated along the true states.
 
 One revolution of BeAMS bearings alone determines (x, y, θ) only with three beacons off the circle
 through them (and the turret): the information matrix becomes singular on that circle (the
@@ -13,13 +27,21 @@ ToTal triangulation's 1/D = 0), which is what :func:`position_std` reports as ``
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Iterable, Sequence
 
 import numpy as np
 
 from .bearing_ls import bearing_model
+from .ekf import range_difference_model
+from .motion import OdometryNoise, compose, compose_jacobians, relative, wrap_angle
 
-__all__ = ['bearing_information', 'position_std', 'heading_std', 'WEAK_REVOLUTION_STD_M']
+__all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_covariance',
+           'range_difference_information', 'range_difference_information_grid',
+           'position_std', 'heading_std', 'position_std_known_heading', 'true_odometry_noise',
+           'PosteriorBound', 'BearingRecord', 'RangeDifferenceRecord', 'bound_along_run',
+           'WEAK_REVOLUTION_STD_M']
 
 # A single revolution whose position bound exceeds this [m] is "weak geometry": the robot is near
 # the circle through the beacons it sees (or sees them nearly aligned). The site analysis and the
@@ -40,6 +62,87 @@ def bearing_information(pose, beacons_xy, variances, turret_offset=(0.0, 0.0, 0.
     _, H = bearing_model(np.asarray(pose, dtype=float).reshape(3), b,
                          np.asarray(turret_offset, dtype=float).reshape(3))
     return (H.T / v) @ H
+
+
+def bearing_information_grid(points_xy, heading: float, beacons_xy, weights,
+                             turret_offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(M, 3, 3) information of one bearing to each beacon from M poses (points_xy (M, 2),
+    common heading [rad]); weights (M, N) = 1/variance [1/rad²] where beacon n is seen from
+    point m, 0 where it is not. Equal to :func:`bearing_information` at each point.
+
+    The bearing model is invariant under a common translation of robot and beacons, so the
+    beacons are moved into each point's frame and ``bearing_model`` evaluates all M·N rows at
+    once (a point on a beacon, which no bearing can be measured from, gets weight 0)."""
+    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    b = np.asarray(beacons_xy, dtype=float).reshape(-1, 2)
+    w = np.asarray(weights, dtype=float).reshape(p.shape[0], b.shape[0])
+    if b.shape[0] == 0 or p.shape[0] == 0:
+        return np.zeros((p.shape[0], 3, 3))
+    rel = b[None, :, :] - p[:, None, :]
+    on_beacon = np.hypot(rel[..., 0], rel[..., 1]) < 1e-6
+    rel[on_beacon] = (1.0, 0.0)
+    w = np.where(on_beacon, 0.0, w)
+    _, H = bearing_model((0.0, 0.0, float(heading)), rel.reshape(-1, 2),
+                         np.asarray(turret_offset, dtype=float).reshape(3))
+    H = H.reshape(p.shape[0], b.shape[0], 3)
+    return np.einsum('mni,mn,mnj->mij', H, w, H)
+
+
+def range_difference_covariance(variances, reference_variance: float) -> np.ndarray:
+    """(N, N) covariance [m²] of one DPOA batch: diag(σ_i²) + σ_ref²·11ᵀ, σ_i² the own part of
+    each difference (receiver i), σ_ref² the reference (main) receiver's, shared by all."""
+    v = np.asarray(variances, dtype=float).reshape(-1)
+    return np.diag(v) + float(reference_variance)
+
+
+def range_difference_information(pose, receivers_xyz, ref_xyz, variances,
+                                 reference_variance: float,
+                                 emitter_offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(3, 3) Fisher information of one DPOA batch measured from ``pose`` (x, y, θ): receivers_xyz
+    (N, 3) [m, map] (not the reference), ref_xyz (3,) the main receiver, variances (N,) [m²] the
+    own part of each difference, reference_variance [m²] the shared part (the DPOA layout's
+    ``variance − reference_variance`` and ``reference_variance``), emitter_offset (x, y, z) [m]
+    on base_link."""
+    ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
+    if ri.shape[0] == 0:
+        return np.zeros((3, 3))
+    _, H = range_difference_model(np.asarray(pose, dtype=float).reshape(3), ri,
+                                  np.asarray(ref_xyz, dtype=float).reshape(3), emitter_offset)
+    R = range_difference_covariance(variances, reference_variance)
+    if R.shape != (ri.shape[0], ri.shape[0]):
+        raise ValueError(f'{ri.shape[0]} receivers but {R.shape[0]} variances')
+    return H.T @ np.linalg.solve(R, H)
+
+
+def range_difference_information_grid(emitters_xyz, heading: float, receivers_xyz, weights,
+                                      emitter_offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(M, 3, 3) information of one DPOA batch at each of M emitter positions (emitters_xyz
+    (M, 3), robot heading [rad] common), weights (M, N): 1/σ_i² for every receiver of the batch
+    (σ_ref² for the main one), 0 for receivers not in it.
+
+    Differences to a reference carry the information of the ranges ρ_i + n_i (n_i ~ N(0, σ_i²),
+    the main receiver's σ_ref²) with their common term eliminated: for Σ = diag(σ²) and any
+    difference operator A (null space 1), Aᵀ(AΣAᵀ)⁻¹A = W − W11ᵀW / 1ᵀW1 with W = Σ⁻¹. So
+    J = Σ w_i g_i g_iᵀ − (Σ w_i g_i)(Σ w_i g_i)ᵀ / Σ w_i with g_i = ∂ρ_i/∂(x, y, θ): equal to
+    :func:`range_difference_information` (tested), without choosing the reference row."""
+    e = np.asarray(emitters_xyz, dtype=float).reshape(-1, 3)
+    r = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
+    w = np.asarray(weights, dtype=float).reshape(e.shape[0], r.shape[0])
+    ox, oy, _ = (float(v) for v in emitter_offset)
+    c, s = math.cos(heading), math.sin(heading)
+    de_dth = np.array([-s * ox - c * oy, c * ox - s * oy])
+    v = e[:, None, :] - r[None, :, :]
+    rho = np.linalg.norm(v, axis=2)
+    g = np.empty(v.shape)
+    g[..., :2] = v[..., :2] / np.maximum(rho, 1e-12)[..., None]
+    g[..., 2] = g[..., :2] @ de_dth
+    sw = w.sum(axis=1)
+    m = np.einsum('mn,mni->mi', w, g)
+    J = np.einsum('mni,mn,mnj->mij', g, w, g)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        J = J - np.where(sw[:, None, None] > 0,
+                         m[:, :, None] * m[:, None, :] / sw[:, None, None], 0.0)
+    return J
 
 
 def _covariance(information: np.ndarray) -> np.ndarray | None:
@@ -64,3 +167,188 @@ def heading_std(information: np.ndarray) -> float:
     """sqrt((J⁻¹)θθ) [rad]; inf when J is singular."""
     C = _covariance(information)
     return math.inf if C is None else math.sqrt(max(C[2, 2], 0.0))
+
+
+def position_std_known_heading(information: np.ndarray) -> float:
+    """sqrt(trace((J_xy)⁻¹)) [m]: the position bound when the heading is known (one DPOA batch
+    says nothing about a centred emitter's heading; the fused filter knows it); inf when the
+    position block is singular."""
+    return position_std(_pad_heading(np.asarray(information, dtype=float)))
+
+
+def _pad_heading(J: np.ndarray) -> np.ndarray:
+    out = np.zeros((3, 3))
+    out[:2, :2] = J[:2, :2]
+    out[2, 2] = 1.0
+    return out
+
+
+def true_odometry_noise(linear_std_per_m: float, angular_std_per_rad: float,
+                        angular_std_per_m: float, **_ignored: float) -> OdometryNoise:
+    """The increment noise a scenario's ``noise.odometry`` describes, as the simulated base draws
+    it (random walks per metre / per radian, nothing else): ``OdometryNoise.from_wheel_odometry``
+    without the filter's margin, floors or time term. The systematic wheel-radius error and
+    slips are no random walk and not part of the bound (a filter that suffers them is above it)."""
+    n = OdometryNoise.from_wheel_odometry(linear_std_per_m, angular_std_per_rad,
+                                          angular_std_per_m, 0.0, margin=1.0, q_xy=0.0,
+                                          q_theta=0.0)
+    return dataclasses.replace(n, alpha4=0.0, alpha5=0.0)
+
+
+# ---- the posterior bound along a trajectory -------------------------------------------------
+
+# Prior of a bound started without one: far wider than any room, so the bound is that of the
+# measurements alone (within 1e-9 once they determine the pose).
+DIFFUSE_PRIOR_STD = (1e3, 1e3, 1e2)
+
+
+class PosteriorBound:
+    """Recursive posterior Cramér–Rao bound (Tichavský, Muravchik & Nehorai 1998) of the pose.
+
+    The state moves by body-frame increments with additive Gaussian noise (the filter's motion
+    model, ``motion.compose`` and ``OdometryNoise``); the measurements are Gaussian with the
+    models of the filter. With both Jacobians evaluated at the true states, the recursion
+    J⁺ = D22 − D21 (J + D11)⁻¹ D12 reduces to the information (or covariance) filter
+    P⁻ = F P Fᵀ + G Σ_u Gᵀ,  P = (P⁻⁻¹ + Hᵀ R⁻¹ H)⁻¹  (the EKF's equations at the truth), which
+    is what is iterated here; its covariance form also holds for a singular Σ_u (robot still).
+
+    Use: ``b = PosteriorBound(noise, pose0)``; for every step ``b.predict(inc, dt)`` (true
+    increment) or ``b.predict_to(true_pose, dt)``; ``b.add_bearings(true_pose, ...)``,
+    ``b.add_range_differences(true_pose, ...)`` for each measurement; ``b.std()``."""
+
+    def __init__(self, noise: OdometryNoise, pose=None, prior_cov=None) -> None:
+        self.noise = noise
+        self.pose = None if pose is None else np.asarray(pose, dtype=float).reshape(3).copy()
+        if prior_cov is None:
+            prior_cov = np.diag(np.square(DIFFUSE_PRIOR_STD))
+        P = np.asarray(prior_cov, dtype=float)
+        if P.shape != (3, 3) or not np.all(np.isfinite(P)):
+            raise ValueError('prior_cov must be a finite (3, 3) covariance')
+        self.P = 0.5 * (P + P.T)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The bound's (3, 3) covariance [m², rad²] (a copy)."""
+        return self.P.copy()
+
+    def std(self) -> tuple[float, float]:
+        """(position std [m] = sqrt(trace of the position block), heading std [rad])."""
+        return (math.sqrt(max(self.P[0, 0] + self.P[1, 1], 0.0)),
+                math.sqrt(max(self.P[2, 2], 0.0)))
+
+    def predict(self, inc, dt: float = 0.0, pose=None) -> None:
+        """Move by the true body-frame increment inc = (dx, dy, dθ) that took dt [s], from
+        ``pose`` (default: the current true pose)."""
+        p = self.pose if pose is None else np.asarray(pose, dtype=float).reshape(3)
+        if p is None:
+            raise ValueError('PosteriorBound.predict: no true pose yet (give pose=)')
+        u = np.asarray(inc, dtype=float).reshape(3)
+        F, G = compose_jacobians(p, u)
+        P = F @ self.P @ F.T + G @ self.noise.increment_covariance(u, dt) @ G.T
+        self.P = 0.5 * (P + P.T)
+        self.pose = compose(p, u)
+
+    def predict_to(self, true_pose, dt: float = 0.0) -> None:
+        """Move to ``true_pose`` (the increment is the true motion from the current true pose)."""
+        q = np.asarray(true_pose, dtype=float).reshape(3)
+        if self.pose is None:
+            self.pose = q.copy()
+            return
+        self.predict(relative(self.pose, q), dt)
+        self.pose = q.copy()
+
+    def add_information(self, information, true_pose=None) -> None:
+        """Add a measurement's Fisher information (3, 3) (at ``true_pose``, which becomes the
+        current true pose when given)."""
+        if true_pose is not None:
+            self.pose = np.asarray(true_pose, dtype=float).reshape(3).copy()
+        J = np.linalg.inv(self.P) + np.asarray(information, dtype=float)
+        P = np.linalg.inv(0.5 * (J + J.T))
+        self.P = 0.5 * (P + P.T)
+
+    def add_bearings(self, true_pose, beacons_xy, variances,
+                     turret_offset=(0.0, 0.0, 0.0)) -> None:
+        """Bearings to beacons_xy (N, 2) [m] with variances (N,) [rad²] measured at true_pose."""
+        self.add_information(bearing_information(true_pose, beacons_xy, variances, turret_offset),
+                             true_pose)
+
+    def add_range_differences(self, true_pose, receivers_xyz, ref_xyz, variances,
+                              reference_variance: float,
+                              emitter_offset=(0.0, 0.0, 0.0)) -> None:
+        """One DPOA batch (arguments as :func:`range_difference_information`) at true_pose."""
+        self.add_information(range_difference_information(true_pose, receivers_xyz, ref_xyz,
+                                                          variances, reference_variance,
+                                                          emitter_offset), true_pose)
+
+
+@dataclasses.dataclass(frozen=True)
+class BearingRecord:
+    """One bearing as measured: instant t [s], beacon (x, y) [m, map], variance [rad²]."""
+
+    t: float
+    beacon_xy: tuple[float, float]
+    variance: float
+
+
+@dataclasses.dataclass(frozen=True)
+class RangeDifferenceRecord:
+    """One DPOA batch as measured: instant t [s], receivers (N, 3) and reference (3,) [m, map],
+    own variances (N,) and the shared reference variance [m²]."""
+
+    t: float
+    receivers_xyz: np.ndarray
+    ref_xyz: np.ndarray
+    variances: np.ndarray
+    reference_variance: float
+
+
+def _truth_interpolator(truth):
+    tr = np.asarray(truth, dtype=float).reshape(-1, 4)
+    tr = tr[np.argsort(tr[:, 0], kind='stable')]
+    yaw = np.unwrap(tr[:, 3])
+
+    def at(t: float) -> np.ndarray:
+        return np.array([np.interp(t, tr[:, 0], tr[:, 1]), np.interp(t, tr[:, 0], tr[:, 2]),
+                         wrap_angle(float(np.interp(t, tr[:, 0], yaw)))])
+    return tr[0, 0], tr[-1, 0], at
+
+
+def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
+                    bearings: Iterable[BearingRecord] = (),
+                    range_differences: Iterable[RangeDifferenceRecord] = (),
+                    turret_offset=(0.0, 0.0, 0.0), emitter_offset=(0.0, 0.0, 0.0)
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The posterior bound of a recorded run at ``query_times`` [s]: (position std (Q,) [m],
+    heading std (Q,) [rad]); NaN outside the truth's span.
+
+    truth: rows (t, x, y, θ) of the true pose (interpolated between samples); the bound starts
+    diffuse at the first measurement and takes every measurement up to each query time (one at
+    the same instant as a query counts: a pose published after a batch includes it)."""
+    t_first, t_last, at = _truth_interpolator(truth)
+    events: list[tuple[float, int, object]] = []
+    events += [(float(b.t), 0, b) for b in bearings]
+    events += [(float(r.t), 0, r) for r in range_differences]
+    q = np.asarray(query_times, dtype=float).reshape(-1)
+    events += [(float(t), 1, k) for k, t in enumerate(q)]
+    events = [e for e in events if t_first <= e[0] <= t_last]
+    events.sort(key=lambda e: (e[0], e[1]))
+    pos = np.full(q.shape, np.nan)
+    head = np.full(q.shape, np.nan)
+    bound: PosteriorBound | None = None
+    t_prev = None
+    for t, kind, item in events:
+        if bound is None:
+            if kind == 1:
+                continue        # no measurement yet: no bound
+            bound = PosteriorBound(noise, at(t))
+        else:
+            bound.predict_to(at(t), t - t_prev)
+        t_prev = t
+        if kind == 1:
+            pos[item], head[item] = bound.std()
+        elif isinstance(item, BearingRecord):
+            bound.add_bearings(bound.pose, [item.beacon_xy], [item.variance], turret_offset)
+        else:
+            bound.add_range_differences(bound.pose, item.receivers_xyz, item.ref_xyz,
+                                        item.variances, item.reference_variance, emitter_offset)
+    return pos, head
