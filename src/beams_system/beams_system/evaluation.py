@@ -79,3 +79,70 @@ class TrackEvaluator:
         out['max_pose_gap_s'] = float(gaps.max()) if gaps.size else 0.0
         out['seconds_without_pose'] = float(np.sum(gaps[gaps > 0.5]))
         return out
+
+
+# ---- the posterior Cramér–Rao bound of a run -------------------------------------------------
+
+def bearing_records(t0: float, batch: np.ndarray) -> list[tuple[float, int, float]]:
+    """(instant [s], beacon id, variance [rad²]) of every valid (status ok) bearing of one
+    ``beams/bearings`` batch (decoded records, header stamp t0)."""
+    from interfaces_py.layouts import STATUS_OK
+
+    ok = batch['status'] == STATUS_OK
+    return [(t0 + float(t), int(i), float(v)) for t, i, v in
+            zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok])]
+
+
+def range_difference_records(t0: float, batch: np.ndarray) -> list:
+    """One ``irlps/dpoa`` batch as the bound needs it (a list of at most one
+    ``localization.bounds.RangeDifferenceRecord``): its instant (stamp + mean ``time``, as the
+    localization dates it), the receivers, the reference and the own / shared variances."""
+    from localization.bounds import RangeDifferenceRecord
+
+    if len(batch) == 0:
+        return []
+    return [RangeDifferenceRecord(
+        t=t0 + float(np.mean(batch['time'])),
+        receivers_xyz=np.column_stack([batch['x'], batch['y'], batch['z']]).astype(float),
+        ref_xyz=np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]], dtype=float),
+        variances=(batch['variance'] - batch['reference_variance']).astype(float),
+        reference_variance=float(batch['reference_variance'][0]))]
+
+
+def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
+                            bearings=(), beacons=None, range_differences=(),
+                            turret_offset=(0.0, 0.0, 0.0), emitter_offset=(0.0, 0.0, 0.0)
+                            ) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The posterior CRLB (``localization.bounds.bound_along_run``) of a run at its scored poses.
+
+    truth: (t, x, y, θ) rows; errors: ``TrackEvaluator.errors()`` rows (t, ex, ey, eθ, ...);
+    noise_odometry: the scenario's ``noise.odometry`` (the base's true increment noise);
+    bearings: (t, beacon id, variance) of the bearings the localization fuses, beacons {id: (x, y)}
+    (a bearing of an id not in the map is never fused: left out); range_differences:
+    ``RangeDifferenceRecord`` of the batches it fuses. Returns ({'position_crlb_rmse_m',
+    'heading_crlb_rmse_rad', 'position_efficiency', 'heading_efficiency'}: the RMS of the
+    bound's std over the scored poses and RMSE / bound; None where undefined), and the bound's
+    position and heading std at each scored pose."""
+    from localization.bounds import BearingRecord, bound_along_run, true_odometry_noise
+
+    out = dict.fromkeys(('position_crlb_rmse_m', 'heading_crlb_rmse_rad', 'position_efficiency',
+                         'heading_efficiency'))
+    err = np.asarray(errors, dtype=float).reshape(-1, 7) if len(errors) else np.zeros((0, 7))
+    truth = np.asarray(truth, dtype=float).reshape(-1, 4)
+    if err.shape[0] == 0 or truth.shape[0] < 2:
+        nan = np.full(err.shape[0], np.nan)
+        return out, nan, nan
+    beacons = beacons or {}
+    brecs = [BearingRecord(t, tuple(beacons[i]), v) for t, i, v in bearings if i in beacons]
+    pos, head = bound_along_run(truth, true_odometry_noise(**noise_odometry), err[:, 0], brecs,
+                                list(range_differences), turret_offset, emitter_offset)
+    ok = np.isfinite(pos) & np.isfinite(head)
+    if ok.any():
+        b_pos = float(np.sqrt(np.mean(pos[ok] ** 2)))
+        b_head = float(np.sqrt(np.mean(head[ok] ** 2)))
+        rmse_pos = float(np.sqrt(np.mean(err[ok, 1] ** 2 + err[ok, 2] ** 2)))
+        rmse_head = float(np.sqrt(np.mean(err[ok, 3] ** 2)))
+        out.update(position_crlb_rmse_m=b_pos, heading_crlb_rmse_rad=b_head,
+                   position_efficiency=rmse_pos / b_pos if b_pos > 0 else None,
+                   heading_efficiency=rmse_head / b_head if b_head > 0 else None)
+    return out, pos, head

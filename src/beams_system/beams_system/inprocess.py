@@ -74,10 +74,10 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0) -> dict:
     """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
     robot and score it like ``beams-system run`` does (``SystemMonitor``): returns
-    {'robots': {ns: summary}, 'diagnostics': {status name: (level, message, {key: value})} (the
-    latest), 'diagnostics_history': [(status name, level, message, values), ...] (all),
-    'truth': {ns: [(t, x, y, yaw), ...]}, 'first_pose_s': s}. A private rclpy Context, always
-    shut down."""
+    {'robots': {ns: summary, with the posterior CRLB and the efficiencies}, 'diagnostics':
+    {status name: (level, message, {key: value})} (the latest), 'diagnostics_history':
+    [(status name, level, message, values), ...] (all), 'truth': {ns: [(t, x, y, yaw), ...]},
+    'first_pose_s': s}. A private rclpy Context, always shut down."""
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -85,6 +85,7 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
     from interfaces_py import qos, topics
 
     from .monitor import SystemMonitor
+    from .supervisor import run_bound
 
     diagnostics: dict[str, tuple[int, str, dict]] = {}
     history: list[tuple[str, int, str, dict]] = []
@@ -116,7 +117,11 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         first_pose_s = time.monotonic() - t0 if first else None
         t_end = time.monotonic() + duration_s
         spin_until(lambda: False, t_end)
-        return {'robots': {r: monitor.tracks[r].summary(duration_s) for r in robots},
+        summaries = {}
+        for r in robots:    # scored like beams-system run, its posterior CRLB included
+            summaries[r] = monitor.tracks[r].summary(duration_s)
+            summaries[r].update(run_bound(system, monitor, r, monitor.tracks[r].errors())[0])
+        return {'robots': summaries,
                 'diagnostics': diagnostics, 'diagnostics_history': history,
                 'truth': {r: list(monitor.tracks[r].truth) for r in robots},
                 'first_pose_s': first_pose_s}

@@ -18,7 +18,7 @@ from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_
 from interfaces_py.errors import LayoutError
 from interfaces_py.pointcloud import unpack
 
-from .evaluation import TrackEvaluator
+from .evaluation import TrackEvaluator, bearing_records, range_difference_records
 
 
 def _join(ns: str, name: str) -> str:
@@ -38,6 +38,10 @@ class SystemMonitor(Node):
         self.bearings_received = {r: 0 for r in self.robots}
         self.bearing_messages = {r: 0 for r in self.robots}
         self.dpoa_received = {r: 0 for r in self.robots}
+        # What was measured when, with which variance (the posterior bound of the report):
+        # bearings (t, beacon_id, variance) with status ok, and every DPOA batch.
+        self.bearing_log = {r: [] for r in self.robots}
+        self.dpoa_log = {r: [] for r in self.robots}
         self.truth_path = {r: [] for r in self.robots}
         self.estimate_path = {r: [] for r in self.robots}
         self.beacons: dict[int, tuple[float, float]] = {}
@@ -96,6 +100,7 @@ class SystemMonitor(Node):
             return
         self.bearing_messages[robot] += 1
         self.bearings_received[robot] += int((batch['status'] == layouts.STATUS_OK).sum())
+        self.bearing_log[robot] += bearing_records(stamp_to_seconds(msg.header.stamp), batch)
 
     def _dpoa(self, robot: str, msg: PointCloud2) -> None:
         try:
@@ -104,6 +109,8 @@ class SystemMonitor(Node):
             self.malformed += 1
             return
         self.dpoa_received[robot] += len(batch)
+        self.dpoa_log[robot] += range_difference_records(stamp_to_seconds(msg.header.stamp),
+                                                         batch)
         for rec in batch:
             self.receivers[int(rec['receiver_id'])] = (float(rec['x']), float(rec['y']),
                                                        float(rec['z']))

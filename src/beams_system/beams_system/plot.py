@@ -47,12 +47,16 @@ def plot_run(report: dict, path: str) -> None:
                     label=f'{robot} truth')
         if est.size:
             ax.plot(est[:, 1], est[:, 2], '.', color=c, ms=1.5, label=f'{robot} estimate')
-        err = np.array(tr['error_series']) if tr['error_series'] else np.zeros((0, 3))
+        err = np.array(tr['error_series'], dtype=float) if tr['error_series'] \
+            else np.zeros((0, 3))
         if err.size:
             t = err[:, 0] - err[0, 0]
             ax_err.plot(t, err[:, 1] * 100, '-', color=c, lw=0.8, label=f'{robot} position (cm)')
             ax_err.plot(t, np.abs(err[:, 2]) * 180 / math.pi * 10, ':', color=c, lw=0.8,
                         label=f'{robot} |heading| (0.1 deg)')
+            if err.shape[1] >= 5 and np.isfinite(err[:, 3]).any():   # the posterior CRLB's std
+                ax_err.plot(t, err[:, 3] * 100, '--', color='tab:red', lw=1.0,
+                            label=f'{robot} position CRLB std (cm)')
     ax.set_aspect('equal')
     ax.set_xlabel('x (m, map)')
     ax.set_ylabel('y (m, map)')

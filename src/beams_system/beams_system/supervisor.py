@@ -15,8 +15,16 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+import numpy as np
+import yaml
+
+from .evaluation import posterior_bound_figures
 from .process import ManagedProcess, clean_fastdds_shm
 from .system_file import SystemSpec
+
+# Keys of the posterior Cramér–Rao bound in a run report (per robot and, for the first, on top).
+BOUND_KEYS = ('position_crlb_rmse_m', 'heading_crlb_rmse_rad', 'position_efficiency',
+              'heading_efficiency')
 
 
 def child_environment(log_dir: str) -> dict[str, str]:
@@ -28,6 +36,54 @@ def child_environment(log_dir: str) -> dict[str, str]:
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
     return env
+
+
+def fused_sensors(spec: SystemSpec, robot: str) -> tuple[bool, bool]:
+    """(BeAMS, IR-LPS): whether the localization of ``robot`` fuses them — its ``use_beams`` /
+    ``use_irlps`` (parameter files, then explicit parameters) and the scenario's ``sensors``."""
+    from interfaces_py.scenario_binding import irlps_available
+
+    ns = '/' + robot.strip('/') if robot.strip('/') else '/'
+    use = {'use_beams': True, 'use_irlps': True}
+    for node in spec.nodes:
+        if node.executable != 'localization_node' or \
+                ('/' + node.namespace.strip('/') if node.namespace.strip('/') else '/') != ns:
+            continue
+        for path in node.params_files:
+            doc = yaml.safe_load(Path(path).read_text()) or {}
+            for section in doc.values():
+                params = (section or {}).get('ros__parameters', {}) if isinstance(section, dict) \
+                    else {}
+                use.update({k: bool(params[k]) for k in use if k in params})
+        use.update({k: bool(node.parameters[k]) for k in use if k in node.parameters})
+    sc = spec.scenario
+    beams, irlps = use['use_beams'], use['use_irlps']
+    if sc is not None:
+        beams = beams and sc.sensors.get('beams', True)
+        irlps = irlps and sc.sensors.get('irlps', True) and irlps_available(sc)
+    return beams, irlps
+
+
+def run_bound(spec: SystemSpec, monitor, robot: str, errors) -> tuple[dict, object, object]:
+    """The posterior CRLB of ``robot``'s run from what ``monitor`` recorded, at the scored poses
+    ``errors`` (``TrackEvaluator.errors()``): (figures of BOUND_KEYS, bound position std, heading
+    std). Without a scenario (no odometry noise, no mounting): None figures."""
+    sc = spec.scenario
+    if sc is None:
+        nan = np.full(len(errors), np.nan)
+        return dict.fromkeys(BOUND_KEYS), nan, nan
+    rb = sc.robot(robot)
+    beams, irlps = fused_sensors(spec, robot)
+    t, e = rb.turret_offset, rb.emitter_offset
+    return posterior_bound_figures(
+        monitor.tracks[robot].truth, errors, sc.noise['odometry'],
+        bearings=monitor.bearing_log[robot] if beams else (), beacons=monitor.beacons,
+        range_differences=monitor.dpoa_log[robot] if irlps else (),
+        turret_offset=(t.x, t.y, 0.0), emitter_offset=(e.x, e.y, e.z))
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
 
 
 class Supervisor:
@@ -191,8 +247,12 @@ class Supervisor:
             s['truth_path'] = [list(map(float, p)) for p in monitor.truth_path[robot][::5]]
             s['estimate_path'] = [list(map(float, p)) for p in monitor.estimate_path[robot][::2]]
             errs = monitor.tracks[robot].errors()
+            bound, b_pos, b_head = run_bound(self.spec, monitor, robot, errs)
+            s.update(bound)
+            # t, position error, heading error, and the bound's std there (None: no bound)
             s['error_series'] = [[float(e[0]), float((e[1] ** 2 + e[2] ** 2) ** 0.5),
-                                  float(e[3])] for e in errs[::2]]
+                                  float(e[3]), _finite(bp), _finite(bh)]
+                                 for e, bp, bh in zip(errs[::2], b_pos[::2], b_head[::2])]
             per_robot[robot] = s
         first = per_robot[monitor.robots[0]]
         report = {
@@ -206,7 +266,8 @@ class Supervisor:
         }
         for key in ('position_rmse_m', 'heading_rmse_rad', 'position_max_error_m',
                     'pose_rate_hz', 'seconds_without_pose', 'bearings_received',
-                    'dpoa_received', 'within_3sigma_fraction', 'triangulated_fix', 'irlps_fix'):
+                    'dpoa_received', 'within_3sigma_fraction', 'triangulated_fix', 'irlps_fix',
+                    *BOUND_KEYS):
             report[key] = first.get(key)
         report['robots'] = {r: {k: v for k, v in s.items()
                                 if k not in ('truth_path', 'estimate_path', 'error_series')}
