@@ -184,16 +184,24 @@ def trajectory_samples(sc: Scenario, step_m: float = 0.05) -> np.ndarray:
     return np.vstack(out)
 
 
+def beacon_range(code_index: int, n_codes: int, power_w_sr: float, bit_period_s: float,
+                 receiver: ReceiverModel = ReceiverModel()) -> tuple[float, float]:
+    """One beacon emitting C_code_index of an n_codes family: the distance [m] up to which the
+    turret sees it (its window holds a whole code plus RANGE_MARGIN_BITS) and its bearing
+    variance [rad²] (the sensor's model)."""
+    phi_bit = 2 * math.pi * bit_period_s * 625_000.0 / 62_400   # angle of one bit [rad]
+    code = beams_code(code_index, n_codes)
+    return (receiver.max_range(power_w_sr, (len(code) + RANGE_MARGIN_BITS) * phi_bit),
+            bearing_variance(code, receiver, bit_period_s=bit_period_s))
+
+
 def beacon_ranges(sc: Scenario, receiver: ReceiverModel = ReceiverModel()
                   ) -> tuple[dict[int, float], dict[int, float]]:
-    """Per beacon id: the distance [m] up to which the turret sees it (its window holds a whole
-    code plus RANGE_MARGIN_BITS) and its bearing variance [rad²] (the sensor's model)."""
-    phi_bit = 2 * math.pi * sc.bit_period_s * 625_000.0 / 62_400   # angle of one bit [rad]
+    """Per beacon id: :func:`beacon_range` (its range [m] and bearing variance [rad²])."""
     ranges, variances = {}, {}
     for b in sc.beacons:
-        code = beams_code(b.code_index, sc.n_codes)
-        ranges[b.id] = receiver.max_range(b.power_w_sr, (len(code) + RANGE_MARGIN_BITS) * phi_bit)
-        variances[b.id] = bearing_variance(code, receiver, bit_period_s=sc.bit_period_s)
+        ranges[b.id], variances[b.id] = beacon_range(b.code_index, sc.n_codes, b.power_w_sr,
+                                                     sc.bit_period_s, receiver)
     return ranges, variances
 
 

@@ -39,7 +39,8 @@ from .motion import OdometryNoise, compose, compose_jacobians, relative, wrap_an
 
 __all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_covariance',
            'range_difference_information', 'range_difference_information_grid',
-           'position_std', 'heading_std', 'position_std_known_heading', 'true_odometry_noise',
+           'position_std', 'heading_std', 'position_std_known_heading', 'position_std_batch',
+           'heading_std_batch', 'true_odometry_noise',
            'PosteriorBound', 'BearingRecord', 'RangeDifferenceRecord', 'bound_along_run',
            'WEAK_REVOLUTION_STD_M']
 
@@ -176,6 +177,46 @@ def position_std_known_heading(information: np.ndarray) -> float:
     return position_std(_pad_heading(np.asarray(information, dtype=float)))
 
 
+def position_std_batch(information, known_heading: bool = False) -> np.ndarray:
+    """:func:`position_std` (or :func:`position_std_known_heading`) of a stack (M, 3, 3) of
+    information matrices: (M,) [m], inf where singular."""
+    J = np.asarray(information, dtype=float).reshape(-1, 3, 3)
+    if known_heading:      # the (x, y) block alone
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] ** 2
+        tr = J[:, 0, 0] + J[:, 1, 1]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ok = np.isfinite(det) & (det > 0) & (tr * tr <= _MAX_COND * det)
+            return np.where(ok, np.sqrt(np.abs(tr / det)), math.inf)
+    adj, det, ok = _adjugate_batch(J)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(ok, np.sqrt(np.abs((adj[:, 0] + adj[:, 1]) / det)), math.inf)
+
+
+def heading_std_batch(information) -> np.ndarray:
+    """:func:`heading_std` of a stack (M, 3, 3): (M,) [rad], inf where singular."""
+    adj, det, ok = _adjugate_batch(np.asarray(information, dtype=float).reshape(-1, 3, 3))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(ok, np.sqrt(np.abs(adj[:, 2] / det)), math.inf)
+
+
+# The single forms call J singular when cond(J) > 1e15. The batch forms use the closed-form 3x3
+# inverse (per-matrix SVDs cost 10x more on a grid) and the bound trace(J)·Σ minors / det, which
+# is within a factor 9 of cond(J) for a symmetric positive semi-definite J.
+_MAX_COND = 1e15
+
+
+def _adjugate_batch(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Diagonal of adj(J) (M, 3), det(J) (M,) and 'regular' (M,) of symmetric 3x3 matrices."""
+    a, b, c = J[:, 0, 0], J[:, 1, 1], J[:, 2, 2]
+    d, e, f = J[:, 0, 1], J[:, 1, 2], J[:, 0, 2]
+    adj = np.column_stack([b * c - e * e, a * c - f * f, a * b - d * d])
+    det = a * adj[:, 0] - d * (d * c - e * f) + f * (d * e - b * f)
+    with np.errstate(invalid='ignore', over='ignore'):
+        ok = (np.all(np.isfinite(J), axis=(1, 2)) & (det > 0)
+              & ((a + b + c) * adj.sum(axis=1) <= _MAX_COND * det))
+    return adj, det, ok
+
+
 def _pad_heading(J: np.ndarray) -> np.ndarray:
     out = np.zeros((3, 3))
     out[:2, :2] = J[:2, :2]
@@ -293,13 +334,15 @@ class BearingRecord:
 @dataclasses.dataclass(frozen=True)
 class RangeDifferenceRecord:
     """One DPOA batch as measured: instant t [s], receivers (N, 3) and reference (3,) [m, map],
-    own variances (N,) and the shared reference variance [m²]."""
+    own variances (N,) and the shared reference variance [m²]; the measured range differences
+    (N,) [m] when kept (the bound does not need them)."""
 
     t: float
     receivers_xyz: np.ndarray
     ref_xyz: np.ndarray
     variances: np.ndarray
     reference_variance: float
+    range_differences: np.ndarray | None = None
 
 
 def _truth_interpolator(truth):
