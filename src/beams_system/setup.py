@@ -14,13 +14,14 @@ setup(
     zip_safe=True,
     maintainer='BeAMS / IR-LPS localization team',
     maintainer_email='robotics@example.org',
-    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), random sites (beams-site), run report and plot.',
+    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), random sites (beams-site), accuracy maps and placement (beams-plan), run report and plot.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'beams-system = beams_system.cli:main',
             'beams-topic = beams_system.topic_cli:main',
             'beams-site = beams_system.sites:main',
+            'beams-plan = beams_system.planner:main',
         ],
     },
 )

@@ -83,14 +83,15 @@ class TrackEvaluator:
 
 # ---- the posterior Cramér–Rao bound of a run -------------------------------------------------
 
-def bearing_records(t0: float, batch: np.ndarray) -> list[tuple[float, int, float]]:
-    """(instant [s], beacon id, variance [rad²]) of every valid (status ok) bearing of one
-    ``beams/bearings`` batch (decoded records, header stamp t0)."""
+def bearing_records(t0: float, batch: np.ndarray) -> list[tuple[float, int, float, float, float]]:
+    """(instant [s], beacon id, variance [rad²], bearing [rad], revolution stamp t0 [s]) of every
+    valid (status ok) bearing of one ``beams/bearings`` batch (decoded records)."""
     from interfaces_py.layouts import STATUS_OK
 
     ok = batch['status'] == STATUS_OK
-    return [(t0 + float(t), int(i), float(v)) for t, i, v in
-            zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok])]
+    return [(t0 + float(t), int(i), float(v), float(z), float(t0)) for t, i, v, z in
+            zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok],
+                batch['bearing'][ok])]
 
 
 def range_difference_records(t0: float, batch: np.ndarray) -> list:
@@ -106,7 +107,8 @@ def range_difference_records(t0: float, batch: np.ndarray) -> list:
         receivers_xyz=np.column_stack([batch['x'], batch['y'], batch['z']]).astype(float),
         ref_xyz=np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]], dtype=float),
         variances=(batch['variance'] - batch['reference_variance']).astype(float),
-        reference_variance=float(batch['reference_variance'][0]))]
+        reference_variance=float(batch['reference_variance'][0]),
+        range_differences=batch['range_difference'].astype(float))]
 
 
 def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
@@ -117,7 +119,8 @@ def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
 
     truth: (t, x, y, θ) rows; errors: ``TrackEvaluator.errors()`` rows (t, ex, ey, eθ, ...);
     noise_odometry: the scenario's ``noise.odometry`` (the base's true increment noise);
-    bearings: (t, beacon id, variance) of the bearings the localization fuses, beacons {id: (x, y)}
+    bearings: (t, beacon id, variance, ...) of the bearings the localization fuses (as
+    ``bearing_records`` gives them), beacons {id: (x, y)}
     (a bearing of an id not in the map is never fused: left out); range_differences:
     ``RangeDifferenceRecord`` of the batches it fuses. Returns ({'position_crlb_rmse_m',
     'heading_crlb_rmse_rad', 'position_efficiency', 'heading_efficiency'}: the RMS of the
@@ -133,7 +136,7 @@ def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
         nan = np.full(err.shape[0], np.nan)
         return out, nan, nan
     beacons = beacons or {}
-    brecs = [BearingRecord(t, tuple(beacons[i]), v) for t, i, v in bearings if i in beacons]
+    brecs = [BearingRecord(t, tuple(beacons[i]), v) for t, i, v, *_ in bearings if i in beacons]
     pos, head = bound_along_run(truth, true_odometry_noise(**noise_odometry), err[:, 0], brecs,
                                 list(range_differences), turret_offset, emitter_offset)
     ok = np.isfinite(pos) & np.isfinite(head)

@@ -77,7 +77,9 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
     {'robots': {ns: summary, with the posterior CRLB and the efficiencies}, 'diagnostics':
     {status name: (level, message, {key: value})} (the latest), 'diagnostics_history':
     [(status name, level, message, values), ...] (all), 'truth': {ns: [(t, x, y, yaw), ...]},
-    'first_pose_s': s}. A private rclpy Context, always shut down."""
+    'measurements': {ns: {'bearings': evaluation.bearing_records rows, 'dpoa':
+    RangeDifferenceRecord list}}, 'beacons': {id: (x, y)}, 'first_pose_s': s}. A private rclpy
+    Context, always shut down."""
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -122,6 +124,9 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
             summaries[r] = monitor.tracks[r].summary(duration_s)
             summaries[r].update(run_bound(system, monitor, r, monitor.tracks[r].errors())[0])
         return {'robots': summaries,
+                'measurements': {r: {'bearings': list(monitor.bearing_log[r]),
+                                     'dpoa': list(monitor.dpoa_log[r])} for r in robots},
+                'beacons': dict(monitor.beacons),
                 'diagnostics': diagnostics, 'diagnostics_history': history,
                 'truth': {r: list(monitor.tracks[r].truth) for r in robots},
                 'first_pose_s': first_pose_s}

@@ -1,0 +1,268 @@
+"""Do the predicted bounds hold on the simulated sensors? Single-instant fixes at a static point.
+
+``beams-plan map`` predicts, from the sensor models, the position std one BeAMS revolution, one
+IR-LPS DPOA batch and both give at a point. Here a robot stands at a point of a layout, the
+simulated sensors measure for a while (a run: the live graph in this process, or ``beams-sim``
+when it exists), and every revolution (paired with the DPOA batch nearest in time) is solved
+alone by
+
+- beams: the bearing least squares the localization runs (``localization.bearing_ls.solve``);
+- irlps: Gauss–Newton on the batch's range differences with their full covariance, heading known
+  (``ekf.range_difference_model``);
+- fused: Gauss–Newton on both together (``bearing_ls.bearing_model`` + the same),
+
+whose RMS errors against the ground truth are compared with the prediction at the true pose.
+The pure part (``static_site``, ``single_instant_fixes``, ``compare``) takes recorded
+measurements in the run report's form (``evaluation.bearing_records`` rows,
+``localization.bounds.RangeDifferenceRecord``), so any simulator that records them can feed it:
+``Backend`` is the one thing to implement (``LiveGraph`` today; a ``beams-sim`` backend when the
+offline pipeline lands). ``bench/validate_bounds.py`` runs it on generated layouts and on a
+planned layout against its baseline.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from localization import bearing_ls
+from localization.bearing_ls import bearing_model
+from localization.bounds import range_difference_covariance
+from localization.ekf import range_difference_model
+from localization.motion import wrap_angle
+
+__all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'single_instant_fixes',
+           'predicted_at', 'compare', 'Comparison']
+
+
+def static_site(doc: dict, point, yaw: float, name: str | None = None) -> dict:
+    """A copy of scenario document ``doc`` in which the robot stands at ``point`` (x, y) with
+    heading ``yaw``: it drives 1 cm straight ahead and stops (a path that does not loop)."""
+    out = copy.deepcopy(doc)
+    x, y = float(point[0]), float(point[1])
+    out['name'] = name or f'{doc.get("name", "site")}_static'
+    robot = out.setdefault('robot', {})
+    robot['initial_pose'] = {'x': x, 'y': y, 'yaw': float(yaw)}
+    end = [round(x + 0.01 * math.cos(yaw), 4), round(y + 0.01 * math.sin(yaw), 4)]
+    speed = 0.05
+    out['trajectory'] = {'speed_mps': speed, 'loop': False, 'waypoints': [[x, y], end]}
+    return out
+
+
+@dataclass
+class Recording:
+    """What a run measured: truth rows (t, x, y, θ), bearings (``evaluation.bearing_records``
+    rows), DPOA batches (``RangeDifferenceRecord`` with range_differences), beacons {id: (x, y)}."""
+
+    truth: np.ndarray
+    bearings: list
+    dpoa: list
+    beacons: dict
+
+
+class Backend(Protocol):
+    """A simulator of the default system on any scenario file."""
+
+    def record(self, scenario_path: Path, seconds: float) -> Recording:
+        """Run for ``seconds`` and return what was measured."""
+
+    def score(self, scenario_path: Path, seconds: float) -> dict:
+        """Run for ``seconds`` and return the run report's figures (``position_rmse_m``,
+        ``heading_rmse_rad``, ``position_efficiency``, ...)."""
+
+
+class LiveGraph:
+    """The default system file's nodes in this process over real DDS (``beams_system.inprocess``),
+    fixed simulation seeds. The turret simulator waits up to 1 s (not 50 ms) for the ground truth
+    that covers a revolution: on a loaded machine it would otherwise extrapolate the pose with an
+    old twist and measure bearings degrees off the true pose — a simulation artefact, not the
+    sensor physics being validated."""
+
+    NODE_SEEDS = {'turret_sensor_node': {'seed': 12, 'ground_truth_wait_s': 1.0},
+                  'irlps_receivers': {'seed': 13}, 'robot_sim': {'seed': 11}}
+
+    def __init__(self, system_file: str | Path, domain_id: int | None = None) -> None:
+        self.system_file = Path(system_file)
+        self.domain_id = domain_id
+
+    def record(self, scenario_path: Path, seconds: float) -> Recording:
+        from . import inprocess
+        from .system_file import load_system
+
+        spec = load_system(self.system_file, self.NODE_SEEDS, scenario_path)
+        res = inprocess.run(spec, seconds, domain_id=self.domain_id, warmup_s=0.0)
+        m = res['measurements']['/']
+        return Recording(np.array(res['truth']['/'], dtype=float), m['bearings'], m['dpoa'],
+                         res['beacons'])
+
+    def score(self, scenario_path: Path, seconds: float) -> dict:
+        from . import inprocess
+        from .system_file import load_system
+
+        spec = load_system(self.system_file, self.NODE_SEEDS, scenario_path)
+        return inprocess.run(spec, seconds, domain_id=self.domain_id)['robots']['/']
+
+
+def _gauss_newton(x0, rows, iterations: int = 8) -> np.ndarray:
+    """Minimise Σ of whitened residuals; rows(x) -> (residuals r, Jacobian J) already whitened."""
+    x = np.asarray(x0, dtype=float).copy()
+    for _ in range(iterations):
+        r, J = rows(x)
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        x = x + step
+        x[2] = wrap_angle(float(x[2]))
+        if np.linalg.norm(step[:2]) < 1e-9:
+            break
+    return x
+
+
+def single_instant_fixes(rec: Recording, turret_offset=(0.0, 0.0, 0.0),
+                         emitter_offset=(0.0, 0.0, 0.5), after_s: float = 1.0,
+                         pair_within_s: float = 0.06) -> dict[str, np.ndarray]:
+    """Errors of the single-instant fixes of a static robot: {'beams': (K, 3), 'irlps': (L, 2),
+    'fused': (F, 3)} rows (ex, ey[, eθ]) [m, rad] against the truth (its mean after the robot
+    stopped, ``after_s`` after the first sample); 'truth' (3,) and 'bearings_per_revolution'."""
+    tr = np.asarray(rec.truth, dtype=float)
+    t_start = tr[0, 0] + after_s
+    still = tr[tr[:, 0] >= t_start]
+    truth = np.array([still[:, 1].mean(), still[:, 2].mean(),
+                      math.atan2(np.sin(still[:, 3]).mean(), np.cos(still[:, 3]).mean())])
+    turret = np.asarray(turret_offset, dtype=float)
+    revs: dict[float, list] = {}
+    for t, i, v, z, t0 in rec.bearings:
+        if t >= t_start and i in rec.beacons:
+            revs.setdefault(t0, []).append((t, rec.beacons[i], v, z))
+    batches = [d for d in rec.dpoa if d.t >= t_start and d.range_differences is not None
+               and len(d.range_differences) > 0]
+    batch_t = np.array([d.t for d in batches])
+    out = {'beams': [], 'irlps': [], 'fused': []}
+    for d in batches:                                   # IR-LPS alone, heading known
+        def rd_rows(xy, d=d):
+            x = np.array([xy[0], xy[1], truth[2]])
+            h, J = range_difference_model(x, d.receivers_xyz, d.ref_xyz, emitter_offset)
+            L = np.linalg.cholesky(range_difference_covariance(d.variances,
+                                                               d.reference_variance))
+            r = np.linalg.solve(L, h - d.range_differences)
+            return r, np.linalg.solve(L, J[:, :2])
+        if len(d.range_differences) >= 2:
+            xy = truth[:2].copy()
+            for _ in range(8):
+                r, J = rd_rows(xy)
+                step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+                xy = xy + step
+            out['irlps'].append(xy - truth[:2])
+    counts = []
+    for rows in revs.values():
+        counts.append(len(rows))
+        if len(rows) < 3:
+            continue
+        b = np.array([r[1] for r in rows], dtype=float)
+        v = np.array([r[2] for r in rows], dtype=float)
+        z = np.array([r[3] for r in rows], dtype=float)
+        try:
+            fix = bearing_ls.solve(b, z, v, turret)
+        except (ValueError, np.linalg.LinAlgError, bearing_ls.UndeterminedPoseError):
+            continue
+        e = fix.pose - truth
+        e[2] = wrap_angle(float(e[2]))
+        out['beams'].append(e)
+        if not batches:
+            continue
+        t_mid = float(np.mean([r[0] for r in rows]))
+        k = int(np.argmin(np.abs(batch_t - t_mid)))
+        if abs(batch_t[k] - t_mid) > pair_within_s:
+            continue
+        d = batches[k]
+        L = np.linalg.cholesky(range_difference_covariance(d.variances, d.reference_variance))
+
+        def joint(x, b=b, z=z, v=v, d=d, L=L):
+            hb, Jb = bearing_model(x, b, turret)
+            rb = np.asarray(wrap_angle(hb - z)) / np.sqrt(v)
+            hd, Jd = range_difference_model(x, d.receivers_xyz, d.ref_xyz, emitter_offset)
+            return (np.concatenate([rb, np.linalg.solve(L, hd - d.range_differences)]),
+                    np.vstack([Jb / np.sqrt(v)[:, None], np.linalg.solve(L, Jd)]))
+        e = _gauss_newton(fix.pose, joint) - truth
+        e[2] = wrap_angle(float(e[2]))
+        out['fused'].append(e)
+    res = {k: np.array(v, dtype=float).reshape(-1, 3 if k != 'irlps' else 2)
+           for k, v in out.items()}
+    res['truth'] = truth
+    res['bearings_per_revolution'] = np.array(counts)
+    return res
+
+
+def predicted_at(sc, pose) -> dict[str, float]:
+    """The planner's single-instant bounds of scenario ``sc`` at ``pose`` (x, y, θ): position std
+    [m] of 'beams', 'irlps', 'fused' and heading std 'beams_heading', 'fused_heading' [rad]."""
+    from .planner import point_bounds, scenario_cell
+    from .sites import beacon_ranges
+
+    ranges, variances = beacon_ranges(sc)
+    t, e = sc.turret_offset, sc.emitter_offset
+    pb = point_bounds(np.asarray(pose, dtype=float)[None, :2],
+                      [(b.x, b.y) for b in sc.beacons], [ranges[b.id] for b in sc.beacons],
+                      [variances[b.id] for b in sc.beacons], scenario_cell(sc),
+                      (t.x, t.y, 0.0), (e.x, e.y, e.z), headings=(float(pose[2]),))
+    return {'beams': float(pb.beams[0]), 'irlps': float(pb.irlps[0]),
+            'fused': float(pb.fused[0]), 'beams_heading': float(pb.beams_heading[0]),
+            'fused_heading': float(pb.fused_heading[0]), 'beacons_in_range': int(pb.n_beacons[0]),
+            'coverage_index': int(pb.coverage_index[0])}
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Predicted std and simulated RMS error of each kind of fix at one static point."""
+
+    pose: tuple[float, float, float]
+    predicted: dict
+    simulated: dict          # RMS error [m] (position) per kind, and 'n' per kind
+    ratio: dict              # simulated / predicted per kind (None where either is missing)
+
+
+def compare(sc, rec: Recording) -> Comparison:
+    """Single-instant fixes of ``rec`` (a static robot on scenario ``sc``) against the bounds."""
+    t, e = sc.turret_offset, sc.emitter_offset
+    fixes = single_instant_fixes(rec, (t.x, t.y, 0.0), (e.x, e.y, e.z))
+    pred = predicted_at(sc, fixes['truth'])
+    sim, ratio = {}, {}
+    for kind in ('beams', 'irlps', 'fused'):
+        err = fixes[kind]
+        n = err.shape[0]
+        sim[f'{kind}_n'] = n
+        sim[kind] = float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))) if n else None
+        p = pred[kind]
+        ratio[kind] = sim[kind] / p if sim[kind] is not None and math.isfinite(p) else None
+    for kind in ('beams', 'fused'):
+        err = fixes[kind]
+        sim[f'{kind}_heading'] = float(np.sqrt(np.mean(err[:, 2] ** 2))) if len(err) else None
+        p = pred[f'{kind}_heading']
+        ratio[f'{kind}_heading'] = sim[f'{kind}_heading'] / p \
+            if sim[f'{kind}_heading'] is not None and math.isfinite(p) else None
+    if not math.isfinite(pred['irlps']) and pred['coverage_index'] < 2:
+        # no DPOA batch here: the fused fix is the revolution's (the bound says so too)
+        sim['fused'], sim['fused_n'] = sim['beams'], sim['beams_n']
+        ratio['fused'], ratio['fused_heading'] = ratio['beams'], ratio['beams_heading']
+        sim['fused_heading'] = sim['beams_heading']
+    counts = fixes['bearings_per_revolution']
+    sim['bearings_per_revolution'] = float(counts.mean()) if counts.size else 0.0
+    return Comparison(tuple(float(v) for v in fixes['truth']), pred, sim, ratio)
+
+
+def run_static(backend: Backend, doc: dict, point, yaw: float, seconds: float,
+               folder: str | Path | None = None):
+    """Stand the robot of scenario ``doc`` at ``point``, record, compare: (Comparison, scenario)."""
+    from interfaces_py.scenario import load_scenario
+
+    from .sites import write_site
+
+    folder = Path(folder or tempfile.mkdtemp(prefix='beams-validate-'))
+    path = write_site(static_site(doc, point, yaw), folder / f'{doc.get("name", "site")}_'
+                      f'{point[0]:.2f}_{point[1]:.2f}.yaml')
+    sc = load_scenario(path)
+    return compare(sc, backend.record(path, seconds)), sc
