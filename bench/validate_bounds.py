@@ -92,9 +92,9 @@ def main() -> int:
     def pct(v):
         return f'{v:.2f}' if v is not None else '-'
     if args.seeds and not args.json:
-        print('| seed | point (m) | beacons in range | CI | predicted beams / irlps / fused (mm) '
-              '| simulated (mm) | ratio beams / irlps / fused | fixes |')
-        print('|---|---|---|---|---|---|---|---|')
+        print('| seed | point (m) | beacons seen | CI | predicted beams / irlps / fused (mm) '
+              '| simulated (mm) | ratio beams / irlps / fused | fixes | complete revolutions |')
+        print('|---|---|---|---|---|---|---|---|---|')
     for seed in parse_seeds(args.seeds) if args.seeds else []:
         doc = random_site(seed)
         for p in static_points(doc):
@@ -108,18 +108,18 @@ def main() -> int:
 
                 def mm(v):
                     return f'{1e3 * v:.2f}' if v is not None and math.isfinite(v) else '-'
-                print(f'| {seed} | ({p[0]:.2f}, {p[1]:.2f}) | {pr["beacons_in_range"]} | '
+                print(f'| {seed} | ({p[0]:.2f}, {p[1]:.2f}) | {pr["beacons_seen"]} | '
                       f'{pr["coverage_index"]} | {mm(pr["beams"])} / {mm(pr["irlps"])} / '
                       f'{mm(pr["fused"])} | {mm(s["beams"])} / {mm(s["irlps"])} / '
                       f'{mm(s["fused"])} | {pct(r["beams"])} / {pct(r["irlps"])} / '
-                      f'{pct(r["fused"])} | {s["beams_n"]} / {s["irlps_n"]} / {s["fused_n"]} |',
-                      flush=True)
+                      f'{pct(r["fused"])} | {s["beams_n"]} / {s["irlps_n"]} / {s["fused_n"]} | '
+                      f'{100 * s["complete_revolutions"]:.0f} % |', flush=True)
     plans = []
     if args.rooms and not args.json:
         print('\n| room | predicted fused mean (mm) planned / baseline | simulated RMSE (cm) '
-              'planned / baseline | heading RMSE (deg) planned / baseline | '
-              'position efficiency planned / baseline |')
-        print('|---|---|---|---|---|')
+              'planned / baseline | posterior CRLB (cm) planned / baseline | heading RMSE (deg) '
+              'planned / baseline | position efficiency planned / baseline |')
+        print('|---|---|---|---|---|---|')
     for text in args.rooms or []:
         w, h = (float(v) for v in text.split('x'))
         plan = plan_layout(Room(w, h), PlanConfig(), folder / f'plan_{text}')
@@ -132,6 +132,8 @@ def main() -> int:
             print(f'| {text} | {1e3 * doc["predicted_position_std_m"]["mean"]:.2f} / '
                   f'{1e3 * doc["baseline"]["predicted_position_std_m"]["mean"]:.2f} | '
                   f'{100 * p["position_rmse_m"]:.3f} / {100 * b["position_rmse_m"]:.3f} | '
+                  f'{100 * p["position_crlb_rmse_m"]:.3f} / '
+                  f'{100 * b["position_crlb_rmse_m"]:.3f} | '
                   f'{math.degrees(p["heading_rmse_rad"]):.3f} / '
                   f'{math.degrees(b["heading_rmse_rad"]):.3f} | '
                   f'{pct(p.get("position_efficiency"))} / {pct(b.get("position_efficiency"))} |',

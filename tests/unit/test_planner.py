@@ -129,7 +129,7 @@ def test_static_fixes_reach_the_prediction_on_model_data(tmp_path):
     sc = load_scenario(write_site(doc, tmp_path / 's.yaml'))
     pose = np.array([1.8, 1.6, 0.4])            # 5 beacons in range, 8 receivers above threshold
     pred = predicted_at(sc, pose)
-    assert pred['beacons_in_range'] >= 3 and pred['coverage_index'] >= 3
+    assert pred['beacons_seen'] >= 3 and pred['coverage_index'] >= 3
     ranges, variances = beacon_ranges(sc)
     seen = [b for b in sc.beacons if math.dist((b.x, b.y), pose[:2]) <= ranges[b.id]]
     cell = scenario_cell(sc)
@@ -167,3 +167,16 @@ def test_static_site_stands_the_robot_still(tmp_path):
     sc = load_scenario(write_site(doc, tmp_path / 's.yaml'))
     assert sc.trajectory.loop is False and sc.initial_pose == (1.0, 1.2, 0.5)
     assert math.dist(*sc.trajectory.waypoints) == pytest.approx(0.01, abs=1e-4)
+
+
+def test_beacons_whose_windows_merge_are_not_seen():
+    """Two beacons 2 degrees apart seen from 3 m: their windows (about 4.7 degrees wide at
+    0.08 W/sr) merge into one edge group, which the decoder flags as a collision."""
+    pts = np.array([[0.0, 0.0], [2.5, 0.05]])
+    beacons = np.array([[3.0, 0.0], [3.0, 0.105], [0.0, 3.0], [-3.0, 0.0]])
+    rng = np.full(4, 7.0)
+    var = np.full(4, 1e-6)
+    _, n_plain = planner.beams_information(pts, 0.0, beacons, rng, var)
+    _, n_coll = planner.beams_information(pts, 0.0, beacons, rng, var, (0.0, 0.0, 0.0), 0.08)
+    assert n_plain.tolist() == [4, 4]
+    assert n_coll.tolist() == [2, 4]          # from (2.5, 0.05) they are 12 degrees apart

@@ -48,7 +48,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from beams_sensor.turret import BIT_PERIOD_S, ReceiverModel
+from beams_sensor.turret import (BIT_PERIOD_S, SEPARATION_BITS, TICKS_PER_TURN, TIMER_HZ,
+                                 ReceiverModel)
 from interfaces_py.scenario import Scenario, load_scenario
 from irlps_receivers.cell import ReceiverCell
 from irlps_receivers.hardware import HardwareParams, default_hardware
@@ -73,7 +74,7 @@ MIN_BEACON_GAP_M = 0.3       # beacons closer than this are one post (and collid
 class PointBounds:
     """Single-instant bounds at M points (arrays (M,)); inf where undetermined."""
 
-    n_beacons: np.ndarray       # beacons within the turret's range
+    n_beacons: np.ndarray       # beacons seen: in the turret's range, windows not colliding
     coverage_index: np.ndarray  # IR-LPS receivers above the SNR threshold (eq. 22), worst heading
     beams: np.ndarray           # position std from one revolution [m]
     irlps: np.ndarray           # position std from one DPOA batch, heading known [m]
@@ -88,13 +89,35 @@ def _headings(turret_offset, emitter_offset) -> tuple[float, ...]:
 
 
 def beams_information(points_xy, heading: float, beacons_xy, beacon_range_m, beacon_variance,
-                      turret_offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Information (M, 3, 3) of one revolution at each point (bearings to the beacons within
-    their range [m], with their variances [rad²]) and the number of beacons in range (M,)."""
+                      turret_offset=(0.0, 0.0, 0.0), beacon_power_w_sr=None,
+                      receiver: ReceiverModel = ReceiverModel(),
+                      bit_period_s: float = BIT_PERIOD_S) -> tuple[np.ndarray, np.ndarray]:
+    """Information (M, 3, 3) of one revolution at each point (bearings to the beacons seen, with
+    their variances [rad²]) and the number of beacons seen (M,).
+
+    Seen: within its range [m] and, when ``beacon_power_w_sr`` is given, not colliding: two
+    beacons whose angular windows (``ReceiverModel.half_window``, BeAMS eq. 4) come closer than
+    the decoder's edge-group separation (SEPARATION_BITS) merge into one group, which the decoder
+    flags as a collision and never fuses (BeAMS Section IV-D)."""
     p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
     b = np.asarray(beacons_xy, dtype=float).reshape(-1, 2)
-    seen = np.hypot(p[:, None, 0] - b[None, :, 0], p[:, None, 1] - b[None, :, 1]) \
-        <= np.asarray(beacon_range_m, dtype=float).reshape(-1)
+    tx, ty = float(turret_offset[0]), float(turret_offset[1])
+    c, s = math.cos(heading), math.sin(heading)
+    tur = p + np.array([c * tx - s * ty, s * tx + c * ty])     # the turret, where it sees from
+    dx = b[None, :, 0] - tur[:, None, 0]
+    dy = b[None, :, 1] - tur[:, None, 1]
+    dist = np.hypot(dx, dy)
+    seen = dist <= np.asarray(beacon_range_m, dtype=float).reshape(-1)
+    if beacon_power_w_sr is not None and b.shape[0] > 1:
+        power = np.broadcast_to(np.asarray(beacon_power_w_sr, dtype=float), (b.shape[0],))
+        h = np.nan_to_num(receiver.half_window(power[None, :], np.maximum(dist, 1e-6)), nan=0.0)
+        ang = np.arctan2(dy, dx)
+        sep = SEPARATION_BITS * bit_period_s * 2.0 * math.pi * TIMER_HZ / TICKS_PER_TURN
+        gap = np.abs(np.angle(np.exp(1j * (ang[:, :, None] - ang[:, None, :]))))
+        lit = h > 0
+        collide = (gap < h[:, :, None] + h[:, None, :] + sep) & lit[:, :, None] & lit[:, None, :]
+        collide[:, np.arange(b.shape[0]), np.arange(b.shape[0])] = False
+        seen &= ~collide.any(axis=2)
     w = np.where(seen, 1.0 / np.asarray(beacon_variance, dtype=float).reshape(-1), 0.0)
     return bearing_information_grid(p, heading, b, w, turret_offset), seen.sum(axis=1)
 
@@ -126,18 +149,21 @@ def irlps_information(points_xy, heading: float, cell: ReceiverCell | None,
 def point_bounds(points_xy, beacons_xy, beacon_range_m, beacon_variance,
                  cell: ReceiverCell | None, turret_offset=(0.0, 0.0, 0.0),
                  emitter_offset=(0.0, 0.0, 0.5), headings=None,
-                 use_beams: bool = True, use_irlps: bool = True) -> PointBounds:
+                 use_beams: bool = True, use_irlps: bool = True, beacon_power_w_sr=None,
+                 receiver: ReceiverModel = ReceiverModel(),
+                 bit_period_s: float = BIT_PERIOD_S) -> PointBounds:
     """The bounds at points_xy (M, 2) [m] of beacons_xy (N, 2) with their ranges [m] and bearing
     variances [rad²] (N,), and the receivers of ``cell`` (None: no IR-LPS); the turret at
     ``turret_offset`` (x, y, yaw) and the emitter at ``emitter_offset`` (x, y, z) on base_link.
     ``headings`` [rad] default: one when both offsets are centred, else four (worst reported).
-    ``use_beams`` / ``use_irlps``: which sensors the fused bound takes."""
+    ``use_beams`` / ``use_irlps``: which sensors the fused bound takes; ``beacon_power_w_sr``
+    (N,): model collisions of overlapping windows (see beams_information)."""
     if headings is None:
         headings = _headings(turret_offset, emitter_offset)
     parts = []
     for th in headings:
         Jb, n_b = beams_information(points_xy, th, beacons_xy, beacon_range_m, beacon_variance,
-                                    turret_offset)
+                                    turret_offset, beacon_power_w_sr, receiver, bit_period_s)
         Jr, ci = irlps_information(points_xy, th, cell, emitter_offset)
         parts.append((Jb, Jr, n_b, ci))
     return combine(parts, use_beams, use_irlps)
@@ -150,12 +176,20 @@ def combine(parts, use_beams: bool = True, use_irlps: bool = True) -> PointBound
         return PointBounds(empty.astype(int), empty.astype(int), empty, empty, empty, empty,
                            empty)
     worst = {}
-    for Jb, Jr, _, _ in parts:
+    for Jb, Jr, n_b, ci in parts:
         J = Jb * float(use_beams) + Jr * float(use_irlps)
-        for key, val in (('beams', position_std_batch(Jb)),
-                         ('irlps', position_std_batch(Jr, known_heading=True)),
-                         ('fused', position_std_batch(J)), ('bh', heading_std_batch(Jb)),
-                         ('fh', heading_std_batch(J))):
+        # Rank by construction (rounding leaves a rank-deficient sum of outer products "regular"):
+        # a revolution needs 3 bearings, a batch 2 differences (CI 3) for a position alone, both
+        # together 3 scalar measurements.
+        pairs = np.maximum(ci - 1, 0)
+        rev_ok, batch_ok = n_b >= MIN_BEACONS, pairs >= 2
+        both_ok = n_b * float(use_beams) + pairs * float(use_irlps) >= 3
+        for key, val, ok in (('beams', position_std_batch(Jb), rev_ok),
+                             ('irlps', position_std_batch(Jr, known_heading=True), batch_ok),
+                             ('fused', position_std_batch(J), both_ok),
+                             ('bh', heading_std_batch(Jb), rev_ok),
+                             ('fh', heading_std_batch(J), both_ok)):
+            val = np.where(ok, val, math.inf)
             worst[key] = np.maximum(worst[key], val) if key in worst else val
     return PointBounds(parts[0][2], np.min([p[3] for p in parts], axis=0), worst['beams'],
                        worst['irlps'], worst['fused'], worst['bh'], worst['fh'])
@@ -205,7 +239,9 @@ def accuracy_map(sc: Scenario, grid_m: float = 0.05, receiver: ReceiverModel = R
                           [variances[b.id] for b in sc.beacons], scenario_cell(sc, hw),
                           (t.x, t.y, 0.0), (e.x, e.y, e.z),
                           use_beams=sc.sensors.get('beams', True),
-                          use_irlps=sc.sensors.get('irlps', True))
+                          use_irlps=sc.sensors.get('irlps', True),
+                          beacon_power_w_sr=[b.power_w_sr for b in sc.beacons],
+                          receiver=receiver, bit_period_s=sc.bit_period_s)
     return AccuracyMap(grid_m, x, y, bounds)
 
 
@@ -219,7 +255,7 @@ def map_json(m: AccuracyMap) -> dict:
             'position_std_m': {k: _nulls(m.field(k)) for k in ('beams', 'irlps', 'fused')},
             'heading_std_rad': {'beams': _nulls(m.field('beams_heading')),
                                 'fused': _nulls(m.field('fused_heading'))},
-            'beacons_in_range': m.field('n_beacons').tolist(),
+            'beacons_seen': m.field('n_beacons').tolist(),
             'coverage_index': m.field('coverage_index').tolist(),
             'summary': {k: statistics(getattr(m.bounds, k)) for k in ('beams', 'irlps', 'fused')}}
 
@@ -416,7 +452,8 @@ class Planner:
         Jb = self._cache_b.get(key_b)
         if Jb is None:
             Jb = beams_information(pts, 0.0, layout.beacons_xy, np.full(n, rng_m),
-                                   np.full(n, var))
+                                   np.full(n, var), (0.0, 0.0, 0.0), c.power_w_sr,
+                                   self.receiver, c.bit_period_s)
             self._remember(self._cache_b, key_b, Jb)
         Jr = self._cache_r.get(key_r)
         if Jr is None:

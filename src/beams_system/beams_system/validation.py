@@ -12,6 +12,8 @@ alone by
 - fused: Gauss–Newton on both together (``bearing_ls.bearing_model`` + the same),
 
 whose RMS errors against the ground truth are compared with the prediction at the true pose.
+The prediction assumes every beacon in range detected: revolutions that missed one (a decoder
+miss) are counted apart, not solved.
 The pure part (``static_site``, ``single_instant_fixes``, ``compare``) takes recorded
 measurements in the run report's form (``evaluation.bearing_records`` rows,
 ``localization.bounds.RangeDifferenceRecord``), so any simulator that records them can feed it:
@@ -124,10 +126,13 @@ def _gauss_newton(x0, rows, iterations: int = 8) -> np.ndarray:
 
 def single_instant_fixes(rec: Recording, turret_offset=(0.0, 0.0, 0.0),
                          emitter_offset=(0.0, 0.0, 0.5), after_s: float = 1.0,
-                         pair_within_s: float = 0.06) -> dict[str, np.ndarray]:
+                         pair_within_s: float = 0.06, min_bearings: int = 3
+                         ) -> dict[str, np.ndarray]:
     """Errors of the single-instant fixes of a static robot: {'beams': (K, 3), 'irlps': (L, 2),
     'fused': (F, 3)} rows (ex, ey[, eθ]) [m, rad] against the truth (its mean after the robot
-    stopped, ``after_s`` after the first sample); 'truth' (3,) and 'bearings_per_revolution'."""
+    stopped, ``after_s`` after the first sample); 'truth' (3,) and 'bearings_per_revolution'.
+    Revolutions with fewer than ``min_bearings`` bearings are not solved (the bound of a layout
+    assumes every beacon in range detected: pass that number to compare like with like)."""
     tr = np.asarray(rec.truth, dtype=float)
     t_start = tr[0, 0] + after_s
     still = tr[tr[:, 0] >= t_start]
@@ -160,7 +165,7 @@ def single_instant_fixes(rec: Recording, turret_offset=(0.0, 0.0, 0.0),
     counts = []
     for rows in revs.values():
         counts.append(len(rows))
-        if len(rows) < 3:
+        if len(rows) < max(3, min_bearings):
             continue
         b = np.array([r[1] for r in rows], dtype=float)
         v = np.array([r[2] for r in rows], dtype=float)
@@ -208,10 +213,12 @@ def predicted_at(sc, pose) -> dict[str, float]:
     pb = point_bounds(np.asarray(pose, dtype=float)[None, :2],
                       [(b.x, b.y) for b in sc.beacons], [ranges[b.id] for b in sc.beacons],
                       [variances[b.id] for b in sc.beacons], scenario_cell(sc),
-                      (t.x, t.y, 0.0), (e.x, e.y, e.z), headings=(float(pose[2]),))
+                      (t.x, t.y, 0.0), (e.x, e.y, e.z), headings=(float(pose[2]),),
+                      beacon_power_w_sr=[b.power_w_sr for b in sc.beacons],
+                      bit_period_s=sc.bit_period_s)
     return {'beams': float(pb.beams[0]), 'irlps': float(pb.irlps[0]),
             'fused': float(pb.fused[0]), 'beams_heading': float(pb.beams_heading[0]),
-            'fused_heading': float(pb.fused_heading[0]), 'beacons_in_range': int(pb.n_beacons[0]),
+            'fused_heading': float(pb.fused_heading[0]), 'beacons_seen': int(pb.n_beacons[0]),
             'coverage_index': int(pb.coverage_index[0])}
 
 
@@ -228,8 +235,12 @@ class Comparison:
 def compare(sc, rec: Recording) -> Comparison:
     """Single-instant fixes of ``rec`` (a static robot on scenario ``sc``) against the bounds."""
     t, e = sc.turret_offset, sc.emitter_offset
-    fixes = single_instant_fixes(rec, (t.x, t.y, 0.0), (e.x, e.y, e.z))
-    pred = predicted_at(sc, fixes['truth'])
+    truth = single_instant_fixes(rec, (t.x, t.y, 0.0), (e.x, e.y, e.z),
+                                 min_bearings=10 ** 6)['truth']      # where the robot stood
+    pred = predicted_at(sc, truth)
+    # Like with like: the revolutions that detected every beacon the model has in range.
+    fixes = single_instant_fixes(rec, (t.x, t.y, 0.0), (e.x, e.y, e.z),
+                                 min_bearings=pred['beacons_seen'])
     sim, ratio = {}, {}
     for kind in ('beams', 'irlps', 'fused'):
         err = fixes[kind]
@@ -237,6 +248,10 @@ def compare(sc, rec: Recording) -> Comparison:
         sim[f'{kind}_n'] = n
         sim[kind] = float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))) if n else None
         p = pred[kind]
+        # fixes beyond 6 predicted sigma: no Gaussian error does that (a wrong convergence, a
+        # simulation artefact); counted, and kept in the RMS
+        sim[f'{kind}_outliers'] = int(np.sum(np.hypot(err[:, 0], err[:, 1]) > 6 * p)) \
+            if n and math.isfinite(p) else 0
         ratio[kind] = sim[kind] / p if sim[kind] is not None and math.isfinite(p) else None
     for kind in ('beams', 'fused'):
         err = fixes[kind]
@@ -247,10 +262,13 @@ def compare(sc, rec: Recording) -> Comparison:
     if not math.isfinite(pred['irlps']) and pred['coverage_index'] < 2:
         # no DPOA batch here: the fused fix is the revolution's (the bound says so too)
         sim['fused'], sim['fused_n'] = sim['beams'], sim['beams_n']
+        sim['fused_outliers'] = sim['beams_outliers']
         ratio['fused'], ratio['fused_heading'] = ratio['beams'], ratio['beams_heading']
         sim['fused_heading'] = sim['beams_heading']
     counts = fixes['bearings_per_revolution']
     sim['bearings_per_revolution'] = float(counts.mean()) if counts.size else 0.0
+    sim['complete_revolutions'] = float(np.mean(counts >= pred['beacons_seen'])) \
+        if counts.size else 0.0
     return Comparison(tuple(float(v) for v in fixes['truth']), pred, sim, ratio)
 
 
