@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='BeAMS / IR-LPS localization team',
     maintainer_email='robotics@example.org',
-    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), random sites (beams-site), offline pipeline (beams-sim), input fuzzer (beams-fuzz), recording and replay (beams-bag), run report and plot.',
+    description='Orchestrator (beams-system, in place of ROS launch), topic inspection CLI (beams-topic), random sites (beams-site), offline pipeline (beams-sim), accuracy maps and placement (beams-plan), input fuzzer (beams-fuzz), recording and replay (beams-bag), run report and plot.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
@@ -24,6 +24,7 @@ setup(
             'beams-sim = beams_system.sim_cli:main',
             'beams-fuzz = beams_system.fuzz:main',
             'beams-bag = beams_system.bag_cli:main',
+            'beams-plan = beams_system.planner:main',
         ],
     },
 )
