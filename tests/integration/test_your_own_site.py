@@ -68,13 +68,18 @@ def test_a_generated_site_localizes_or_says_what_it_lacks(seed, tmp_path, domain
           f'posed: {well_posed} (weak geometry on {weak_share:.0%}, >= {n_seen.min()} beacons); '
           f'RMSE {100 * s["position_rmse_m"]:.2f} cm, heading '
           f'{math.degrees(s["heading_rmse_rad"]):.2f} deg, within 3 sigma '
-          f'{s["within_3sigma_fraction"]:.1%}, max gap {s["max_pose_gap_s"]:.3f} s')
+          f'{s["within_3sigma_fraction"]:.1%}, max gap {s["max_pose_gap_s"]:.3f} s; posterior '
+          f'CRLB {100 * s["position_crlb_rmse_m"]:.2f} cm (efficiency '
+          f'{s["position_efficiency"]:.2f}, heading {s["heading_efficiency"]:.2f}), claimed std '
+          f'>= bound on {s["claimed_std_above_bound_fraction"]:.1%}')
     assert s['poses_scored'] > 40 * (RUN_S - 2.5)
     assert s['max_pose_gap_s'] < 0.5
     # A consistent site raises no inconsistency: an ERROR there would be a false alarm.
     assert not errors, errors
-    # The covariance covers the error everywhere.
+    # The covariance covers the error everywhere, and never claims better than the posterior
+    # Cramér–Rao bound of the same measurements (a bound too high would show here too).
     assert s['within_3sigma_fraction'] >= 0.95
+    assert s['position_crlb_rmse_m'] > 0 and s['claimed_std_above_bound_fraction'] >= 0.95
     if well_posed:
         assert s['position_rmse_m'] <= 0.01
         assert s['heading_rmse_rad'] <= math.radians(0.5)

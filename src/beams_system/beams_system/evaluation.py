@@ -124,12 +124,13 @@ def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
     (a bearing of an id not in the map is never fused: left out); range_differences:
     ``RangeDifferenceRecord`` of the batches it fuses. Returns ({'position_crlb_rmse_m',
     'heading_crlb_rmse_rad', 'position_efficiency', 'heading_efficiency'}: the RMS of the
-    bound's std over the scored poses and RMSE / bound; None where undefined), and the bound's
-    position and heading std at each scored pose."""
+    bound's std over the scored poses and RMSE / bound; 'claimed_std_above_bound_fraction': the
+    share of scored poses whose published position std is at least the bound's; None where
+    undefined), and the bound's position and heading std at each scored pose."""
     from localization.bounds import BearingRecord, bound_along_run, true_odometry_noise
 
     out = dict.fromkeys(('position_crlb_rmse_m', 'heading_crlb_rmse_rad', 'position_efficiency',
-                         'heading_efficiency'))
+                         'heading_efficiency', 'claimed_std_above_bound_fraction'))
     err = np.asarray(errors, dtype=float).reshape(-1, 7) if len(errors) else np.zeros((0, 7))
     truth = np.asarray(truth, dtype=float).reshape(-1, 4)
     if err.shape[0] == 0 or truth.shape[0] < 2:
@@ -145,7 +146,12 @@ def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,
         b_head = float(np.sqrt(np.mean(head[ok] ** 2)))
         rmse_pos = float(np.sqrt(np.mean(err[ok, 1] ** 2 + err[ok, 2] ** 2)))
         rmse_head = float(np.sqrt(np.mean(err[ok, 3] ** 2)))
+        # The filter's own covariance comes from the same measurements (fewer: latency, gating)
+        # and a larger process noise: claiming less than the bound would be overconfidence, or a
+        # bound too high.
+        claimed = np.sqrt(np.maximum(err[ok, 4] + err[ok, 5], 0.0))
         out.update(position_crlb_rmse_m=b_pos, heading_crlb_rmse_rad=b_head,
                    position_efficiency=rmse_pos / b_pos if b_pos > 0 else None,
-                   heading_efficiency=rmse_head / b_head if b_head > 0 else None)
+                   heading_efficiency=rmse_head / b_head if b_head > 0 else None,
+                   claimed_std_above_bound_fraction=float(np.mean(claimed >= pos[ok])))
     return out, pos, head

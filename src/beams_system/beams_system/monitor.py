@@ -39,7 +39,7 @@ class SystemMonitor(Node):
         self.bearing_messages = {r: 0 for r in self.robots}
         self.dpoa_received = {r: 0 for r in self.robots}
         # What was measured when, with which variance (the posterior bound of the report):
-        # bearings (t, beacon_id, variance) with status ok, and every DPOA batch.
+        # the status-ok bearings (evaluation.bearing_records rows) and every DPOA batch.
         self.bearing_log = {r: [] for r in self.robots}
         self.dpoa_log = {r: [] for r in self.robots}
         self.truth_path = {r: [] for r in self.robots}

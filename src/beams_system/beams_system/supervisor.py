@@ -24,7 +24,7 @@ from .system_file import SystemSpec
 
 # Keys of the posterior Cramér–Rao bound in a run report (per robot and, for the first, on top).
 BOUND_KEYS = ('position_crlb_rmse_m', 'heading_crlb_rmse_rad', 'position_efficiency',
-              'heading_efficiency')
+              'heading_efficiency', 'claimed_std_above_bound_fraction')
 
 
 def child_environment(log_dir: str) -> dict[str, str]:
@@ -305,6 +305,11 @@ class Supervisor:
                      f'{fmt(s.get("heading_rmse_rad"), 57.29577951308232, " deg")}, pose rate '
                      f'{fmt(s.get("pose_rate_hz"), 1, " Hz")}, bearings '
                      f'{s.get("bearings_received")}, dpoa {s.get("dpoa_received")}')
+            if s.get('position_crlb_rmse_m') is not None:
+                self.say(f'    posterior CRLB {fmt(s["position_crlb_rmse_m"], 100, " cm")}, '
+                         f'{fmt(s["heading_crlb_rmse_rad"], 57.29577951308232, " deg")}: '
+                         f'efficiency (RMSE / bound) {fmt(s["position_efficiency"])} position, '
+                         f'{fmt(s["heading_efficiency"])} heading')
             for kind in ('triangulated_fix', 'irlps_fix'):
                 f = s.get(kind) or {}
                 self.say(f'    {kind.replace("_", " ")}es alone: {f.get("count", 0)}, position '
