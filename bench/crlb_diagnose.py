@@ -299,7 +299,11 @@ def plot(out: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     s = out['_series']
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    fig.suptitle(f'live filter {out["live"]["position_efficiency"]:.2f} / '
+                 f'{out["live"]["heading_efficiency"]:.2f} x the posterior CRLB (position / '
+                 f'heading); replayed without latency {out["replay"]["position_efficiency"]:.2f}'
+                 f' / {out["replay"]["heading_efficiency"]:.2f}', fontsize=10)
     a1.plot(s['t'], s['live'][:, 0] * 100, 'k-', lw=0.6, label='live filter |error|')
     a1.plot(s['t'], s['replay'][:, 0] * 100, '-', color='tab:blue', lw=0.6, alpha=0.7,
             label='offline replay, no latency |error|')
@@ -319,7 +323,7 @@ def plot(out: dict, path: str) -> None:
     a2.set_xlabel('time (s)')
     a2.legend(fontsize=7, loc='upper right')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
 
 

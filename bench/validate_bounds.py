@@ -8,7 +8,8 @@
    there (the issue: fused within 20 %).
 2. ``--rooms``: ``beams-plan optimize`` on each room, then the default system on the planned and
    on the baseline scenario (same robot and path) for ``--run-s`` seconds: the fused RMSE of both
-   (the issue: the planned layout's beats the baseline's).
+   (the issue: the planned layout's beats the baseline's), the run's posterior bound, and the
+   same bound from the models alone (``validation.predicted_run_bound``).
 
     .venv/bin/python bench/validate_bounds.py --seeds 0-11 --static-s 8 \\
         --rooms 5x4 6x3 3x2 --run-s 30 [--backend live] [--json]
@@ -82,7 +83,8 @@ def main() -> int:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from beams_system.planner import PlanConfig, Room, plan_layout
     from beams_system.sites import random_site
-    from beams_system.validation import run_static
+    from beams_system.validation import predicted_run_bound, run_static
+    from interfaces_py.scenario import load_scenario
 
     domain = int(os.environ.get('ROS_DOMAIN_ID') or random.SystemRandom().randint(1, 232))
     sim = backend(args.backend, domain)
@@ -117,16 +119,19 @@ def main() -> int:
     plans = []
     if args.rooms and not args.json:
         print('\n| room | predicted fused mean (mm) planned / baseline | simulated RMSE (cm) '
-              'planned / baseline | posterior CRLB (cm) planned / baseline | heading RMSE (deg) '
-              'planned / baseline | position efficiency planned / baseline |')
-        print('|---|---|---|---|---|---|')
+              'planned / baseline | posterior CRLB of the run (cm) planned / baseline | same, '
+              'from the models alone | heading RMSE (deg) planned / baseline | position '
+              'efficiency planned / baseline |')
+        print('|---|---|---|---|---|---|---|')
     for text in args.rooms or []:
         w, h = (float(v) for v in text.split('x'))
         plan = plan_layout(Room(w, h), PlanConfig(), folder / f'plan_{text}')
         runs = {kind: sim.score(plan.files[f'scenario_{kind}'], args.run_s)
                 for kind in ('planned', 'baseline')}
+        model = {kind: predicted_run_bound(load_scenario(plan.files[f'scenario_{kind}']),
+                                           args.run_s) for kind in ('planned', 'baseline')}
         doc = plan.to_json()
-        plans.append({'room': text, 'plan': doc, 'runs': runs})
+        plans.append({'room': text, 'plan': doc, 'runs': runs, 'model_bound': model})
         if not args.json:
             p, b = runs['planned'], runs['baseline']
             print(f'| {text} | {1e3 * doc["predicted_position_std_m"]["mean"]:.2f} / '
@@ -134,6 +139,8 @@ def main() -> int:
                   f'{100 * p["position_rmse_m"]:.3f} / {100 * b["position_rmse_m"]:.3f} | '
                   f'{100 * p["position_crlb_rmse_m"]:.3f} / '
                   f'{100 * b["position_crlb_rmse_m"]:.3f} | '
+                  f'{100 * model["planned"]["position_crlb_rmse_m"]:.3f} / '
+                  f'{100 * model["baseline"]["position_crlb_rmse_m"]:.3f} | '
                   f'{math.degrees(p["heading_rmse_rad"]):.3f} / '
                   f'{math.degrees(b["heading_rmse_rad"]):.3f} | '
                   f'{pct(p.get("position_efficiency"))} / {pct(b.get("position_efficiency"))} |',

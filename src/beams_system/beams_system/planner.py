@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from beams_sensor.turret import (BIT_PERIOD_S, SEPARATION_BITS, TICKS_PER_TURN, TIMER_HZ,
                                  ReceiverModel)
@@ -58,7 +57,8 @@ from localization.bounds import (bearing_information_grid, heading_std_batch,
 
 from .sites import _max_codes, beacon_range, beacon_ranges, write_site
 
-__all__ = ['PointBounds', 'point_bounds', 'AccuracyMap', 'accuracy_map', 'map_json', 'statistics',
+__all__ = ['PointBounds', 'point_bounds', 'beacons_seen', 'beams_information',
+           'irlps_information', 'AccuracyMap', 'accuracy_map', 'map_json', 'statistics',
            'scenario_cell', 'Room', 'Layout',
            'PlanConfig', 'Planner', 'Plan', 'plan_layout', 'main']
 
@@ -88,12 +88,11 @@ def _headings(turret_offset, emitter_offset) -> tuple[float, ...]:
     return (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi) if off else (0.0,)
 
 
-def beams_information(points_xy, heading: float, beacons_xy, beacon_range_m, beacon_variance,
-                      turret_offset=(0.0, 0.0, 0.0), beacon_power_w_sr=None,
-                      receiver: ReceiverModel = ReceiverModel(),
-                      bit_period_s: float = BIT_PERIOD_S) -> tuple[np.ndarray, np.ndarray]:
-    """Information (M, 3, 3) of one revolution at each point (bearings to the beacons seen, with
-    their variances [rad²]) and the number of beacons seen (M,).
+def beacons_seen(points_xy, heading: float, beacons_xy, beacon_range_m,
+                 turret_offset=(0.0, 0.0, 0.0), beacon_power_w_sr=None,
+                 receiver: ReceiverModel = ReceiverModel(),
+                 bit_period_s: float = BIT_PERIOD_S) -> np.ndarray:
+    """(M, N): beacon n is measured by the turret from point m (robot heading ``heading``).
 
     Seen: within its range [m] and, when ``beacon_power_w_sr`` is given, not colliding: two
     beacons whose angular windows (``ReceiverModel.half_window``, BeAMS eq. 4) come closer than
@@ -118,6 +117,19 @@ def beams_information(points_xy, heading: float, beacons_xy, beacon_range_m, bea
         collide = (gap < h[:, :, None] + h[:, None, :] + sep) & lit[:, :, None] & lit[:, None, :]
         collide[:, np.arange(b.shape[0]), np.arange(b.shape[0])] = False
         seen &= ~collide.any(axis=2)
+    return seen
+
+
+def beams_information(points_xy, heading: float, beacons_xy, beacon_range_m, beacon_variance,
+                      turret_offset=(0.0, 0.0, 0.0), beacon_power_w_sr=None,
+                      receiver: ReceiverModel = ReceiverModel(),
+                      bit_period_s: float = BIT_PERIOD_S) -> tuple[np.ndarray, np.ndarray]:
+    """Information (M, 3, 3) of one revolution at each point (bearings to the beacons seen,
+    :func:`beacons_seen`, with their variances [rad²]) and the number of beacons seen (M,)."""
+    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    b = np.asarray(beacons_xy, dtype=float).reshape(-1, 2)
+    seen = beacons_seen(p, heading, b, beacon_range_m, turret_offset, beacon_power_w_sr,
+                        receiver, bit_period_s)
     w = np.where(seen, 1.0 / np.asarray(beacon_variance, dtype=float).reshape(-1), 0.0)
     return bearing_information_grid(p, heading, b, w, turret_offset), seen.sum(axis=1)
 
@@ -729,9 +741,10 @@ def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | No
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, hatch='//',
                                             ec='w', lw=1))
         s = ev.stats
-        ax.set_title(f'{title} ({lay.n_codes} codes): mean {_mm(s["mean"])}, p95 '
-                     f'{_mm(s["p95"])}, max {_mm(s["max"])} mm'
-                     + ('' if ev.constraints_met else ' — constraints not met'), fontsize=9)
+        ax.set_title(f'{title} ({lay.n_codes} codes)'
+                     + ('' if ev.constraints_met else ' — constraints not met')
+                     + f'\nusable area: mean {_mm(s["mean"])}, p95 {_mm(s["p95"])}, max '
+                     f'{_mm(s["max"])} mm', fontsize=9)
     axes[0].legend(loc='upper right', fontsize=7)
     fig.suptitle(f'{r.width:g} x {r.height:g} m room, {plan.config.n_beacons} beacons, '
                  f'{plan.config.n_receivers} receivers at {r.ceiling:g} m: one revolution + one '

@@ -40,7 +40,7 @@ from localization.ekf import range_difference_model
 from localization.motion import wrap_angle
 
 __all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'single_instant_fixes',
-           'predicted_at', 'compare', 'Comparison']
+           'predicted_at', 'compare', 'Comparison', 'run_static', 'predicted_run_bound']
 
 
 def static_site(doc: dict, point, yaw: float, name: str | None = None) -> dict:
@@ -284,3 +284,73 @@ def run_static(backend: Backend, doc: dict, point, yaw: float, seconds: float,
                       f'{point[0]:.2f}_{point[1]:.2f}.yaml')
     sc = load_scenario(path)
     return compare(sc, backend.record(path, seconds)), sc
+
+
+def predicted_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
+                        revolution_hz: float = 10.016, dpoa_hz: float = 10.0,
+                        dt: float = 0.02) -> dict[str, float]:
+    """The posterior CRLB a run of scenario ``sc`` would have, from the models alone (no noise
+    drawn): the robot driven along its trajectory (``robot_sim.drive``, 50 Hz), a bearing to every
+    beacon seen (``planner.beacons_seen``) at the instant the turret faces it, a DPOA batch at
+    ``dpoa_hz`` with the hardware model's pairs and variances, the true odometry noise; the bound
+    (``localization.bounds.bound_along_run``) at every 50 Hz pose after ``warmup_s``:
+    {'position_crlb_rmse_m', 'heading_crlb_rmse_rad'}. What a layout does for the running filter,
+    where ``beams-plan``'s single-instant std does not say."""
+    from localization.bounds import BearingRecord, bound_along_run, true_odometry_noise
+    from robot_sim.drive import PurePursuit, State, integrate
+
+    from .planner import beacons_seen, scenario_cell
+    from .sites import beacon_ranges
+
+    tr = sc.trajectory
+    pp = PurePursuit(tr.waypoints, tr.speed_mps, tr.loop, max_yaw_rate_rps=tr.max_yaw_rate_rps)
+    st = State(*sc.initial_pose)
+    truth = []
+    for k in range(int(round(seconds / dt)) + 1):
+        truth.append((k * dt, st.x, st.y, st.yaw))
+        v, w = pp.command(st)
+        st = integrate(st, v, w, dt)
+    truth = np.array(truth)
+    yaw = np.unwrap(truth[:, 3])
+    ranges, variances = beacon_ranges(sc)
+    b_xy = np.array([(b.x, b.y) for b in sc.beacons])
+    t_off, e_off = sc.turret_offset, sc.emitter_offset
+    omega = 2.0 * math.pi * revolution_hz
+    bearings = []
+    for t0 in np.arange(0.0, seconds, 1.0 / revolution_hz):
+        p = np.array([np.interp(t0, truth[:, 0], truth[:, 1]),
+                      np.interp(t0, truth[:, 0], truth[:, 2])])
+        th = float(np.interp(t0, truth[:, 0], yaw))
+        seen = beacons_seen(p[None, :], th, b_xy, [ranges[b.id] for b in sc.beacons],
+                            (t_off.x, t_off.y, 0.0), [b.power_w_sr for b in sc.beacons],
+                            bit_period_s=sc.bit_period_s)[0]
+        for i in np.flatnonzero(seen):
+            # the turret faces beacon i this far into the revolution (it turns CCW from the
+            # robot's heading)
+            rel = (math.atan2(b_xy[i, 1] - p[1], b_xy[i, 0] - p[0]) - th) % (2.0 * math.pi)
+            bearings.append(BearingRecord(t0 + rel / omega, tuple(b_xy[i]),
+                                          variances[sc.beacons[i].id]))
+    cell = scenario_cell(sc)
+    batches = []
+    if cell is not None and sc.sensors.get('irlps', True):
+        from localization.bounds import RangeDifferenceRecord
+        for t in np.arange(0.0, seconds, 1.0 / dpoa_hz):
+            x, y = np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2])
+            th = float(np.interp(t, truth[:, 0], yaw))
+            c, s = math.cos(th), math.sin(th)
+            stt = cell.evaluate(np.array([x + c * e_off.x - s * e_off.y,
+                                          y + s * e_off.x + c * e_off.y, e_off.z]))
+            idx, cov = stt.pair_covariance(0)
+            if idx.size:
+                ref = float(stt.reference_var_m2[0])
+                batches.append(RangeDifferenceRecord(t, cell.receivers[idx],
+                                                     cell.receivers[stt.main_index[0]],
+                                                     np.diag(cov) - ref, ref))
+    if not sc.sensors.get('beams', True):
+        bearings = []
+    q = truth[truth[:, 0] >= warmup_s, 0]
+    pos, head = bound_along_run(truth, true_odometry_noise(**sc.noise['odometry']), q, bearings,
+                                batches, (t_off.x, t_off.y, 0.0), (e_off.x, e_off.y, e_off.z))
+    ok = np.isfinite(pos)
+    return {'position_crlb_rmse_m': float(np.sqrt(np.mean(pos[ok] ** 2))),
+            'heading_crlb_rmse_rad': float(np.sqrt(np.mean(head[ok] ** 2)))}
