@@ -86,9 +86,16 @@ class TrackEvaluator:
 def bearing_records(t0: float, batch: np.ndarray) -> list[tuple[float, int, float, float, float]]:
     """(instant [s], beacon id, variance [rad²], bearing [rad], revolution stamp t0 [s]) of every
     valid (status ok) bearing of one ``beams/bearings`` batch (decoded records)."""
+    from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE
     from interfaces_py.layouts import STATUS_OK
 
-    ok = batch['status'] == STATUS_OK
+    if not np.isfinite(t0):
+        return []
+    # The bearings the localization would fuse: status ok, finite, a variance it accepts (a
+    # misbehaving driver's records must not reach the bound either).
+    ok = (batch['status'] == STATUS_OK) & np.isfinite(batch['time']) \
+        & np.isfinite(batch['bearing']) & (batch['variance'] >= MIN_VARIANCE) \
+        & (batch['variance'] <= MAX_VARIANCE) & (np.abs(batch['time']) < 60.0)
     return [(t0 + float(t), int(i), float(v), float(z), float(t0)) for t, i, v, z in
             zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok],
                 batch['bearing'][ok])]
@@ -98,9 +105,22 @@ def range_difference_records(t0: float, batch: np.ndarray) -> list:
     """One ``irlps/dpoa`` batch as the bound needs it (a list of at most one
     ``localization.bounds.RangeDifferenceRecord``): its instant (stamp + mean ``time``, as the
     localization dates it), the receivers, the reference and the own / shared variances."""
+    from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE, coordinates_ok
     from localization.bounds import RangeDifferenceRecord
 
-    if len(batch) == 0:
+    # Only a batch the localization would fuse: finite, in the map's domain, one reference, a
+    # variance split it accepts (a misbehaving driver's records must not reach the bound).
+    if len(batch) == 0 or not np.isfinite(t0) or len(np.unique(batch['reference_id'])) != 1:
+        return []
+    fields = ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z', 'range_difference', 'variance',
+              'reference_variance', 'time')
+    if not all(np.all(np.isfinite(batch[f])) for f in fields) or not np.all(coordinates_ok(
+            batch['x'], batch['y'], batch['z'], batch['ref_x'], batch['ref_y'], batch['ref_z'])):
+        return []
+    own = batch['variance'] - batch['reference_variance']
+    if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
+            or np.any(batch['variance'] < MIN_VARIANCE) or np.any(batch['variance'] > MAX_VARIANCE) \
+            or np.any(np.abs(batch['time']) > 60.0):
         return []
     return [RangeDifferenceRecord(
         t=t0 + float(np.mean(batch['time'])),

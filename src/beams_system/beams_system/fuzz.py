@@ -422,7 +422,7 @@ def _apply_record_defect(ch: Chooser, kind: str, tg: FuzzTargets, rec: np.ndarra
             return bid
         _each(rec, 'beacon_id', unknown)
     elif defect == 'invalid_status':
-        _each(rec, 'status', lambda k: ch.integer(3, 255))
+        _each(rec, 'status', lambda k: ch.integer(4, 255))    # 0..3 are the layout's
     elif defect == 'unknown_receiver':
         known = tg.receivers or {}
         how = ch.pick(('id', 'moved', 'ref_moved', 'self_reference'))

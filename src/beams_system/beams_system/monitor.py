@@ -31,6 +31,11 @@ def _join(ns: str, name: str) -> str:
     return name if name.startswith('/') else (ns.rstrip('/') + '/' + name)
 
 
+# More records than any turret revolution or receiver cell produces: a misbehaving driver's
+# batch, counted but neither logged for the bound nor mapped (it would only stall the monitor).
+MAX_PLAUSIBLE_RECORDS = 1024
+
+
 class SystemMonitor(ContainedNode):
     """Counts sensor records per robot, keeps the beacon map and coverage, scores poses."""
 
@@ -54,6 +59,7 @@ class SystemMonitor(ContainedNode):
         self.receivers: dict[int, tuple[float, float, float]] = {}
         self.coverage: OccupancyGrid | None = None
         self.malformed = 0
+        self.implausible = 0
         for r in self.robots:
             self.create_subscription(Odometry, _join(r, topics.GROUND_TRUTH),
                                      lambda m, r=r: self._truth(r, m), qos.RELIABLE)
@@ -115,6 +121,9 @@ class SystemMonitor(ContainedNode):
             return
         self.bearing_messages[robot] += 1
         self.bearings_received[robot] += int((batch['status'] == layouts.STATUS_OK).sum())
+        if len(batch) > MAX_PLAUSIBLE_RECORDS:       # no turret sees this many windows a turn
+            self.implausible += 1
+            return
         self.bearing_log[robot] += bearing_records(stamp_to_seconds(msg.header.stamp), batch)
 
     def _dpoa(self, robot: str, msg: PointCloud2) -> None:
@@ -124,8 +133,12 @@ class SystemMonitor(ContainedNode):
             self.malformed += 1
             return
         self.dpoa_received[robot] += len(batch)
-        self.dpoa_log[robot] += range_difference_records(stamp_to_seconds(msg.header.stamp),
-                                                         batch)
+        records = range_difference_records(stamp_to_seconds(msg.header.stamp), batch) \
+            if len(batch) <= MAX_PLAUSIBLE_RECORDS else []
+        if not records:       # a batch the localization would not fuse maps no receiver either
+            self.implausible += len(batch) > MAX_PLAUSIBLE_RECORDS
+            return
+        self.dpoa_log[robot] += records
         for rec in batch:
             self.receivers[int(rec['receiver_id'])] = (float(rec['x']), float(rec['y']),
                                                        float(rec['z']))

@@ -299,7 +299,13 @@ class Supervisor:
             s['truth_path'] = [list(map(float, p)) for p in monitor.truth_path[robot][::5]]
             s['estimate_path'] = [list(map(float, p)) for p in monitor.estimate_path[robot][::2]]
             errs = monitor.tracks[robot].errors()
-            bound, b_pos, b_head = run_bound(self.spec, monitor, robot, errs)
+            try:
+                bound, b_pos, b_head = run_bound(self.spec, monitor, robot, errs)
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+                # The report is never lost for a figure that could not be computed.
+                self.say(f'{robot}: posterior bound not computed: {exc}')
+                nan = np.full(len(errs), np.nan)
+                bound, b_pos, b_head = dict.fromkeys(BOUND_KEYS), nan, nan
             s.update(bound)
             # t, position error, heading error, and the bound's std there (None: no bound)
             s['error_series'] = [[float(e[0]), float((e[1] ** 2 + e[2] ** 2) ** 0.5),
