@@ -61,15 +61,9 @@ def run_site(seed: int, duration_s: float, folder: Path, domain_id: int) -> dict
             'inconsistencies': loc[2].get('inconsistencies', '')}
 
 
-def parse_seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(','):
-        lo, _, hi = part.partition('-')
-        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    return out
-
-
 def main() -> int:
+    from beams_system.sites import seed_list
+
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seeds', default='0-11', help='e.g. 0-11 or 3,7,20')
@@ -80,7 +74,7 @@ def main() -> int:
     domain = int(os.environ.get('ROS_DOMAIN_ID') or random.SystemRandom().randint(1, 232))
     folder = Path(tempfile.mkdtemp(prefix='beams-sites-'))
     rows = []
-    for seed in parse_seeds(args.seeds):
+    for seed in seed_list(args.seeds):
         r = run_site(seed, args.duration, folder, domain)
         rows.append(r)
         if not args.json:

@@ -62,15 +62,9 @@ def static_points(doc: dict) -> list[tuple[float, float]]:
                 if math.isfinite(predicted_at(sc, (p[0], p[1], yaw))['fused'])]
 
 
-def parse_seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(','):
-        lo, _, hi = part.partition('-')
-        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    return out
-
-
 def main() -> int:
+    from beams_system.sites import seed_list
+
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seeds', default='0-11')
@@ -97,7 +91,7 @@ def main() -> int:
         print('| seed | point (m) | beacons seen | CI | predicted beams / irlps / fused (mm) '
               '| simulated (mm) | ratio beams / irlps / fused | fixes | complete revolutions |')
         print('|---|---|---|---|---|---|---|---|---|')
-    for seed in parse_seeds(args.seeds) if args.seeds else []:
+    for seed in seed_list(args.seeds) if args.seeds else []:
         doc = random_site(seed)
         for p in static_points(doc):
             c, _ = run_static(sim, doc, p, doc['robot']['initial_pose']['yaw'], args.static_s,

@@ -142,6 +142,15 @@ def random_site(seed: int, limits: SiteLimits = SiteLimits()) -> dict:
     }
 
 
+def seed_list(text: str) -> list[int]:
+    """Site seeds written as ranges and single values: '0-11', '3,7,20', '0-4,9'."""
+    out: list[int] = []
+    for part in text.split(','):
+        lo, _, hi = part.partition('-')
+        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    return out
+
+
 def write_site(doc: dict, path: str | Path) -> Path:
     """Write a scenario document as YAML (with a header saying where it came from)."""
     path = Path(path)
