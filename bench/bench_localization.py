@@ -153,7 +153,8 @@ def main() -> None:
     def revolution(compute_fix):
         for _ in range(10):
             odom_step()
-        core.add_bearings(*make_revolution(t_odom[0]), compute_fix=compute_fix)
+        core.add_bearings(*make_revolution(t_odom[0]), compute_fix=compute_fix,
+                         revolution_complete=True)
 
     for _ in range(30):
         revolution(False)  # fill the history

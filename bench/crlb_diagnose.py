@@ -169,17 +169,12 @@ def replay(rec: dict, noise, mode: str = 'instant', latency_s: float = 0.005) ->
             core.add_odometry(data[0], *data[1])
         elif kind in ('bearing', 'bearings'):
             t0, ok, i = data
-            if kind == 'bearings':
-                sel = i
-            elif core.initialised:
-                sel = slice(i, i + 1)
-            elif i == len(ok) - 1:
-                sel = slice(0, len(ok))        # the revolution's fix initialises the filter
-            else:
-                continue
+            # one bearing at a time, or a revolution at once; the core collects a revolution
+            # for its fix (initialisation) either way
+            sel = i if kind == 'bearings' else slice(i, i + 1)
             core.add_bearings(t0, ok['time'][sel], ok['beacon_id'][sel], ok['bearing'][sel],
                               ok['variance'][sel], compute_fix=not core.initialised
-                              or kind == 'bearings')
+                              or kind == 'bearings', revolution_complete=kind == 'bearings')
         elif kind == 'dpoa':
             t, d = data
             own = d['variance'] - d['reference_variance']

@@ -64,8 +64,9 @@ FIGURES: dict = {'row1': [], 'row2': {}}
 
 # ------------------------------------------------------------------------------ the system
 class Relay:
-    """Forwards /beams/bearings_raw to /beams/bearings; can hold one batch back or send one
-    twice (row 2)."""
+    """Forwards /beams/bearings_raw to /beams/bearings; can hold one batch back (or every batch
+    of the next ``hold_span_s``: the turret publishes each detection as soon as it is decoded,
+    so a revolution is several messages) or send one twice (row 2)."""
 
     def __init__(self, node) -> None:
         self.pub = node.create_publisher(PointCloud2, topics.BEARINGS, qos.SENSOR_PUB)
@@ -73,15 +74,23 @@ class Relay:
                                  qos.RELIABLE)
         node.create_timer(0.005, self._release)
         self.hold_for: float | None = None
+        self.hold_span_s = 0.0
+        self._holding: tuple[float, float] | None = None     # (until, delay)
         self.duplicate = False
         self.held: list[tuple[float, PointCloud2]] = []
         self.released: list[PointCloud2] = []
         self.forwarded = 0
 
     def _on_batch(self, msg: PointCloud2) -> None:
+        now = time.monotonic()
         if self.hold_for is not None:
-            self.held.append((time.monotonic() + self.hold_for, msg))
+            self._holding = (now + self.hold_span_s, self.hold_for)
             self.hold_for = None
+        if self._holding is not None:
+            until, delay = self._holding
+            self.held.append((now + delay, msg))
+            if now >= until:
+                self._holding = None
             return
         self.pub.publish(msg)
         self.forwarded += 1
@@ -107,7 +116,7 @@ class System:
         self.truth: list[tuple[float, float, float, float]] = []
         self.poses: list[tuple[float, float, float, float, float]] = []   # t, x, y, yaw, arrival
         self.odom: list[Odometry] = []
-        self.edges: deque[PointCloud2] = deque(maxlen=50)   # the real capture stream
+        self.edges: deque[PointCloud2] = deque(maxlen=200)  # the real capture stream
         self.collect_edges = True
         self.diag: dict[str, dict[str, str]] = {}
         n = injector
@@ -632,7 +641,7 @@ def test_row1_edges_into_the_edges_mode_turret(system):
     s = system
     t_start = s.now()
     E = 'turret_edges'
-    real = s.edges[-1]
+    real = next(m for m in reversed(s.edges) if m.width >= 10)   # a chunk with windows
     s.collect_edges = False          # from here on /beams/edges also carries the injections
     ev = unpack(layouts.EDGES, real)
     for case, msg in malformed_variants(layouts.EDGES, ev, real.header.stamp, frames.TURRET,
@@ -683,17 +692,23 @@ def test_row1_edge_stream_restart_is_followed(system):
     pub = s.injector.create_publisher(PointCloud2, '/restart_check/beams/edges', qos.SENSOR_PUB)
     s.edges.clear()
     s.collect_edges = True
-    s.spin_until(lambda: len(s.edges) >= 16 and len(node.beacons) == 4
-                 and pub.get_subscription_count() >= 1, 10.0, 'fresh capture messages')
+    # The simulator publishes the stream in chunks (what the ground truth covers, ~5 a turn):
+    # 16 revolutions of it, split at the zero references.
+    def revolutions():
+        starts = [k for k, m in enumerate(s.edges) if np.any(
+            unpack(layouts.EDGES, m)['kind'] == layouts.EDGE_ZERO_REFERENCE)]
+        return [list(s.edges)[a:b] for a, b in zip(starts, starts[1:])]
+    s.spin_until(lambda: len(node.beacons) == 4 and pub.get_subscription_count() >= 1
+                 and len(revolutions()) >= 16, 10.0, 'fresh capture messages')
     s.collect_edges = False
-    stream = list(s.edges)
+    stream = revolutions()
 
-    def feed(msgs) -> None:
-        for m in msgs:
-            n = node.counts['revolutions']
+    def feed(revs) -> None:
+        for m in (m for rev in revs for m in rev):
+            n = node.counts['edge_messages']
             pub.publish(m)
             injected()
-            s.spin_until(lambda: node.counts['revolutions'] > n or node.drops.total, 3.0,
+            s.spin_until(lambda: node.counts['edge_messages'] > n or node.drops.total, 3.0,
                          'the message decoded')
 
     feed(stream[-6:])                  # the newest revolutions
@@ -760,13 +775,17 @@ def test_row2_late_bearings_batch_is_fused_by_replay(system):
     before = counters(s)
     rewinds = core.counters()['events']['rewinds']
     released = len(s.relay.released)
+    s.relay.hold_span_s = 0.1        # a revolution's messages,
     s.relay.hold_for = 0.5           # 5 revolutions late, well inside history_length (2 s)
     injected()
-    s.spin_until(lambda: len(s.relay.released) > released, 5.0, 'the late batch')
-    late = s.relay.released[-1]
-    t_late = stamp_to_seconds(late.header.stamp)
-    rec = unpack(layouts.BEARINGS, late)
-    times = t_late + rec['time'][rec['status'] == layouts.STATUS_OK]   # each bearing's instant
+    s.spin_until(lambda: len(s.relay.released) > released and not s.relay.held
+                 and s.relay._holding is None, 5.0, 'the late batches')
+    s.relay.hold_span_s = 0.0
+    late = s.relay.released[released:]
+    t_late = min(stamp_to_seconds(m.header.stamp) for m in late)
+    times = np.concatenate([stamp_to_seconds(m.header.stamp) + r['time'][
+        r['status'] == layouts.STATUS_OK] for m in late
+        for r in [unpack(layouts.BEARINGS, m)]])                        # each bearing's instant
     assert times.size >= 3
 
     def late_entries():

@@ -151,7 +151,7 @@ class Nodes:
     def run_timers(self) -> None:
         """What each node does between messages, on whatever the messages left behind."""
         self.fresh_ground_truth()
-        self.turret._on_revolution_timer()
+        self.turret._simulate()
         self.receivers._on_timer()
         self.robot._tick()
         for node, diag in ((self.loc, '_publish_diagnostics'), (self.loc_bare,

@@ -49,7 +49,7 @@ def test_turret_survives_a_beacon_whose_code_never_emits(make_node):
                frame_id=frames.MAP)
     turret._on_beacons(msg)
     assert turret.drops.by_reason == {'beacon_invalid': 1} and turret.beacons == {}
-    turret._on_revolution_timer()
+    turret._simulate()
 
 
 def test_dpoa_positions_beyond_the_map_are_refused_without_overflow(make_node):

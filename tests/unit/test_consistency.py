@@ -75,6 +75,15 @@ def test_bearings_of_a_beacon_not_in_the_map_and_unseen_beacons():
     assert keys['beacons.unknown'].level == ERROR and 'id(s) 9 ' in keys['beacons.unknown'].message
     assert keys['beacons.fewer_than_3'].level == WARN
     assert values['beacons_unseen'] == '3 4' and values['beacons_seen'] == '1 2'
+    # An id missing from the map for a moment (its beacon node not yet discovered at start-up)
+    # is a race: no finding until its bearings span min_unknown_span_s.
+    mon = ConsistencyMonitor()
+    for k in range(10):
+        mon.add_bearings(k * 0.1, [1, 2, 9], [True, True, False])
+    assert 'beacons.unknown' not in {f.key for f in mon.evaluate(map_ids=[1, 2, 4])[1]}
+    for k in range(10, 16):
+        mon.add_bearings(k * 0.1, [1, 2, 9], [True, True, False])
+    assert 'beacons.unknown' in {f.key for f in mon.evaluate(map_ids=[1, 2, 4])[1]}
 
 
 def test_weak_revolution_geometry_is_reported():

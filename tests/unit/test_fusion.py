@@ -127,7 +127,7 @@ def feed(core, event, compute_fix=True):
     if kind == 'odom':
         return core.add_odometry(*a)
     if kind == 'bearings':
-        return core.add_bearings(*a, compute_fix=compute_fix)
+        return core.add_bearings(*a, compute_fix=compute_fix, revolution_complete=True)
     return core.add_range_differences(*a, compute_fix=compute_fix)
 
 
@@ -516,10 +516,10 @@ def test_revolution_fix_without_odometry_over_the_revolution_is_not_good():
     core.add_odometry(10.10, 0.0, 0.0, 0.0)
     fix = core.triangulate_revolution(10.0, times, ids, z, var)
     assert fix is not None and not fix.motion_covered and not fix.good
-    result = core.add_bearings(10.0, times, ids, z, var)
+    result = core.add_bearings(10.0, times, ids, z, var, revolution_complete=True)
     assert not core.initialised and result.fix is not None and not result.fix.good
     # The next revolution, fully covered by odometry, initialises.
     for k in range(1, 6):
         core.add_odometry(10.10 + 0.02 * k, 0.0, 0.0, 0.0)
-    core.add_bearings(10.12, times * 0.1, ids, z, var)
+    core.add_bearings(10.12, times * 0.1, ids, z, var, revolution_complete=True)
     assert core.initialised

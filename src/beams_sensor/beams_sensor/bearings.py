@@ -14,9 +14,11 @@ state a capture stream needs between messages:
 - the **decoder** (``decoder.EdgeStreamDecoder``: grouping, identification, statuses) and each
   beacon's **bearing variance** (``variance.bearing_variance``: eq. 22 bound + natural noise).
 
-``feed`` turns one message's events into one batch of BEARINGS records (layout
-``interfaces_py.layouts.BEARINGS``), stamped at the message's first zero reference, each record's
-``time`` the instant of its window centre relative to that stamp.
+``feed`` turns one message's events into the detections it completes, as BEARINGS records (layout
+``interfaces_py.layouts.BEARINGS``) batched by revolution: each batch stamped at its revolution's
+zero reference, each record's ``time`` the instant of its window centre relative to that stamp. A
+message may be a whole revolution or any part of one (the simulator sends what the ground truth
+covers, every 20 ms): a detection goes out as soon as its window has closed.
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class DecoderSettings:
 
 @dataclass(frozen=True)
 class BearingBatch:
-    """One revolution's detections: BEARINGS records and the stamp [s] their ``time`` is from."""
+    """Detections of one revolution: BEARINGS records and the stamp [s] their ``time`` is from
+    (the revolution's zero reference)."""
 
     records: np.ndarray
     stamp: float
@@ -84,12 +87,12 @@ class BearingsDecoder:
         self.codes: dict[int, str] = {}
         self.variance: dict[int, float] = {}
         self.decoder = self._new_decoder()
-        self.counts = {'revolutions': 0, 'detections_ok': 0, 'collisions_rejected': 0,
+        self.counts = {'edge_messages': 0, 'revolutions': 0, 'detections_ok': 0, 'collisions_rejected': 0,
                        'invalid_rejected': 0, 'unknown_groups': 0, 'edges_stream_restarts': 0,
                        'zero_reference_reanchors': 0}
         self.drops: dict[str, int] = {}
         self.seen: set[int] = set()
-        self._zero_history: deque[int] = deque(maxlen=2)
+        self._zero_history: deque[int] = deque(maxlen=3)   # the latest references
         self.origin: int | None = None             # tick of the zero reference of angle 0
         self._anchor: tuple[float, float] | None = None   # (time, tick) for tick -> time
         self._last_tick: int | None = None
@@ -153,6 +156,7 @@ class BearingsDecoder:
         elif self._last_tick is not None and ticks[0] < self._last_tick:
             self.counts['edges_stream_restarts'] += 1
             self.origin = None
+            self._zero_history.clear()
             self._last_tick = None
             self.decoder = self._new_decoder()
         self._last_rx = now
@@ -161,43 +165,67 @@ class BearingsDecoder:
 
     # ---- decoding ----
     def feed(self, events: np.ndarray, stamp: float, *,
-             until_tick: int | None = None) -> BearingBatch | None:
+             until_tick: int | None = None) -> list[BearingBatch]:
         """Decode one message's events (EDGES records, ticks in increasing order) stamped at
         ``stamp`` (the time of its first zero reference, else of its first event). Returns the
-        batch of the detections completed so far (None before the first zero reference).
+        detections completed by this message, one batch per revolution they belong to (usually
+        one; none before the first zero reference or while a window is still open).
         ``until_tick``: the capture is known to be complete up to this tick (a simulator knows
-        its revolution's end; a live stream only knows its last event)."""
+        where its chunk ends; a live stream only knows its last event) — with it, a message
+        without events still closes the windows that ended before it."""
         ticks = events['tick'].astype(np.int64)
         kinds = events['kind']
-        if ticks.size == 0:
-            return None
-        self._last_tick = int(ticks[-1])
-        zeros = ticks[kinds == layouts.EDGE_ZERO_REFERENCE]
-        self._anchor = (float(stamp), float(zeros[0] if zeros.size else ticks[0]))
-        for z in zeros.tolist():
-            self._zero_reference(int(z))
+        self.counts['edge_messages'] += 1
+        if ticks.size == 0 and until_tick is None:
+            return []
+        if ticks.size:
+            self._last_tick = int(ticks[-1])
+            zeros = ticks[kinds == layouts.EDGE_ZERO_REFERENCE]
+            self._anchor = (float(stamp), float(zeros[0] if zeros.size else ticks[0]))
+            for z in zeros.tolist():
+                self._zero_reference(int(z))
         capture = kinds == layouts.EDGE_CAPTURE
         keep = capture & (ticks >= self.origin) if self.origin is not None else \
             np.zeros_like(capture)
         lost = int(np.sum(capture & ~keep))
         if lost:
             self._drop('edges_before_zero_reference', lost)
-        if self.origin is None:
-            return None
+        if self.origin is None or self._anchor is None:
+            return []
         rel = ticks[keep] - self.origin
-        end = max(int(ticks[-1]), int(until_tick) if until_tick is not None else 0)
+        end = max(int(ticks[-1]) if ticks.size else 0,
+                  int(until_tick) if until_tick is not None else 0)
         dets = self.decoder.feed(zip(rel.tolist(), events['level'][keep].tolist()),
                                  now_tick=end - self.origin)
-        return BearingBatch(self.records(dets, float(stamp)), float(stamp))
+        return self._batches(dets)
 
-    def flush(self) -> BearingBatch | None:
+    def flush(self) -> list[BearingBatch]:
         """The detection still open (end of a stream)."""
         dets = self.decoder.flush()
         if not dets or self._anchor is None:
-            return None
-        return BearingBatch(self.records(dets, self._anchor[0]), self._anchor[0])
+            return []
+        return self._batches(dets)
+
+    def _batches(self, dets: list[Detection]) -> list[BearingBatch]:
+        """``dets`` grouped by the revolution they were measured in (the latest zero reference
+        before the window centre), each batch stamped at that reference's instant."""
+        if not dets:
+            return []
+        refs = sorted(self._zero_history)
+        t_a, tick_a = self._anchor
+        groups: dict[int, list[Detection]] = {}
+        for det in dets:
+            mid = det.mid_tick + self.origin
+            ref = max((z for z in refs if z <= mid), default=refs[0] if refs else self.origin)
+            groups.setdefault(int(ref), []).append(det)
+        out = []
+        for ref, group in sorted(groups.items()):
+            stamp = t_a + (ref - tick_a) / self.timer_hz
+            out.append(BearingBatch(self.records(group, stamp), stamp))
+        return out
 
     def _zero_reference(self, z: int) -> None:
+        self.counts['revolutions'] += 1
         # Angles come from the latest reference and the measured ticks per turn; only a
         # reference that fits no whole number of measured turns (the stream jumped) re-anchors.
         self._zero_history.append(z)
@@ -248,7 +276,6 @@ class BearingsDecoder:
                 self.counts['invalid_rejected'] += 1
             else:
                 self.counts['unknown_groups'] += 1
-        self.counts['revolutions'] += 1
         return rec
 
     def take_seen(self) -> list[int]:

@@ -1,17 +1,18 @@
 """Turret sensor node: BeAMS bearings from the simulated turret or from a real capture stream.
 
-``source: simulate`` — every turret revolution (62 400 ticks at 625 kHz = 99.84 ms), as soon as
-the ground truth covers it, it simulates the capture stream (:mod:`beams_sensor.simulation`)
-from the beacons on ``/beams/beacons`` and the robot's ground truth on ``ground_truth/odom``
-(pose and twist, in map), turns it into the EDGES records a real driver publishes (optionally
-published on ``beams/edges``: ``publish_edges``), and decodes those records — the real-driver
-path (:mod:`beams_sensor.bearings`).
+``source: simulate`` — on every ground-truth sample (``ground_truth/odom``: pose and twist, in
+map) it simulates the capture stream of the turret (62 400 ticks at 625 kHz = 99.84 ms a turn) up
+to that sample (:mod:`beams_sensor.simulation`) from the beacons on ``/beams/beacons``, turns it
+into the EDGES records a real driver publishes (optionally published on ``beams/edges``:
+``publish_edges``), and decodes those records — the real-driver path
+(:mod:`beams_sensor.bearings`).
 ``source: edges`` — it decodes ``beams/edges`` from a real turret driver (codes from
 ``/beams/beacons``); nothing is simulated.
 
-Each revolution's detections go out on ``beams/bearings`` (BEARINGS layout, frame beams_turret,
-header.stamp = start of the revolution, per-detection ``time`` = instant of the window centre
-relative to it, variance from :mod:`beams_sensor.variance`). Diagnostics on ``/diagnostics``.
+Detections go out on ``beams/bearings`` as soon as their window has closed (BEARINGS layout,
+frame beams_turret, a batch of the detections of one revolution that closed since the last
+message: header.stamp = start of their revolution, per-detection ``time`` = instant of the
+window centre relative to it, variance from :mod:`beams_sensor.variance`). Diagnostics on ``/diagnostics``.
 A malformed input message is logged (throttled), counted and dropped.
 
 Angles (both sources): Φ_r, Φ_f are counted from the latest optical-switch zero reference with
@@ -50,7 +51,7 @@ from interfaces_py.runner import run_node
 
 from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
 from .motor import SlippingTurretTiming
-from .simulation import TurretFaults, TurretSimulator, capture_events
+from .simulation import TurretFaults, TurretSimulator
 from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
 
 
@@ -184,9 +185,9 @@ class TurretSensorNode(ContainedNode):
                                      qos.RELIABLE)
             self._edges_pub = (self.create_publisher(PointCloud2, topics.EDGES, qos.SENSOR_PUB)
                                if self.publish_edges else None)
-            # Poll at 50 Hz: a revolution is simulated as soon as it is over and the ground
-            # truth covers it (at most ground_truth_wait_s later).
-            self.create_timer(min(self.timing.turn_period_s, 0.02), self._on_revolution_timer)
+            # Simulated on each ground-truth sample (as far as it covers), and polled at 50 Hz
+            # for a ground truth that lags (then extrapolated after ground_truth_wait_s).
+            self.create_timer(min(self.timing.turn_period_s, 0.02), self._simulate)
         else:
             if self.publish_edges:
                 raise ConfigError(f'parameter {self.get_name()}.publish_edges: only meaningful '
@@ -320,6 +321,8 @@ class TurretSensorNode(ContainedNode):
             self.pose.add(p.t, p.x, p.y, p.yaw, *vals)
         except ValueError as exc:
             self._drop('ground_truth_malformed', str(exc))
+            return
+        self._simulate()
 
     def _accept_edges(self, msg: PointCloud2) -> tuple[np.ndarray, np.ndarray] | None:
         """Checks of one beams/edges message: (events, ticks as int64) or None (counted). Layout,
@@ -362,8 +365,7 @@ class TurretSensorNode(ContainedNode):
         accepted = self._accept_edges(msg)
         if accepted is None:
             return
-        batch = self.bearings.feed(accepted[0], stamp_to_seconds(msg.header.stamp))
-        if batch is not None:
+        for batch in self.bearings.feed(accepted[0], stamp_to_seconds(msg.header.stamp)):
             self._publish(batch)
 
     # ---------------------------------------------------------------- simulation
@@ -424,18 +426,17 @@ class TurretSensorNode(ContainedNode):
         return TurretFaults(f['occluded_beacons'], f['reflection_rate'], f['reflection_wall'],
                             f['reflection_gain'])
 
-    def _on_revolution_timer(self) -> None:
-        """Every revolution the ground truth covers, as soon as it is over: simulated, turned
-        into the capture stream a real driver publishes, and decoded from it."""
-        for rev in self.simulator.step(self._clock_s(), self.pose):
-            events = capture_events(rev.capture)
-            if self._edges_pub is not None:
+    def _simulate(self) -> None:
+        """The capture stream up to what the ground truth covers (``TurretSimulator.step``),
+        published as a real driver would (``publish_edges``) and decoded from it: every
+        detection goes out as soon as its window has closed."""
+        for chunk in self.simulator.step(self._clock_s(), self.pose):
+            events, stamp, end_tick = self.simulator.edges_message(chunk)
+            if self._edges_pub is not None and events.size:
                 self._edges_pub.publish(pack(layouts.EDGES, events,
-                                             stamp=seconds_to_stamp(rev.t0),
+                                             stamp=seconds_to_stamp(stamp),
                                              frame_id=frames.TURRET))
-            batch = self.bearings.feed(events, rev.t0,
-                                       until_tick=int(math.floor(rev.capture.count_range[1])))
-            if batch is not None:
+            for batch in self.bearings.feed(events, stamp, until_tick=end_tick):
                 self._publish(batch)
 
     # ---------------------------------------------------------------- outputs
@@ -466,6 +467,8 @@ class TurretSensorNode(ContainedNode):
         return drops.as_values()
 
     def _publish(self, batch: BearingBatch) -> None:
+        if len(batch.records) == 0:
+            return
         self._bearings_pub.publish(pack(layouts.BEARINGS, batch.records,
                                         stamp=seconds_to_stamp(batch.stamp),
                                         frame_id=frames.TURRET))

@@ -2,11 +2,19 @@
 
 ``TurretSimulator`` owns the simulated world of one turret: its motor timing (with slip), its
 optics and receiver, the beacons it can see, the fault injection (occlusions, mirror images), and
-the schedule of revolutions against the robot's ground-truth pose history. ``step(now, poses)``
-simulates every revolution that is complete by ``now`` and covered by the ground truth, and
-returns their captures; ``capture_events`` turns a capture into the EDGES records a real driver
+the schedule of the simulation against the robot's ground-truth pose history. ``step(now,
+poses)`` simulates the capture stream from where the last call stopped up to what the ground truth
+covers (a few milliseconds behind the clock), in chunks that never cross a zero reference, and
+returns them; ``capture_events`` turns a chunk's capture into the EDGES records a real driver
 publishes (``interfaces_py.layouts.EDGES``), which ``bearings.BearingsDecoder`` decodes — the
 same path for the simulator, a real turret and the offline pipeline.
+
+Why chunks and not whole revolutions: a bearing is news for the localization as soon as its
+window has closed. Simulating (hence decoding and publishing) a revolution only once it is over
+delays every bearing by up to a revolution (100 ms) plus the wait for the ground truth; in the
+turns the heading then drifts on odometry for that long, and the run's heading error was twice
+its posterior Cramér–Rao bound (docs/bounds.md). The stream is continuous across chunks
+(``turret.simulate_counts``: every nominal edge belongs to exactly one chunk).
 """
 
 from __future__ import annotations
@@ -20,7 +28,8 @@ import numpy as np
 from interfaces_py import layouts
 
 from .motor import SlippingTurretTiming
-from .turret import BeaconEmitter, Capture, PoseHistory, ReceiverModel, simulate_counts
+from .turret import (BeaconEmitter, Capture, PoseHistory, ReceiverModel, capture_margin,
+                     find_windows, simulate_counts)
 
 
 @dataclass(frozen=True)
@@ -35,13 +44,17 @@ class TurretFaults:
 
 
 @dataclass(frozen=True)
-class Revolution:
-    """One simulated revolution k from t0 to t1 [s] (zero reference to zero reference)."""
+class CaptureChunk:
+    """The capture of counts [c0, c1) of revolution k, which started at t0 [s] (its zero
+    reference; the chunk that starts a revolution holds that reference)."""
 
     k: int
     t0: float
-    t1: float
     capture: Capture
+
+    @property
+    def count_range(self) -> tuple[float, float]:
+        return self.capture.count_range
 
 
 class TurretSimulator:
@@ -56,14 +69,27 @@ class TurretSimulator:
         self.receiver = receiver
         self.mount = tuple(float(v) for v in mount)
         self.rng, self.fault_rng = rng, fault_rng      # faults: a stream of their own
-        self.faults = faults
+        self._faults = faults
         self.max_catch_up = int(max_catch_up)
         self.gt_wait_s, self.gt_timeout_s = float(ground_truth_wait_s), float(ground_truth_timeout_s)
         self.emitters: dict[int, BeaconEmitter] = {}
-        self.next_revolution = 0
+        self.next_count: float | None = None     # simulated up to this timer count
+        self._visible: list[BeaconEmitter] = []
+        self._visible_k: int | None = None
+        self._visible_of: dict | None = None
         self.counts = {'revolutions_skipped': 0, 'revolution_without_ground_truth': 0,
                        'revolution_ground_truth_stale': 0, 'reflections_injected': 0}
         self._reflection_credit = 0.0
+
+    @property
+    def faults(self) -> TurretFaults:
+        return self._faults
+
+    @faults.setter
+    def faults(self, faults: TurretFaults) -> None:
+        """New faults apply from the next chunk (the revolution's visible set is redrawn)."""
+        self._faults = faults
+        self._visible_k = None
 
     def visible_emitters(self) -> list[BeaconEmitter]:
         """What the turret can see this revolution: the beacons not occluded, plus mirror
@@ -92,38 +118,91 @@ class TurretSimulator:
                     power_w_sr=e.power_w_sr * f.reflection_gain))
         return out
 
-    def step(self, now: float, poses: PoseHistory) -> list[Revolution]:
-        """Simulate the revolutions complete by ``now`` [s] (sensor clock), in order. A finished
-        revolution waits (up to ground_truth_wait_s) for the pose at its end; without ground
-        truth, or with one older than ground_truth_timeout_s, it is counted and skipped; when
-        more than max_catch_up are due at once (the process was late) the oldest are skipped."""
+    # The shortest chunk worth simulating [turns]: below it the per-call cost dominates.
+    MIN_CHUNK_TURNS = 1.0 / 64.0
+
+    def step(self, now: float, poses: PoseHistory) -> list[CaptureChunk]:
+        """Simulate the capture stream from where the last call stopped up to the latest count
+        the ground truth covers (``poses.last_time``), in chunks split at the zero references.
+        When the ground truth lags the clock ``now`` [s] by more than ground_truth_wait_s, the
+        stream advances to now − ground_truth_wait_s with the pose extrapolated from the last
+        sample's twist. Counted and skipped (by revolution started in the skipped span): counts
+        before any ground truth, counts whose ground truth is older than ground_truth_timeout_s,
+        and all but the last max_catch_up revolutions when the process was late."""
         tm = self.timing
         Tt = tm.true_ticks_per_turn          # a true turn [ticks] (motor slip: not 62 400)
-        done = math.floor((tm.count_at(now) - tm.zero_count) / Tt)
-        if done - self.next_revolution > self.max_catch_up:
-            skip = done - self.max_catch_up - self.next_revolution
-            self.counts['revolutions_skipped'] += skip
-            self.next_revolution += skip
+        now_c = float(tm.count_at(now))
+        if self.next_count is None:          # the stream starts at the first zero reference
+            self.next_count = tm.revolution_start_count(
+                math.ceil((now_c - tm.zero_count) / Tt - 1e-9))
+        last = poses.last_time
+        if last is None:
+            self._skip(now_c, 'revolution_without_ground_truth')
+            return []
+        target = min(now_c, max(float(tm.count_at(last)), float(tm.count_at(now - self.gt_wait_s))))
+        if float(tm.time_at(target)) - last > self.gt_timeout_s:
+            self._skip(target, 'revolution_ground_truth_stale')
+            return []
+        if target - self.next_count > self.max_catch_up * Tt:
+            self._skip(target - self.max_catch_up * Tt, 'revolutions_skipped')
+        if target - self.next_count < self.MIN_CHUNK_TURNS * Tt:
+            return []
         out = []
-        while self.next_revolution < done:
-            k = self.next_revolution
-            c0 = tm.revolution_start_count(k)
-            t0, t1 = float(tm.time_at(c0)), float(tm.time_at(c0 + Tt))
-            last = poses.last_time
-            if last is not None and last < t1 and now - t1 < self.gt_wait_s:
-                break        # the pose at the end of the turn is on its way: next call
-            self.next_revolution += 1
-            if last is None:
-                self.counts['revolution_without_ground_truth'] += 1
-                continue
-            if t1 - last > self.gt_timeout_s:
-                self.counts['revolution_ground_truth_stale'] += 1
-                continue
-            cap = simulate_counts(self.visible_emitters(), poses, c0, c0 + Tt, timing=tm,
-                                  receiver=self.receiver, mount=self.mount, rng=self.rng)
+        margin = capture_margin(self.receiver, tm.timer_hz)
+        while self.next_count < target:
+            k = self._revolution_of(self.next_count)
+            c0, c1 = self.next_count, min(target, tm.revolution_start_count(k + 1))
+            # the visible set (mirror images drawn) once per revolution, or when the beacons change
+            if k != self._visible_k or self._visible_of is not self.emitters:
+                self._visible, self._visible_k = self.visible_emitters(), k
+                self._visible_of = self.emitters
+            windows = find_windows(self._visible, poses, c0 - margin, c1 + margin, timing=tm,
+                                   receiver=self.receiver, mount=self.mount)
+            if c1 < tm.revolution_start_count(k + 1):
+                # End a chunk between windows, never inside one (nor within the margin the
+                # receiver's AGC and the decoder's group timeout look across): each window is
+                # then captured and decoded whole, in one chunk, as in one revolution.
+                for w in sorted(windows, key=lambda w: w.rise_count, reverse=True):
+                    if w.rise_count - margin < c1 < w.fall_count + margin:
+                        c1 = w.rise_count - margin
+                if c1 <= c0:
+                    break                    # a window is still open: the next call
+            cap = simulate_counts(self._visible, poses, c0, c1, timing=tm,
+                                  receiver=self.receiver, mount=self.mount, rng=self.rng,
+                                  windows=windows)
             self.counts['reflections_injected'] += sum(w.beacon_id < 0 for w in cap.windows)
-            out.append(Revolution(k, t0, t1, cap))
+            out.append(CaptureChunk(k, float(tm.time_at(tm.revolution_start_count(k))), cap))
+            self.next_count = c1
         return out
+
+    def edges_message(self, chunk: CaptureChunk) -> tuple[np.ndarray, float, int]:
+        """What a driver publishes for ``chunk``: its EDGES records, the message stamp (EDGES
+        convention: the instant of its first zero reference, else of its first event; the
+        revolution start for an empty chunk) and the tick up to which the capture is complete."""
+        events = capture_events(chunk.capture)
+        zeros = events['tick'][events['kind'] == layouts.EDGE_ZERO_REFERENCE]
+        ref = zeros[0] if zeros.size else (events['tick'][0] if events.size else None)
+        stamp = chunk.t0 if ref is None else float(self.timing.time_at(float(ref)))
+        return events, stamp, int(math.floor(chunk.count_range[1]))
+
+    def _revolution_of(self, c: float) -> int:
+        """The revolution counts c lies in (its zero reference at or before c)."""
+        tm = self.timing
+        return math.floor((c - tm.zero_count) / tm.true_ticks_per_turn + 1e-9)
+
+    def _skip(self, c: float, reason: str) -> None:
+        """Advance the stream without simulating it to the first zero reference at or after
+        count c (the decoder then resumes on a reference); the revolutions started in the
+        skipped span are counted under ``reason``."""
+        if c <= self.next_count:
+            return
+        k0 = self._revolution_of(self.next_count)
+        k = self._revolution_of(c)
+        start = self.timing.revolution_start_count(k)
+        if start < c - 1e-6:
+            k, start = k + 1, self.timing.revolution_start_count(k + 1)
+        self.counts[reason] += max(k - k0, 0)
+        self.next_count = start
 
 
 def capture_events(cap: Capture) -> np.ndarray:

@@ -638,11 +638,17 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     c = grid[k_idx] + step * (-f0) / (f1 - f0)
 
     def newton(c: np.ndarray, sign: float) -> np.ndarray:
+        # Converges quadratically from the bracket (a few iterations); stop once every crossing
+        # moved by less than 1e-7 count, far below the 1-tick quantisation of the capture.
         for _ in range(6):
             d0, h0, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c, b_idx)
             d1, h1, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c + 1.0, b_idx)
             g0, g1 = d0 + sign * h0, d1 + sign * h1
-            c = c - g0 / (g1 - g0)
+            step_c = g0 / (g1 - g0)
+            c = c - step_c
+            with np.errstate(invalid='ignore'):
+                if not np.any(np.abs(step_c) >= 1e-7):
+                    break
         return c
 
     c_r = newton(c, +1.0)
@@ -680,10 +686,17 @@ def simulate_revolution(beacons: Sequence[BeaconEmitter], pose, k: int, *, timin
                            receiver=receiver, mount=mount, rng=rng)
 
 
+def capture_margin(receiver: ReceiverModel, timer_hz: float) -> float:
+    """How far [counts] beyond an interval the bursts still shape the capture inside it: the AGC's
+    silence rule and the longest noise burst, plus a guard."""
+    return max(receiver.agc_silence_s * timer_hz, receiver.noise_burst_max_s * timer_hz) + 64.0
+
+
 def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float, *,
                     timing: TurretTiming, receiver: ReceiverModel,
                     mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                    rng: np.random.Generator | None = None) -> Capture:
+                    rng: np.random.Generator | None = None,
+                    windows: list[WindowTruth] | None = None) -> Capture:
     """Simulate the capture stream of continuous timer counts [c0, c1).
 
     ``pose`` gives the robot pose in map as a function of sensor time (a :class:`Trajectory`,
@@ -691,15 +704,17 @@ def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float
     the turret offset on base_link [m]. Consecutive intervals form one continuous stream: the
     emission and the windows are deterministic functions of time, and each nominal edge belongs
     to exactly one interval (windows straddling the limits are simulated whole, only their edges
-    inside the interval are returned).
+    inside the interval are returned). ``windows``: the result of :func:`find_windows` over
+    [c0 − capture_margin, c1 + capture_margin] when the caller has it already.
     """
     if not c1 > c0:
         raise ValueError(f'c1 ({c1}) must be after c0 ({c0})')
     mount = tuple(float(v) for v in mount)
     f_hz = timing.timer_hz
-    margin = max(receiver.agc_silence_s * f_hz, receiver.noise_burst_max_s * f_hz) + 64.0
-    windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
-                           receiver=receiver, mount=mount)
+    margin = capture_margin(receiver, f_hz)
+    if windows is None:
+        windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
+                               receiver=receiver, mount=mount)
     by_id = {b.beacon_id: b for b in beacons}
     starts, ends = [], []
     for bid in sorted({w.beacon_id for w in windows}):

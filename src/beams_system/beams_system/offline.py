@@ -26,7 +26,7 @@ import numpy as np
 from beams_beacons.codes import beams_code
 from beams_sensor.bearings import BearingsDecoder, DecoderSettings
 from beams_sensor.motor import SlippingTurretTiming
-from beams_sensor.simulation import TurretFaults, TurretSimulator, capture_events
+from beams_sensor.simulation import TurretFaults, TurretSimulator
 from beams_sensor.turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
 from interfaces_py.scenario import Scenario
 from interfaces_py.scenario_binding import irlps_available
@@ -41,7 +41,8 @@ from robot_sim.drive import OdometryNoise as WheelNoise
 from robot_sim.drive import SimulatedBase
 
 from .cli import params_file_values
-from .evaluation import TrackEvaluator
+from .evaluation import (TrackEvaluator, bearing_records, posterior_bound_figures,
+                         range_difference_records)
 from .system_file import SystemSpec
 
 
@@ -204,6 +205,8 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     fixes = {'bearings': TrackEvaluator(warmup_s=warmup_s), 'tdoa': TrackEvaluator(warmup_s)}
     last_pose_t = -math.inf
     n_bearings = n_dpoa = 0
+    bearing_log: list = []       # what was fused, for the posterior bound (as the report's)
+    dpoa_log: list = []
 
     def publish_pose(t_wall: float) -> None:
         nonlocal last_pose_t
@@ -234,15 +237,18 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
         if core.add_odometry(t, o.x, o.y, o.yaw):
             publish_pose(t)
         if use_beams:
-            for rev in turret.step(t, truth):
-                batch = decoder.feed(capture_events(rev.capture), rev.t0,
-                                     until_tick=int(math.floor(rev.capture.count_range[1])))
-                if batch is None or len(batch.records) == 0:
+            batches = []
+            for chunk in turret.step(t, truth):
+                events, stamp, end_tick = turret.edges_message(chunk)
+                batches += decoder.feed(events, stamp, until_tick=end_tick)
+            for batch in batches:
+                if len(batch.records) == 0:
                     continue
                 rec = batch.records
                 rec = rec[np.isfinite(rec['variance'])]     # the node drops NaN records too
                 out = inputs.bearings(batch.stamp, rec)
                 if out.fused:
+                    bearing_log += bearing_records(batch.stamp, rec)
                     n_bearings += int(np.sum(rec['status'] == 0))
                     score_fix(out.fix)
                     publish_pose(t)
@@ -252,11 +258,21 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
             if records is not None:
                 out = inputs.dpoa(t, records)
                 if out.fused:
+                    dpoa_log += range_difference_records(t, records)
                     n_dpoa += 1
                     score_fix(out.fix)
                     publish_pose(t)
     counters = core.counters()
     counters['turret'] = dict(turret.counts, **decoder.counts)
-    return RunResult(seed, duration_s, time.perf_counter() - wall0, fused.summary(duration_s),
+    # The posterior Cramér–Rao bound of the same measurements at the scored poses (the live run
+    # report's figures, beams_system.supervisor.run_bound).
+    summary = fused.summary(duration_s)
+    t_off, e_off = core.config.turret_offset, core.config.emitter_offset
+    bound, _, _ = posterior_bound_figures(
+        fused.truth, fused.errors(), sc.noise['odometry'], bearings=bearing_log,
+        beacons={b.id: (b.x, b.y) for b in sc.beacons}, range_differences=dpoa_log,
+        turret_offset=(t_off[0], t_off[1], 0.0), emitter_offset=tuple(e_off))
+    summary.update(bound)
+    return RunResult(seed, duration_s, time.perf_counter() - wall0, summary,
                      fixes['bearings'].summary(duration_s), fixes['tdoa'].summary(duration_s),
                      n_bearings, n_dpoa, counters)

@@ -113,16 +113,15 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
             elif m.topic in (name['bearings'], name['edges']):
                 t0 = stamp_to_seconds(msg.header.stamp)
                 if m.topic == name['edges']:
-                    batch = decoder.feed(unpack(layouts.EDGES, msg), t0)
-                    if batch is None:
-                        continue
-                    t0, records = batch.stamp, batch.records
+                    batches = [(b.stamp, b.records)
+                               for b in decoder.feed(unpack(layouts.EDGES, msg), t0)]
                 else:
-                    records = unpack(layouts.BEARINGS, msg)
-                records = _finite(records)
-                if len(records) and inputs.bearings(t0, records).fused:
-                    counts['bearings'] += 1
-                    publish_pose()
+                    batches = [(t0, unpack(layouts.BEARINGS, msg))]
+                for t0, records in batches:
+                    records = _finite(records)
+                    if len(records) and inputs.bearings(t0, records).fused:
+                        counts['bearings'] += 1
+                        publish_pose()
             elif m.topic == name['dpoa']:
                 records = _finite(unpack(layouts.DPOA, msg))
                 if len(records) and inputs.dpoa(stamp_to_seconds(msg.header.stamp),

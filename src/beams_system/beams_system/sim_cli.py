@@ -114,7 +114,11 @@ def summarise(results: list[dict], wall_s: float) -> dict:
            'run_wall_s': interval([r['wall_s'] for r in results])}
     for key, name in (('position_rmse_m', 'position_rmse_m'),
                       ('heading_rmse_rad', 'heading_rmse_rad'),
-                      ('within_3sigma_fraction', 'within_3sigma_fraction')):
+                      ('within_3sigma_fraction', 'within_3sigma_fraction'),
+                      ('position_crlb_rmse_m', 'position_crlb_rmse_m'),
+                      ('heading_crlb_rmse_rad', 'heading_crlb_rmse_rad'),
+                      ('position_efficiency', 'position_efficiency'),
+                      ('heading_efficiency', 'heading_efficiency')):
         out[name] = interval([r['fused'].get(key) for r in results])
     for fix in ('triangulated_fix', 'irlps_fix'):
         out[fix] = {'position_rmse_m': interval([r[fix].get('position_rmse_m')
@@ -182,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.random_sites:
         report['sites'] = [{'scenario': j[1], 'position_rmse_m': r['fused'].get(
             'position_rmse_m'), 'heading_rmse_rad': r['fused'].get('heading_rmse_rad'),
-            'within_3sigma_fraction': r['fused'].get('within_3sigma_fraction')}
+            'within_3sigma_fraction': r['fused'].get('within_3sigma_fraction'),
+            'position_efficiency': r['fused'].get('position_efficiency'),
+            'heading_efficiency': r['fused'].get('heading_efficiency')}
             for j, r in zip(jobs, results)]
     if args.plot:
         from .plot import plot_runs
@@ -196,6 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         if p['mean'] is not None:
             print(f'position RMSE {100 * p["mean"]:.3f} cm (95 % CI {100 * p["ci95"][0]:.3f} .. '
                   f'{100 * p["ci95"][1]:.3f}), heading RMSE {math.degrees(h["mean"]):.3f} deg')
+        b, hb = report['position_crlb_rmse_m'], report['heading_crlb_rmse_rad']
+        if b['mean'] is not None:
+            print(f'posterior CRLB {100 * b["mean"]:.3f} cm, {math.degrees(hb["mean"]):.3f} deg: '
+                  f'efficiency {report["position_efficiency"]["mean"]:.2f} (position), '
+                  f'{report["heading_efficiency"]["mean"]:.2f} (heading)')
     return 0
 
 

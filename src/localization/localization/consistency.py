@@ -61,6 +61,9 @@ class ConsistencyConfig:
     NIS check speaks; nis_quantile: the χ² quantile counted (0.95: 5 % expected above);
     nis_error_share: share of NIS values above it that is an ERROR (10x the expectation);
     min_unknown_records: fewest dropped records of one id before 'unknown' is systematic;
+    min_unknown_span_s: and the time they span [s] for a beacon id (the beacon map arrives
+    message by message as DDS discovers each beacon node: an id missing for a moment at start-up
+    is a race, not a mismatch; at most half the window);
     weak_revolution_std_m: median single-revolution fix std above which the geometry is weak."""
 
     window_s: float = 3.0
@@ -68,12 +71,13 @@ class ConsistencyConfig:
     nis_quantile: float = 0.95
     nis_error_share: float = 0.5
     min_unknown_records: int = 5
+    min_unknown_span_s: float = 1.5
     weak_revolution_std_m: float = WEAK_REVOLUTION_STD_M
 
     def __post_init__(self) -> None:
         if not (self.window_s > 0 and self.min_nis_samples >= 1 and 0 < self.nis_quantile < 1
                 and 1 - self.nis_quantile < self.nis_error_share <= 1
-                and self.min_unknown_records >= 1):
+                and self.min_unknown_records >= 1 and self.min_unknown_span_s >= 0):
             raise ValueError(f'inconsistent ConsistencyConfig {self}')
 
 
@@ -186,9 +190,14 @@ class ConsistencyMonitor:
     def _beacon_findings(self, now: float, map_ids: set[int], values: dict) -> list[Finding]:
         rows = self._recent(self._bearings, now)
         seen = Counter(r[1] for r in rows)
+        first: dict[int, float] = {}
+        for t, i, _ in rows:
+            first.setdefault(i, t)
         in_map = sorted(i for i in seen if i in map_ids)
         unknown = sorted(i for i, n in seen.items() if i not in map_ids
-                         and n >= self.config.min_unknown_records)
+                         and n >= self.config.min_unknown_records
+                         and now - first[i] >= min(self.config.min_unknown_span_s,
+                                                   0.5 * self.config.window_s))
         unseen = sorted(map_ids - set(seen))
         values['beacons_seen'] = ' '.join(map(str, in_map))
         values['beacons_unseen'] = ' '.join(map(str, unseen))

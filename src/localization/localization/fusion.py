@@ -8,9 +8,11 @@ Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
   bounded history; the filter is predicted with the body-frame increment between the odometry
   poses interpolated at the two instants (motion.relative), so any odometry rate works.
 - set_beacon_map({id: (x, y)}): BeAMS beacon positions in `map` (/beams/beacons).
-- add_bearings(t0, times, beacon_ids, bearings, variances): one turret revolution
-  (/beams/bearings: header.stamp = t0, per-point `time`); EACH bearing is fused at its own instant
-  t0 + time (the turret sweeps for ~100 ms while the robot moves, BeAMS paper Sec. IV).
+- add_bearings(t0, times, beacon_ids, bearings, variances): bearings of one turret revolution,
+  all of it or the part just decoded (/beams/bearings: header.stamp = t0 the revolution's start,
+  per-point `time`); EACH bearing is fused at its own instant t0 + time, at once (the turret
+  sweeps for ~100 ms while the robot moves, BeAMS paper Sec. IV); the revolution's fix is computed
+  once it is complete.
 - add_range_differences(t, receivers_xyz, ref_xyz, rd, variances, reference_variance): one IR-LPS
   DPOA batch (/irlps/dpoa), fused jointly with the full covariance
   Q = diag(variances) + reference_variance·11ᵀ (common reference receiver).
@@ -257,6 +259,8 @@ class FusionCore:
         self._counts: dict[str, dict[str, int]] = {}
         self._tdoa_fixes: deque = deque()
         self._last_bearing_fix: Fix | None = None
+        # the revolution being collected for its fix: (t0, [(t, id, bearing, variance), ...])
+        self._revolution: tuple[float, list] | None = None
         self._events: dict[str, int] = {'rewinds': 0, 'odometry_replays': 0, 'kidnaps': 0,
                                         'reinitialisations': 0, 'initialisations': 0}
         # (sensor, t, d², dof) of every measurement fused or gated, for consistency checks
@@ -352,15 +356,28 @@ class FusionCore:
         self._counts = counts
         self._events = events
 
-    def add_bearings(self, t0: float, times, beacon_ids, bearings, variances,
-                     compute_fix: bool = True) -> BearingsResult:
-        """Add one revolution of BeAMS bearings.
+    # Batches whose stamps differ by less than this are of the same revolution [s] (stamps go
+    # through float seconds and integer nanoseconds: equal stamps may differ by ~1 µs).
+    SAME_REVOLUTION_S = 0.01
 
-        t0 [s]: header stamp; times (N,) [s] relative to t0 (bearing i was measured at t0 +
-        times[i]); beacon_ids (N,) (−1 or unknown ids are not fused); bearings (N,) [rad]
-        counter-clockwise from the turret x axis; variances (N,) [rad²]. Every bearing is fused
-        at its own instant. compute_fix: also triangulate the revolution (the returned .fix), which
-        is needed for initialisation / kidnap recovery anyway."""
+    def add_bearings(self, t0: float, times, beacon_ids, bearings, variances,
+                     compute_fix: bool = True,
+                     revolution_complete: bool = False) -> BearingsResult:
+        """Add BeAMS bearings of one turret revolution: the whole revolution, or the detections
+        of it that are new (the turret publishes each one as soon as its window closes).
+
+        t0 [s]: header stamp, the revolution's start; times (N,) [s] relative to t0 (bearing i
+        was measured at t0 + times[i]); beacon_ids (N,) (−1 or unknown ids are not fused);
+        bearings (N,) [rad] counter-clockwise from the turret x axis; variances (N,) [rad²].
+        Every bearing is fused at its own instant, at once.
+
+        The revolution's stand-alone fix (ToTal / bearing LS over all its bearings: the
+        initialisation, the kidnap recovery and /beams/triangulated_pose) needs the whole
+        revolution: the bearings are collected per t0 and the fix is computed when a batch of a
+        newer revolution arrives, or at once with ``revolution_complete`` (the caller knows this
+        batch ends it, e.g. it is a whole revolution). The returned ``.fix`` is that of the
+        revolution completed by this call (None if none was). compute_fix: False skips the fix
+        when the filter is tracking (it is always computed while uninitialised or lost)."""
         t0 = float(t0)
         tm = np.asarray(times, dtype=float).reshape(-1)
         ids = np.asarray(beacon_ids).reshape(-1)
@@ -387,26 +404,29 @@ class FusionCore:
         if usable:
             self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
         fix = None
-        if compute_fix and len(usable) >= 3:
-            fix = self._triangulate(t0 + tm[usable], ids[usable], z[usable], v[usable])
-            if fix is not None:
-                self._last_bearing_fix = fix
-                self._count('bearing_fix', 'good' if self._fix_ok(fix) else 'poor')
-            else:
-                self._count('bearing_fix', 'failed')
-        if not self._initialised or self._lost:
-            if fix is not None and self._fix_ok(fix):
-                self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation,
-                            'bearings')
-                for i in usable:
+        rev = self._revolution
+        if rev is not None and t0 > rev[0] + self.SAME_REVOLUTION_S:
+            fix = self._close_revolution(compute_fix)       # a newer revolution began
+        if usable and (self._revolution is None
+                       or t0 >= self._revolution[0] - self.SAME_REVOLUTION_S):
+            if self._revolution is None:
+                self._revolution = (t0, [])
+            self._revolution[1].extend((t0 + float(tm[i]), int(ids[i]), float(z[i]), float(v[i]))
+                                       for i in usable)
+        if revolution_complete and (not self._initialised or self._lost) \
+                and self._revolution is not None:
+            inits = self._events['initialisations'] + self._events['reinitialisations']
+            fix = self._close_revolution(compute_fix)
+            if self._events['initialisations'] + self._events['reinitialisations'] > inits:
+                for i in usable:                  # this revolution (re)initialised the filter
                     outcomes[i] = 'used_for_init'
                     self._count(_BEARING, 'used_for_init')
                 return BearingsResult(tuple(outcomes), fix)
-            if not self._initialised:
-                for i in usable:
-                    outcomes[i] = 'uninitialised'
-                    self._count(_BEARING, 'uninitialised')
-                return BearingsResult(tuple(outcomes), fix)
+        if not self._initialised:
+            for i in usable:
+                outcomes[i] = 'uninitialised'
+                self._count(_BEARING, 'uninitialised')
+            return BearingsResult(tuple(outcomes), fix)
         entries = []
         for i in usable:
             b = self._beacons[int(ids[i])]
@@ -416,7 +436,28 @@ class FusionCore:
         for i, e in zip(usable, entries):
             outcomes[i] = e.outcome
         self._after_measurements()
+        if revolution_complete and self._revolution is not None:
+            fix = self._close_revolution(compute_fix)
         return BearingsResult(tuple(outcomes), fix)
+
+    def _close_revolution(self, compute_fix: bool) -> Fix | None:
+        """The collected revolution is complete: its fix (≥ 3 bearings of beacons still in the
+        map), and the (re)initialisation from it while uninitialised or lost."""
+        _, rows = self._revolution
+        self._revolution = None
+        rows = [r for r in rows if r[1] in self._beacons]
+        if len(rows) < 3 or not (compute_fix or not self._initialised or self._lost):
+            return None
+        t_abs, ids, z, v = (np.array(col) for col in zip(*rows))
+        fix = self._triangulate(t_abs, ids, z, v)
+        if fix is None:
+            self._count('bearing_fix', 'failed')
+            return None
+        self._last_bearing_fix = fix
+        self._count('bearing_fix', 'good' if self._fix_ok(fix) else 'poor')
+        if (not self._initialised or self._lost) and self._fix_ok(fix):
+            self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation, 'bearings')
+        return fix
 
     def add_range_differences(self, t: float, receivers_xyz, ref_xyz, rd, variances,
                               reference_variance: float,
