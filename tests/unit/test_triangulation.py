@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from localization import triangulation
 from localization.triangulation import (UndeterminedPoseError, total, total_batch,
                                         total_with_reliability)
 
@@ -247,6 +248,60 @@ def test_batch_equals_scalar_including_special_rows():
         assert ang_err(res.theta[k], r.theta) <= 1e-12
         assert abs(res.inv_d[k] - r.inv_d) <= 1e-12 * (1.0 + abs(r.inv_d))
     assert n_invalid >= 20  # the circumcircle rows
+
+
+def test_batch_blocks_equal_scalar():
+    """total_batch works in blocks of _BLOCK rows: rows on either side of a block boundary, the
+    last short block and near-degenerate rows (permuted) in several blocks give the scalar
+    path's numbers (same arithmetic; numpy's arctan2 may differ from math.atan2 by an ulp)."""
+    rng = np.random.default_rng(11)
+    n = 2 * triangulation._BLOCK + 37
+    b = rng.uniform(-3.0, 3.0, (n, 3, 2))
+    p = rng.uniform(-4.0, 4.0, (n, 2))
+    th = rng.uniform(-math.pi, math.pi, n)
+    a = bearings_of(b, p[:, :1], p[:, 1:], th[:, None])
+    special = [0, 1, triangulation._BLOCK - 1, triangulation._BLOCK, triangulation._BLOCK + 1,
+               n - 2, n - 1]
+    for k in special:  # Δα = π between two beacons: the permuted path
+        i, j = k % 3, (k + 1) % 3
+        a[k, i] = a[k, j] + math.pi
+    a[5, 0] = np.nan  # a non-finite row is invalid, its neighbours are not affected
+    res = total_batch(b, a)
+    shared = total_batch(EXACT_BEACONS, a)
+    for k in list(range(0, n, 97)) + special + [4, 5, 6]:
+        for bk, rk in ((b[k], res), (EXACT_BEACONS, shared)):
+            try:
+                r = total_with_reliability(bk, a[k])
+            except (UndeterminedPoseError, ValueError):
+                assert not rk.valid[k] and math.isnan(rk.x[k])
+                continue
+            assert rk.valid[k]
+            scale = 1.0 + abs(r.x) + abs(r.y)
+            assert abs(rk.x[k] - r.x) <= 1e-12 * scale and abs(rk.y[k] - r.y) <= 1e-12 * scale
+            assert ang_err(rk.theta[k], r.theta) <= 1e-12
+            assert abs(rk.inv_d[k] - r.inv_d) <= 1e-12 * (1.0 + abs(r.inv_d))
+    assert not res.valid[5] and res.valid[4] and res.valid[6]
+
+
+@pytest.mark.parametrize('pose, angles_deg, inv_d', REFERENCE_ROWS)
+def test_reference_vectors_batch(pose, angles_deg, inv_d):
+    res = total_batch(REF_BEACONS, np.radians([angles_deg, angles_deg]))
+    assert res.valid.all()
+    assert np.all(np.abs(res.x - pose[0]) < 1e-4) and np.all(np.abs(res.y - pose[1]) < 1e-4)
+    assert math.degrees(ang_err(float(res.theta[0]), math.radians(pose[2]))) < 1.5e-3
+    assert np.all(np.abs(res.inv_d - inv_d) < 1e-5)
+
+
+def test_batch_heading_wrap_equals_numpy_remainder():
+    """The batch wraps θ with fmod and a sign fix-up; that is np.remainder's result exactly,
+    including headings at ±π and angles of many turns."""
+    th = np.concatenate([np.linspace(-40.0, 40.0, 10001), [math.pi, -math.pi, 0.0, -0.0,
+                                                           3 * math.pi, -3 * math.pi]])
+    a = bearings_of(EXACT_BEACONS[None], 0.1, 0.2, th[:, None])
+    res = total_batch(EXACT_BEACONS, a)
+    raw = np.arctan2(EXACT_BEACONS[0, 1] - res.y, EXACT_BEACONS[0, 0] - res.x) - a[:, 0]
+    np.testing.assert_array_equal(res.theta, np.pi - np.remainder(np.pi - raw, 2.0 * np.pi))
+    assert np.all(res.theta > -math.pi) and np.all(res.theta <= math.pi)
 
 
 def test_batch_shared_beacons_equals_per_row():

@@ -69,6 +69,11 @@ _PERMUTE_SIN = 1e-3
 # (The circle itself gives D = 0 in exact arithmetic.)
 DEFAULT_MAX_SCALED_INV_D = 1e12
 
+_TWO_PI = 2.0 * math.pi
+# Rows per block of total_batch: ~25 live (m,) temporaries of 32 KiB stay in a 1-2 MiB L2;
+# measured 1024-32768 on this machine, 4096 the fastest.
+_BLOCK = 4096
+
 
 class UndeterminedPoseError(ValueError):
     """The pose cannot be determined (robot on the beacons' circumcircle, or degenerate input)."""
@@ -124,8 +129,11 @@ def _check_scalar_input(beacons, angles) -> tuple[np.ndarray, np.ndarray]:
     return b, a
 
 
-def _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23, s23):
+def _total_core(x1, y1, x2, y2, x3, y3, t12, t23):
     """Steps 1-5 of ToTal, the same arithmetic for floats (scalar path) and numpy arrays (batch).
+
+    t12, t23: the cotangents cot(α2 − α1), cot(α3 − α2), both paths as cos/sin (1/tan would save
+    the batch ~20 % but move ill-conditioned rows by up to 1e-11: not the same numbers).
 
     Returns (k31, dy12, dx12, den, dh, L²): step 6 is x_R = x2 + k31·dy12/dh, y_R = y2 +
     k31·dx12/dh; den is T31's denominator (T31 is kept as the ratio num/den, which handles a
@@ -135,9 +143,7 @@ def _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23, s23):
     # step 1: B2 at the origin
     x1p, y1p = x1 - x2, y1 - y2
     x3p, y3p = x3 - x2, y3 - y2
-    # step 2: cotangents; T31 = num/den kept as a ratio (homogeneous form, see module doc)
-    t12 = c12 / s12
-    t23 = c23 / s23
+    # step 2: T31 = num/den kept as a ratio (homogeneous form, see module doc)
     num = 1.0 - t12 * t23
     den = t12 + t23
     # step 3: modified circle centres (the (3,1) centre multiplied by den)
@@ -190,7 +196,8 @@ def total_with_reliability(beacons, angles,
                 'ToTal: pose undetermined: two bearing differences are 0 or π '
                 '(robot at a beacon or collinear with all three beacons)')
 
-    k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23, s23)
+    k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, c12 / s12,
+                                                   c23 / s23)
     if dh == 0.0 or not math.isfinite(dh) or abs(den) * scale2 > max_scaled_inv_d * abs(dh):
         raise UndeterminedPoseError(
             'ToTal: pose undetermined: the robot is on (or too close to) the circle through the '
@@ -216,6 +223,36 @@ def total(beacons, angles) -> tuple[float, float, float]:
     return r.x, r.y, r.theta
 
 
+def _block(x1, y1, x2, y2, x3, y3, t12, t23, hx, hy, a1, max_scaled_inv_d: float,
+           out: np.ndarray, valid: np.ndarray) -> None:
+    """Steps 1-7 on one block of rows, written into out (4, m) = x, y, θ, 1/D and valid (m,).
+
+    x*, y*: beacon coordinates, floats (shared) or (m,) arrays; t12, t23: (m,) cotangents; hx,
+    hy, a1: B1 and α1 of the caller's order (step 7, whatever the permutation)."""
+    k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, t12, t23)
+    xr, yr, th, inv_d = out
+    # step 6
+    f = np.divide(k31, dh, out=k31)
+    np.multiply(f, dy12, out=xr)
+    xr += x2
+    np.multiply(f, dx12, out=yr)
+    yr += y2
+    # step 7, wrapped to (−π, π] as π − ((π − θ) mod 2π); fmod plus a sign fix-up is numpy's
+    # remainder bit for bit (npy_divmod) at a quarter of its cost
+    np.arctan2(np.subtract(hy, yr), np.subtract(hx, xr), out=th)
+    np.subtract(th, a1, out=th)
+    np.subtract(math.pi, th, out=th)
+    np.fmod(th, _TWO_PI, out=th)
+    np.add(th, _TWO_PI, out=th, where=th < 0.0)
+    np.subtract(math.pi, th, out=th)
+    np.divide(den, dh, out=inv_d)
+    np.less_equal(np.abs(den) * scale2, max_scaled_inv_d * np.abs(dh), out=valid)
+    valid &= dh != 0.0
+    valid &= np.isfinite(xr)
+    valid &= np.isfinite(yr)
+    valid &= np.isfinite(th)
+
+
 def total_batch(beacons, angles,
                 max_scaled_inv_d: float = DEFAULT_MAX_SCALED_INV_D) -> TotalBatchResult:
     """Vectorised ToTal over N rows.
@@ -224,6 +261,10 @@ def total_batch(beacons, angles,
     angles: (N, 3) bearings [rad], counter-clockwise from the robot heading.
     Returns a TotalBatchResult; rows where the pose is undetermined (or input non-finite) have
     valid False and NaN outputs. Same arithmetic as total_with_reliability.
+
+    Rows are processed in blocks of _BLOCK: a block's temporaries stay in the L2 cache and
+    numpy reuses their memory, where whole-array temporaries of a large N each cost a fresh
+    mmap, its page faults and a pass through main memory (N = 1e6: 5 → 9 M rows/s here).
     """
     a = np.asarray(angles, dtype=float)
     if a.ndim != 2 or a.shape[1] != 3:
@@ -236,61 +277,58 @@ def total_batch(beacons, angles,
         shared = False
     else:
         raise ValueError(f'beacons must have shape (3, 2) or ({n}, 3, 2) [m], got {b.shape}')
+    out = np.empty((4, n))
+    valid = np.empty(n, dtype=bool)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        for s in range(0, n, _BLOCK):
+            e = min(s + _BLOCK, n)
+            ab = a[s:e]
+            bb = b if shared else b[s:e]
+            _batch_rows(bb, shared, ab, max_scaled_inv_d, out[:, s:e], valid[s:e])
+    if not valid.all():
+        out[:, ~valid] = np.nan
+    return TotalBatchResult(out[0], out[1], out[2], out[3], valid)
 
-    a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
-    d12 = a2 - a1
-    d23 = a3 - a2
-    s12, c12 = np.sin(d12), np.cos(d12)
-    s23, c23 = np.sin(d23), np.cos(d23)
+
+def _cot(d: np.ndarray) -> np.ndarray:
+    return np.cos(d) / np.sin(d)
+
+
+def _batch_rows(b: np.ndarray, shared: bool, a: np.ndarray, max_scaled_inv_d: float,
+                out: np.ndarray, valid: np.ndarray) -> None:
+    """total_batch on one block: b (3, 2) shared or (m, 3, 2); a (m, 3)."""
     if shared:
-        x1, y1 = b[0]
-        x2, y2 = b[1]
-        x3, y3 = b[2]
+        (x1, y1), (x2, y2), (x3, y3) = b.tolist()
     else:
         x1, y1 = b[:, 0, 0], b[:, 0, 1]
         x2, y2 = b[:, 1, 0], b[:, 1, 1]
         x3, y3 = b[:, 2, 0], b[:, 2, 1]
-    bx1, by1 = x1, y1
-
-    bad = (np.abs(s12) < _PERMUTE_SIN) | (np.abs(s23) < _PERMUTE_SIN)
+    a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
+    d12 = a2 - a1
+    d23 = a3 - a2
+    s12 = np.sin(d12)
+    s23 = np.sin(d23)
+    bad = np.abs(s12) < _PERMUTE_SIN
+    bad |= np.abs(s23) < _PERMUTE_SIN
     idx = np.flatnonzero(bad)
     if idx.size:
-        # per-row cyclic permutation of the rare near-degenerate rows (see module doc)
-        s31 = np.sin(a1[idx] - a3[idx])
-        k = np.argmin(np.abs(np.stack([s12[idx], s23[idx], s31], axis=1)), axis=1)
+        sins = np.abs(np.stack([s12[idx], s23[idx], np.sin(a1[idx] - a3[idx])], axis=1))
+    t12 = np.cos(d12, out=d12)
+    t12 /= s12
+    t23 = np.cos(d23, out=d23)
+    t23 /= s23
+    _block(x1, y1, x2, y2, x3, y3, t12, t23, x1, y1, a1, max_scaled_inv_d, out, valid)
+    if idx.size:
+        # the rare near-degenerate rows again, cyclically permuted row by row (see module doc)
+        k = np.argmin(sins, axis=1)
         order = (k[:, None] + 1 + np.arange(3)[None, :]) % 3  # (m, 3)
-        bb = np.broadcast_to(b, (n, 3, 2))[idx] if shared else b[idx]
+        bi = np.broadcast_to(b, (a.shape[0], 3, 2))[idx] if shared else b[idx]
         pa = np.take_along_axis(a[idx], order, axis=1)
-        pb = np.take_along_axis(bb, order[:, :, None], axis=1)
-        x1, y1, x2, y2, x3, y3 = (np.array(np.broadcast_to(v, (n,)), dtype=float)
-                                  for v in (x1, y1, x2, y2, x3, y3))
-        x1[idx], y1[idx] = pb[:, 0, 0], pb[:, 0, 1]
-        x2[idx], y2[idx] = pb[:, 1, 0], pb[:, 1, 1]
-        x3[idx], y3[idx] = pb[:, 2, 0], pb[:, 2, 1]
-        q12 = pa[:, 1] - pa[:, 0]
-        q23 = pa[:, 2] - pa[:, 1]
-        s12, c12, s23, c23 = s12.copy(), c12.copy(), s23.copy(), c23.copy()
-        s12[idx], c12[idx] = np.sin(q12), np.cos(q12)
-        s23[idx], c23[idx] = np.sin(q23), np.cos(q23)
-
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        k31, dy12, dx12, den, dh, scale2 = _total_core(x1, y1, x2, y2, x3, y3, c12, s12, c23,
-                                                       s23)
-        # step 6
-        f = k31 / dh
-        xr = x2 + f * dy12
-        yr = y2 + f * dx12
-        # step 7
-        theta = np.arctan2(by1 - yr, bx1 - xr) - a1
-        theta = np.pi - np.remainder(np.pi - theta, 2.0 * np.pi)  # wrap to (−π, π]
-        inv_d = den / dh
-        valid = (np.abs(den) * scale2 <= max_scaled_inv_d * np.abs(dh)) & (dh != 0.0)
-        valid &= np.isfinite(xr) & np.isfinite(yr) & np.isfinite(theta)
-    if not valid.all():
-        inv = ~valid
-        xr = np.where(inv, np.nan, xr)
-        yr = np.where(inv, np.nan, yr)
-        theta = np.where(inv, np.nan, theta)
-        inv_d = np.where(inv, np.nan, inv_d)
-    return TotalBatchResult(np.asarray(xr, dtype=float), np.asarray(yr, dtype=float),
-                            np.asarray(theta, dtype=float), np.asarray(inv_d, dtype=float), valid)
+        pb = np.take_along_axis(bi, order[:, :, None], axis=1)
+        o = np.empty((4, idx.size))
+        v = np.empty(idx.size, dtype=bool)
+        _block(pb[:, 0, 0], pb[:, 0, 1], pb[:, 1, 0], pb[:, 1, 1], pb[:, 2, 0], pb[:, 2, 1],
+               _cot(pa[:, 1] - pa[:, 0]), _cot(pa[:, 2] - pa[:, 1]),
+               bi[:, 0, 0], bi[:, 0, 1], a1[idx], max_scaled_inv_d, o, v)
+        out[:, idx] = o
+        valid[idx] = v
