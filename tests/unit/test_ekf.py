@@ -94,6 +94,46 @@ def test_bearing_update_wraps_the_residual():
     assert -math.pi < ekf.x[2] <= math.pi
 
 
+def test_bearing_update_equals_filterpy_update():
+    """update_bearing's hand-written scalar path gives filterpy's ExtendedKalmanFilter.update
+    (Joseph form, wrapped residual), as the module used before, to 1e-12 on random cases."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    rng = np.random.default_rng(14)
+    checked = 0
+    for _ in range(300):
+        pose = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(-math.pi, math.pi)])
+        A = rng.normal(0.0, 1.0, (3, 3)) * rng.uniform(1e-3, 0.3, 3)
+        P = A @ A.T + 1e-8 * np.eye(3)
+        beacon = rng.uniform(-1, 4, 2)
+        offset = rng.uniform(-0.1, 0.1, 3) if rng.uniform() < 0.8 else np.zeros(3)
+        var = 10.0 ** rng.uniform(-8, -2)
+        h, J = bearing_model(pose, beacon[None, :], offset)
+        z = float(h[0]) + rng.normal(0.0, 3.0 * math.sqrt(var + (J @ P @ J.T).item()))
+        if rng.uniform() < 0.3:
+            z += 2.0 * math.pi * rng.integers(-2, 3)  # the residual must be wrapped
+        ekf = PoseEKF(NOISE)
+        ekf.initialise(pose, P)
+        res = ekf.update_bearing(beacon, z, var, offset, gate=math.inf)
+        ref = ExtendedKalmanFilter(dim_x=3, dim_z=1)
+        ref.x = pose.reshape(3, 1).copy()
+        ref.x[2, 0] = math.remainder(pose[2], 2 * math.pi)
+        ref.P = P.copy()
+        ref.update(np.array([[z]]), HJacobian=lambda _x: J, Hx=lambda _x: h.reshape(1, 1),
+                   R=np.array([[var]]),
+                   residual=lambda a, b: np.remainder(a - b + math.pi, 2 * math.pi) - math.pi)
+        assert res.accepted
+        assert abs(res.innovation[0] - float(ref.y[0, 0])) <= 1e-12
+        assert res.d2 == pytest.approx(float(ref.y[0, 0]) ** 2 / float(ref.S[0, 0]), rel=1e-12)
+        np.testing.assert_allclose(ekf.x[:2], ref.x[:2, 0], rtol=0, atol=1e-12)
+        assert abs(math.remainder(ekf.x[2] - ref.x[2, 0], 2 * math.pi)) <= 1e-12
+        assert -math.pi < ekf.x[2] <= math.pi
+        scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+        assert np.all(np.abs(ekf.P - ref.P) <= 1e-12 * (scale + np.max(np.abs(P))))
+        checked += 1
+    assert checked == 300
+
+
 def test_gating_rejects_outliers_and_reports_d2():
     ekf = PoseEKF(NOISE, gate_probability=0.999)
     pose = np.array([1.0, 1.0, 0.2])

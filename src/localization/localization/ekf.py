@@ -1,4 +1,5 @@
-"""Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0.
+"""Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0 (the bearing
+update, the hot path, is the same filterpy update hand-written on floats; see update_bearing).
 
 - predict: from a body-frame odometry increment u = (dx, dy, dθ) (motion.relative of two odometry
   poses): x⁺ = x ⊕ u, P⁺ = F·P·Fᵀ + G·Σ_u·Gᵀ with Σ_u from motion.OdometryNoise (motion-
@@ -25,8 +26,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
-from .bearing_ls import bearing_model
 from .motion import OdometryNoise, compose, compose_jacobians, wrap_angle
+from .triangulation import UndeterminedPoseError
 
 __all__ = ['GateResult', 'PoseEKF', 'chi2_threshold', 'range_difference_model']
 
@@ -55,10 +56,6 @@ class _SE2ExtendedKalmanFilter(ExtendedKalmanFilter):
 
     def predict_x(self, u=0):
         self.x = compose(self.x.reshape(3), np.asarray(u, dtype=float)).reshape(3, 1)
-
-
-def _wrap_residual(a, b):
-    return wrap_angle(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))
 
 
 def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
@@ -155,17 +152,67 @@ class PoseEKF:
         base_link; gate: explicit d² threshold (default: χ²₁ at gate_probability)."""
         if not (math.isfinite(bearing) and math.isfinite(variance) and variance > 0.0):
             raise ValueError('update_bearing: bearing must be finite and variance finite > 0')
-        h, J = bearing_model(self.kf.x.reshape(3), np.asarray(beacon_xy, dtype=float)
-                             .reshape(1, 2), np.asarray(turret_offset, dtype=float))
-        nu = np.array([wrap_angle(float(bearing) - float(h[0]))])
-        R = np.array([[float(variance)]])
-        d2, thr, dof = self._gate(nu, J, R, gate)
+        # Hand-written scalar path instead of filterpy's update(): the same EKF equations in the
+        # same order (K = P·Hᵀ·S⁻¹, Joseph form), but on Python floats. filterpy spends ~60 µs
+        # here on 3×3 / 1×1 numpy temporaries, linalg.inv of a 1×1 S and deepcopies (measured,
+        # bench_localization.py); the fast path takes ~10 µs and equals it to 1e-12
+        # (tests/unit/test_ekf.py). predict and the vector DPOA update keep filterpy.
+        bx, by = (float(v) for v in np.asarray(beacon_xy, dtype=float).reshape(2))
+        ox, oy, oyaw = (float(v) for v in np.asarray(turret_offset, dtype=float).reshape(3))
+        xs = self.kf.x
+        x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
+        # bearing_ls.bearing_model for one beacon (h and its Jacobian row H)
+        c, s = math.cos(th), math.sin(th)
+        dx = bx - (x + c * ox - s * oy)
+        dy = by - (y + s * ox + c * oy)
+        q = dx * dx + dy * dy
+        if q == 0.0:
+            raise UndeterminedPoseError('bearing model: the sensor is at a beacon position')
+        h = wrap_angle(math.atan2(dy, dx) - th - oyaw)
+        h0, h1 = dy / q, -dx / q
+        h2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
+        r = float(variance)
+        # P·Hᵀ, S = H·P·Hᵀ + R
+        a0 = p00 * h0 + p01 * h1 + p02 * h2
+        a1 = p10 * h0 + p11 * h1 + p12 * h2
+        a2 = p20 * h0 + p21 * h1 + p22 * h2
+        S = h0 * a0 + h1 * a1 + h2 * a2 + r
+        nu = wrap_angle(float(bearing) - h)
+        d2 = nu * (nu / S) if S != 0.0 else math.inf
+        thr = chi2_threshold(self.gate_probability, 1) if gate is None else float(gate)
+        innovation = np.array([nu])
         if not d2 <= thr:
-            return GateResult(False, d2, thr, dof, nu)
-        self.kf.update(np.array([[float(bearing)]]), HJacobian=lambda _x: J,
-                       Hx=lambda _x: h.reshape(1, 1), R=R, residual=_wrap_residual)
-        self.kf.x[2, 0] = wrap_angle(float(self.kf.x[2, 0]))
-        return GateResult(True, d2, thr, dof, nu)
+            return GateResult(False, d2, thr, 1, innovation)
+        si = 1.0 / S
+        k0, k1, k2 = a0 * si, a1 * si, a2 * si
+        # Joseph form P⁺ = (I − K·H)·P·(I − K·H)ᵀ + K·R·Kᵀ (filterpy's, numerically stable)
+        m00, m01, m02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
+        m10, m11, m12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
+        m20, m21, m22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
+        # B = (I − K·H)·P
+        b00 = m00 * p00 + m01 * p10 + m02 * p20
+        b01 = m00 * p01 + m01 * p11 + m02 * p21
+        b02 = m00 * p02 + m01 * p12 + m02 * p22
+        b10 = m10 * p00 + m11 * p10 + m12 * p20
+        b11 = m10 * p01 + m11 * p11 + m12 * p21
+        b12 = m10 * p02 + m11 * p12 + m12 * p22
+        b20 = m20 * p00 + m21 * p10 + m22 * p20
+        b21 = m20 * p01 + m21 * p11 + m22 * p21
+        b22 = m20 * p02 + m21 * p12 + m22 * p22
+        rk0, rk1, rk2 = k0 * r, k1 * r, k2 * r
+        self.kf.P = np.array([
+            [b00 * m00 + b01 * m01 + b02 * m02 + rk0 * k0,
+             b00 * m10 + b01 * m11 + b02 * m12 + rk0 * k1,
+             b00 * m20 + b01 * m21 + b02 * m22 + rk0 * k2],
+            [b10 * m00 + b11 * m01 + b12 * m02 + rk1 * k0,
+             b10 * m10 + b11 * m11 + b12 * m12 + rk1 * k1,
+             b10 * m20 + b11 * m21 + b12 * m22 + rk1 * k2],
+            [b20 * m00 + b21 * m01 + b22 * m02 + rk2 * k0,
+             b20 * m10 + b21 * m11 + b22 * m12 + rk2 * k1,
+             b20 * m20 + b21 * m21 + b22 * m22 + rk2 * k2]])
+        self.kf.x = np.array([[x + k0 * nu], [y + k1 * nu], [wrap_angle(th + k2 * nu)]])
+        return GateResult(True, d2, thr, 1, innovation)
 
     def update_range_differences(self, receivers_xyz, ref_xyz, range_diffs, R,
                                  emitter_offset_xyz=(0.0, 0.0, 0.0),
