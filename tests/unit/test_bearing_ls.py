@@ -165,3 +165,101 @@ def test_errors():
     z = true_bearings(np.array([math.cos(0.3), math.sin(0.3), 0.0]), c, np.zeros(3))
     with pytest.raises(UndeterminedPoseError):
         bl.solve(c, z, 1e-6)
+
+
+def _reference_solve(b, z, v, o, max_iter=30, tol=1e-12):
+    """The solver as it was on numpy arrays (bearing_model, np.linalg): the float fast path must
+    give its numbers."""
+    w = 1.0 / v
+    x, _, _ = bl.best_triple_start(b, z, o)
+
+    def cost_at(p):
+        h, J = bl.bearing_model(p, b, o)
+        r = np.remainder(z - h + math.pi, 2 * math.pi) - math.pi
+        return float(np.sum(w * r * r)), r, J
+
+    def normal(J):
+        A = J.T @ (w[:, None] * J)
+        if np.linalg.cond(A) > 1e14:
+            raise UndeterminedPoseError('singular')
+        return A
+
+    cost, r, J = cost_at(x)
+    for _ in range(max_iter):
+        dx = np.linalg.solve(normal(J), J.T @ (w * r))
+        step = 1.0
+        for _ in range(30):
+            xn = x + step * dx
+            xn[2] = math.remainder(xn[2], 2 * math.pi)
+            cn, rn, jn = cost_at(xn)
+            if cn <= cost * (1.0 + 1e-12) + 1e-300:
+                break
+            step *= 0.5
+        x, cost, r, J = xn, cn, rn, jn
+        if np.max(np.abs(step * dx)) < tol or step < 1e-9:
+            break
+    return x, np.linalg.inv(normal(J)), cost
+
+
+def test_float_solver_equals_the_numpy_formulation():
+    """solve runs on Python floats (Cholesky of the 3 × 3 normal matrix); on well-posed random
+    cases (3-15 bearings, per-bearing offsets, noise) it gives the numpy Gauss–Newton's pose,
+    covariance and χ² to the precision the cost's flatness allows the stopping rule: the cost
+    sees a pose change δ only above δ²/σ² ~ 1e-16·χ², so both stop within ~1e-8·σ·√χ²."""
+    rng = np.random.default_rng(21)
+    for trial in range(300):
+        n = int(rng.integers(3, 16))
+        b = rng.uniform(-1.0, 4.0, (n, 2))
+        pose = np.array([rng.uniform(0, 3), rng.uniform(0, 2), rng.uniform(-3.1, 3.1)])
+        o = rng.uniform(-0.05, 0.05, (n, 3))
+        if np.min(np.hypot(*(b - compose(pose, o[0])[:2]).T)) < 0.2:
+            continue  # keep the geometry well posed
+        sig = 10 ** rng.uniform(-4, -2)
+        z = bl.bearing_model(pose, b, o)[0] + rng.normal(0, sig, n)
+        v = sig ** 2 * rng.uniform(0.5, 2.0, n)
+        try:
+            x_ref, cov_ref, chi2_ref = _reference_solve(b, z, v, o)
+        except (UndeterminedPoseError, np.linalg.LinAlgError):
+            with pytest.raises(UndeterminedPoseError):
+                bl.solve(b, z, v, o)
+            continue
+        fix = bl.solve(b, z, v, o)
+        tol = 1e-6 * np.sqrt(np.diag(cov_ref)) * max(1.0, math.sqrt(chi2_ref))
+        assert np.all(np.abs(fix.pose[:2] - x_ref[:2]) < tol[:2])
+        assert ang_err(fix.pose[2], x_ref[2]) < tol[2]
+        sd = np.sqrt(np.outer(np.diag(cov_ref), np.diag(cov_ref)))
+        assert np.max(np.abs(fix.cov - cov_ref) / sd) < 1e-8
+        assert fix.chi2 == pytest.approx(chi2_ref, rel=1e-8, abs=1e-12)
+        assert np.all(np.linalg.eigvalsh(fix.cov) > 0)
+
+
+def test_badly_scaled_normal_matrix_falls_back_to_numpy():
+    """A sensor a few µm from a beacon makes the normal matrix badly scaled (cond ~1e12): the
+    cheap bound does not prove it well conditioned, numpy's SVD and LU decide and solve, and
+    the covariance stays positive definite."""
+    b = TABLE_BEACONS[:5].copy()
+    pose = np.array([1.2, 0.8, 0.3])
+    b[4] = pose[:2] + [4e-6, -2e-6]
+    z = true_bearings(pose, b, np.zeros(3))
+    fix = bl.solve(b, z, 1e-6, x0=pose + [1e-7, 0.0, 0.0])
+    assert np.hypot(*(fix.pose[:2] - pose[:2])) < 1e-9
+    assert np.all(np.linalg.eigvalsh(fix.cov) > 0)
+
+
+@pytest.mark.parametrize('n', [5, 6, 7])
+def test_best_triple_scalar_and_batch_paths_agree(n, monkeypatch):
+    """Up to _SCALAR_TRIPLES triples the start loops over the scalar ToTal, above it the batch:
+    both choose the same triple and pose."""
+    rng = np.random.default_rng(n)
+    b = np.vstack([TABLE_BEACONS, [[0.7, 2.05]]])[:n]
+    z = true_bearings(np.array([1.3, 0.9, 0.6]), b, np.zeros(3)) + rng.normal(0, 1e-3, n)
+    scalar = bl.best_triple_start(b, z)
+    monkeypatch.setattr(bl, '_SCALAR_TRIPLES', -1)
+    batch = bl.best_triple_start(b, z)
+    monkeypatch.setattr(bl, '_SCALAR_TRIPLES', 10 ** 6)
+    scalar_all = bl.best_triple_start(b, z)
+    for r in (scalar, scalar_all):
+        assert r[1] == batch[1]
+        np.testing.assert_allclose(r[0][:2], batch[0][:2], rtol=0, atol=1e-12)
+        assert ang_err(r[0][2], batch[0][2]) < 1e-12
+        assert r[2] == pytest.approx(batch[2], rel=1e-12)

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .line_search import backtrack
 from .motion import compose, relative, wrap_angle
-from .triangulation import UndeterminedPoseError, total_batch
+from .triangulation import UndeterminedPoseError, _total_scalar, total_batch
 
 __all__ = ['BearingFix', 'bearing_model', 'sensor_offsets', 'best_triple_start', 'solve']
 
@@ -120,6 +119,16 @@ def _validate(beacons, bearings, variances, offsets):
     return b, z, v, o
 
 
+# Up to this many triples best_triple_start loops over the scalar ToTal: a numpy batch costs
+# ~40 µs of ufunc overhead whatever the rows, the scalar one ~2.5 µs per triple (measured).
+_SCALAR_TRIPLES = 20
+# A normal matrix A (3 × 3, symmetric positive semi-definite) with trace T and determinant
+# det > 0 has cond₂(A) = λmax/λmin ≤ T·(T²/4)/det (λmax ≤ T, λmax·λmid ≤ T²/4). Below this the
+# solver's cond(A) > 1e14 test cannot fail and its SVD is skipped (the bound holds to ~1 % of
+# rounding there); above it, numpy's cond decides as before.
+_COND_BOUND = 1e12
+
+
 def best_triple_start(beacons, bearings, offsets=None) -> tuple[np.ndarray, tuple[int, int, int],
                                                                  float]:
     """ToTal on every triple of bearings (batch) and the valid one with the smallest |1/D|.
@@ -127,18 +136,147 @@ def best_triple_start(beacons, bearings, offsets=None) -> tuple[np.ndarray, tupl
     Returns (pose (3,), triple indices, 1/D). Raises UndeterminedPoseError if no triple is
     valid."""
     b, z, _, o = _validate(beacons, bearings, 1.0, offsets)
-    # bearing w.r.t. the body heading at the reference instant: z_i + ψ_i
-    alpha = z + o[:, 2]
-    triples = np.array(list(itertools.combinations(range(b.shape[0]), 3)), dtype=int)
-    res = total_batch(b[triples], alpha[triples])
-    if not res.valid.any():
-        raise UndeterminedPoseError(
-            'bearings: no triple of beacons determines the pose (robot on the circle through '
-            'every triple, or repeated beacons)')
-    score = np.where(res.valid, np.abs(res.inv_d), np.inf)
-    k = int(np.argmin(score))
-    pose = np.array([res.x[k], res.y[k], res.theta[k]])
-    return pose, tuple(int(i) for i in triples[k]), float(res.inv_d[k])
+    return _best_triple(b, z + o[:, 2])
+
+
+def _best_triple(b: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int],
+                                                            float]:
+    """best_triple_start on validated beacons (N, 2) and bearings w.r.t. the body heading
+    alpha = z + ψ (N,)."""
+    triples = list(itertools.combinations(range(b.shape[0]), 3))
+    best = None
+    if len(triples) <= _SCALAR_TRIPLES:
+        bl, al = b.tolist(), alpha.tolist()
+        for t in triples:
+            i, j, k = t
+            try:
+                r = _total_scalar(*bl[i], *bl[j], *bl[k], al[i], al[j], al[k])
+            except UndeterminedPoseError:
+                continue
+            if best is None or abs(r[3]) < abs(best[1][3]):  # first minimum, as argmin
+                best = (t, r)
+        if best is not None:
+            t, (x, y, th, inv_d) = best
+            return np.array([x, y, th]), t, inv_d
+    else:
+        tr = np.array(triples, dtype=int)
+        res = total_batch(b[tr], alpha[tr])
+        if res.valid.any():
+            score = np.where(res.valid, np.abs(res.inv_d), np.inf)
+            k = int(np.argmin(score))
+            pose = np.array([res.x[k], res.y[k], res.theta[k]])
+            return pose, tuple(int(i) for i in tr[k]), float(res.inv_d[k])
+    raise UndeterminedPoseError(
+        'bearings: no triple of beacons determines the pose (robot on the circle through '
+        'every triple, or repeated beacons)')
+
+
+def _wrap(a: float) -> float:
+    return math.pi - (math.pi - a) % _TWO_PI
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+class _Model:
+    """The weighted bearing residuals on Python floats: for N of a few to a few dozen bearings
+    this is 5-10x faster than numpy arrays of N (per-call overhead dominates there)."""
+
+    def __init__(self, b: np.ndarray, z: np.ndarray, w: np.ndarray, o: np.ndarray) -> None:
+        self.rows = list(zip(b[:, 0].tolist(), b[:, 1].tolist(), o[:, 0].tolist(),
+                             o[:, 1].tolist(), o[:, 2].tolist(), z.tolist(), w.tolist()))
+
+    def at(self, x: float, y: float, th: float):
+        """(cost Σ w·r², residuals r, normal matrix JᵀWJ as (a00, a01, a02, a11, a12, a22),
+        gradient JᵀW·r) at the pose; the same h_i and J as bearing_model."""
+        c, s = math.cos(th), math.sin(th)
+        cost = a00 = a01 = a02 = a11 = a12 = a22 = g0 = g1 = g2 = 0.0
+        res = []
+        pi, two_pi = math.pi, _TWO_PI
+        for bx, by, ox, oy, psi, z, w in self.rows:
+            dx = bx - (x + c * ox - s * oy)
+            dy = by - (y + s * ox + c * oy)
+            q = dx * dx + dy * dy
+            if q == 0.0:
+                raise UndeterminedPoseError('bearing model: the sensor is at a beacon position')
+            h = pi - (pi - (math.atan2(dy, dx) - th - psi)) % two_pi
+            r = pi - (pi - (z - h)) % two_pi
+            j0 = dy / q
+            j1 = -dx / q
+            j2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
+            wr = w * r
+            cost += wr * r
+            w0, w1, w2 = w * j0, w * j1, w * j2
+            a00 += w0 * j0
+            a01 += w0 * j1
+            a02 += w0 * j2
+            a11 += w1 * j1
+            a12 += w1 * j2
+            a22 += w2 * j2
+            g0 += j0 * wr
+            g1 += j1 * wr
+            g2 += j2 * wr
+            res.append(r)
+        return cost, res, (a00, a01, a02, a11, a12, a22), (g0, g1, g2)
+
+
+def _matrix(a) -> np.ndarray:
+    a00, a01, a02, a11, a12, a22 = a
+    return np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]])
+
+
+def _factor(a, message: str):
+    """The solver's `not finite or cond₂(A) > 1e14` test (raises UndeterminedPoseError with
+    message), and A's Cholesky factor (l00, l10, l11, l20, l21, l22) where the cheap bound (see
+    _COND_BOUND) proves A well conditioned; None where numpy's SVD had to decide (then numpy's
+    LU solves, as before this fast path)."""
+    a00, a01, a02, a11, a12, a22 = a
+    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+           + a02 * (a01 * a12 - a11 * a02))
+    tr = a00 + a11 + a22
+    if det > 0.0 and math.isfinite(tr) and tr * tr * tr <= 4.0 * _COND_BOUND * det:
+        # Cholesky, not the adjugate: backward stable also for a badly scaled A
+        l00 = math.sqrt(a00)
+        l10 = a01 / l00
+        l20 = a02 / l00
+        d11 = a11 - l10 * l10
+        if d11 > 0.0:
+            l11 = math.sqrt(d11)
+            l21 = (a12 - l20 * l10) / l11
+            d22 = a22 - l20 * l20 - l21 * l21
+            if d22 > 0.0:
+                return l00, l10, l11, l20, l21, math.sqrt(d22)
+    A = _matrix(a)
+    if not bool(np.all(np.isfinite(A))) or bool(np.linalg.cond(A) > 1e14):
+        raise UndeterminedPoseError(message)
+    return None
+
+
+def _chol_solve(L, g) -> tuple[float, float, float]:
+    """A⁻¹·g from A = L·Lᵀ (forward then back substitution)."""
+    l00, l10, l11, l20, l21, l22 = L
+    y0 = g[0] / l00
+    y1 = (g[1] - l10 * y0) / l11
+    y2 = (g[2] - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return x0, x1, x2
+
+
+def _chol_inverse(L) -> np.ndarray:
+    """A⁻¹ = L⁻ᵀ·L⁻¹ (3 × 3, symmetric by construction)."""
+    l00, l10, l11, l20, l21, l22 = L
+    m00, m11, m22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+    m10 = -l10 * m00 / l11
+    m21 = -l21 * m11 / l22
+    m20 = -(l20 * m00 + l21 * m10) / l22
+    i01 = m10 * m11 + m20 * m21
+    i02 = m20 * m22
+    i12 = m21 * m22
+    return np.array([[m00 * m00 + m10 * m10 + m20 * m20, i01, i02],
+                     [i01, m11 * m11 + m21 * m21, i12],
+                     [i02, i12, m22 * m22]])
 
 
 def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 30,
@@ -152,35 +290,40 @@ def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 3
     UndeterminedPoseError when the geometry does not determine the pose.
     """
     b, z, v, o = _validate(beacons, bearings, variances, offsets)
-    w = 1.0 / v
     if x0 is None:
-        x, triple, inv_d = best_triple_start(b, z, o)
+        x, triple, inv_d = _best_triple(b, z + o[:, 2])
     else:
         x = np.asarray(x0, dtype=float).reshape(3).copy()
         triple, inv_d = None, float('nan')
-
-    def cost_at(p):
-        h, J = bearing_model(p, b, o)
-        r = wrap_angle(z - h)
-        return float(np.sum(w * r * r)), r, J
-
-    cost, r, J = cost_at(x)
+    model = _Model(b, z, 1.0 / v, o)
+    px, py, pth = x.tolist()
+    cost, r, A, g = model.at(px, py, pth)
     it = 0
     for it in range(1, max_iter + 1):
-        A = J.T @ (w[:, None] * J)
-        g = J.T @ (w * r)
-        if not np.all(np.isfinite(A)) or np.linalg.cond(A) > 1e14:
-            raise UndeterminedPoseError('bearings: singular geometry (normal matrix not '
-                                        'invertible; robot on the circle through the beacons?)')
-        dx = np.linalg.solve(A, g)
-        # backtracking: accept the first step that does not increase the cost
-        x, cost, r, J, step = backtrack(cost_at, x, dx, cost, project=_wrap_heading)
-        if float(np.max(np.abs(step * dx))) < tol or step < 1e-9:
+        L = _factor(A, 'bearings: singular geometry (normal matrix not invertible; robot on the '
+                       'circle through the beacons?)')
+        if L is not None:
+            d0, d1, d2 = _chol_solve(L, g)
+        else:
+            d0, d1, d2 = np.linalg.solve(_matrix(A), np.array(g)).tolist()
+        # backtracking (line_search.backtrack on floats): the first step that does not
+        # increase the cost
+        step = 1.0
+        for _ in range(30):
+            cand = (px + step * d0, py + step * d1, _wrap(pth + step * d2))
+            cn, rn, an, gn = model.at(*cand)
+            if cn <= cost * (1.0 + 1e-12) + 1e-300:
+                break
+            step *= 0.5
+        (px, py, pth), cost, r, A, g = cand, cn, rn, an, gn
+        if max(abs(step * d0), abs(step * d1), abs(step * d2)) < tol or step < 1e-9:
             break
-    A = J.T @ (w[:, None] * J)
-    if np.linalg.cond(A) > 1e14:
-        raise UndeterminedPoseError('bearings: singular geometry at the solution')
-    cov = np.linalg.inv(A)
-    cov = 0.5 * (cov + cov.T)
-    return BearingFix(pose=x, cov=cov, chi2=cost, dof=b.shape[0] - 3, residuals=r,
-                      iterations=it, start_triple=triple, start_inv_d=inv_d)
+    L = _factor(A, 'bearings: singular geometry at the solution')
+    if L is not None:
+        cov = _chol_inverse(L)
+    else:
+        cov = np.linalg.inv(_matrix(A))
+        cov = 0.5 * (cov + cov.T)
+    return BearingFix(pose=np.array([px, py, pth]), cov=cov, chi2=cost, dof=b.shape[0] - 3,
+                      residuals=np.array(r), iterations=it, start_triple=triple,
+                      start_inv_d=inv_d)

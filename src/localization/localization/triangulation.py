@@ -176,8 +176,15 @@ def total_with_reliability(beacons, angles,
     circle through the three beacons, and ValueError for malformed input.
     """
     b, a = _check_scalar_input(beacons, angles)
-    (x1, y1), (x2, y2), (x3, y3) = b.tolist()
-    a1, a2, a3 = a.tolist()
+    return TotalResult(*_total_scalar(*b.ravel().tolist(), *a.tolist(), max_scaled_inv_d))
+
+
+def _total_scalar(x1: float, y1: float, x2: float, y2: float, x3: float, y3: float, a1: float,
+                  a2: float, a3: float,
+                  max_scaled_inv_d: float = DEFAULT_MAX_SCALED_INV_D
+                  ) -> tuple[float, float, float, float]:
+    """total_with_reliability on floats without the input checks: (x, y, θ, 1/D), or
+    UndeterminedPoseError. For callers that loop over a few triples (bearing_ls)."""
     bx1, by1, al1 = x1, y1, a1  # heading uses the caller's B1 (step 7), whatever the permutation
 
     s12, c12 = math.sin(a2 - a1), math.cos(a2 - a1)
@@ -209,7 +216,7 @@ def total_with_reliability(beacons, angles,
     yr = y2 + f * dx12
     # step 7: heading from B1
     theta = _wrap(math.atan2(by1 - yr, bx1 - xr) - al1)
-    return TotalResult(xr, yr, theta, den / dh)
+    return xr, yr, theta, den / dh
 
 
 def total(beacons, angles) -> tuple[float, float, float]:
@@ -299,10 +306,8 @@ def _batch_rows(b: np.ndarray, shared: bool, a: np.ndarray, max_scaled_inv_d: fl
     """total_batch on one block: b (3, 2) shared or (m, 3, 2); a (m, 3)."""
     if shared:
         (x1, y1), (x2, y2), (x3, y3) = b.tolist()
-    else:
-        x1, y1 = b[:, 0, 0], b[:, 0, 1]
-        x2, y2 = b[:, 1, 0], b[:, 1, 1]
-        x3, y3 = b[:, 2, 0], b[:, 2, 1]
+    else:  # one transposing copy: the ~30 operations below then run on contiguous rows
+        x1, y1, x2, y2, x3, y3 = np.ascontiguousarray(b.reshape(-1, 6).T)
     a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
     d12 = a2 - a1
     d23 = a3 - a2
