@@ -94,6 +94,35 @@ def test_bearing_update_wraps_the_residual():
     assert -math.pi < ekf.x[2] <= math.pi
 
 
+def test_predict_equals_filterpy_predict():
+    """predict's float path gives filterpy's predict (x ⊕ u, F·P·Fᵀ + G·Σ·Gᵀ) to 1e-12."""
+    from localization.ekf import _SE2ExtendedKalmanFilter
+    from localization.motion import compose_jacobians
+
+    rng = np.random.default_rng(15)
+    for _ in range(300):
+        pose = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(-math.pi, math.pi)])
+        A = rng.normal(0.0, 1.0, (3, 3)) * rng.uniform(1e-3, 0.3, 3)
+        P = A @ A.T + 1e-8 * np.eye(3)
+        inc = rng.normal(0.0, [0.05, 0.01, 0.2]) * (rng.uniform() < 0.9)
+        dt = rng.uniform(0.0, 0.1)
+        ekf = PoseEKF(NOISE)
+        ekf.initialise(pose, P)
+        ekf.predict(inc, dt)
+        ref = _SE2ExtendedKalmanFilter(dim_x=3, dim_z=1)
+        ref.x = ekf.kf.x.copy()
+        ref.x[:, 0] = [pose[0], pose[1], math.remainder(pose[2], 2 * math.pi)]
+        ref.P = P.copy()
+        F, G = compose_jacobians(ref.x.reshape(3), inc)
+        ref.F = F
+        ref.Q = G @ NOISE.increment_covariance(inc, dt) @ G.T
+        ref.predict(u=inc)
+        np.testing.assert_allclose(ekf.x[:2], ref.x[:2, 0], rtol=0, atol=1e-12)
+        assert abs(math.remainder(ekf.x[2] - ref.x[2, 0], 2 * math.pi)) <= 1e-12
+        assert np.all(np.abs(ekf.P - ref.P) <= 1e-12 * np.max(np.abs(ref.P)))
+        assert np.all(np.abs(ekf.P - ekf.P.T) <= 1e-14 * np.max(np.abs(ekf.P)))
+
+
 def test_bearing_update_equals_filterpy_update():
     """update_bearing's hand-written scalar path gives filterpy's ExtendedKalmanFilter.update
     (Joseph form, wrapped residual), as the module used before, to 1e-12 on random cases."""

@@ -1,5 +1,5 @@
-"""Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0 (the bearing
-update, the hot path, is the same filterpy update hand-written on floats; see update_bearing).
+"""Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0 (predict and
+the bearing update, the hot path, are filterpy's equations hand-written on floats: see predict).
 
 - predict: from a body-frame odometry increment u = (dx, dy, dθ) (motion.relative of two odometry
   poses): x⁺ = x ⊕ u, P⁺ = F·P·Fᵀ + G·Σ_u·Gᵀ with Σ_u from motion.OdometryNoise (motion-
@@ -26,7 +26,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
-from .motion import OdometryNoise, compose, compose_jacobians, wrap_angle
+from .motion import OdometryNoise, compose, wrap_angle
 from .triangulation import UndeterminedPoseError
 
 __all__ = ['GateResult', 'PoseEKF', 'chi2_threshold', 'range_difference_model']
@@ -128,11 +128,33 @@ class PoseEKF:
     def predict(self, inc, dt: float = 0.0) -> None:
         """Propagate by a body-frame odometry increment inc = (dx [m], dy [m], dθ [rad]) that took
         dt [s]; process noise from the motion-proportional model."""
-        u = np.asarray(inc, dtype=float).reshape(3)
-        F, G = compose_jacobians(self.kf.x.reshape(3), u)
-        self.kf.F = F
-        self.kf.Q = G @ self.noise.increment_covariance(u, dt) @ G.T
-        self.kf.predict(u=u)
+        # filterpy's predict (x ⊕ u, F·P·Fᵀ + G·Σ·Gᵀ) written out on floats, like update_bearing:
+        # 24 µs → ~5 µs (bench_localization.py), four times per revolution; the same numbers to
+        # 1e-12 (tests/unit/test_ekf.py)
+        u0, u1, u2 = (float(v) for v in np.asarray(inc, dtype=float).reshape(3))
+        xs = self.kf.x
+        x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
+        c, s = math.cos(th), math.sin(th)
+        f02 = -s * u0 - c * u1  # F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]] (compose_jacobians)
+        f12 = c * u0 - s * u1
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
+        # F·P
+        q00, q01, q02 = p00 + f02 * p20, p01 + f02 * p21, p02 + f02 * p22
+        q10, q11, q12 = p10 + f12 * p20, p11 + f12 * p21, p12 + f12 * p22
+        # G·Σ·Gᵀ, G = R(θ) ⊕ 1: the increment's xy covariance rotated to map
+        uc, us, v_long, v_lat, v_th = self.noise._components((u0, u1, u2), dt)
+        sxx = uc * uc * v_long + us * us * v_lat
+        syy = us * us * v_long + uc * uc * v_lat
+        sxy = uc * us * (v_long - v_lat)
+        g00 = c * (c * sxx - s * sxy) - s * (c * sxy - s * syy)
+        g01 = s * (c * sxx - s * sxy) + c * (c * sxy - s * syy)
+        g11 = s * (s * sxx + c * sxy) + c * (s * sxy + c * syy)
+        self.kf.P = np.array([
+            [q00 + f02 * q02 + g00, q01 + f12 * q02 + g01, q02],
+            [q10 + f02 * q12 + g01, q11 + f12 * q12 + g11, q12],
+            [p20 + f02 * p22, p21 + f12 * p22, p22 + v_th]])
+        self.kf.x = np.array([[x + c * u0 - s * u1], [y + s * u0 + c * u1],
+                              [wrap_angle(th + u2)]])
 
     # ---- updates -----------------------------------------------------------------------------
     def _gate(self, nu, H, R, gate):
