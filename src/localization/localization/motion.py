@@ -55,6 +55,12 @@ def compose(pose, inc) -> np.ndarray:
     Both may be (3,) or (N, 3) (broadcast). Returns the new pose(s), θ wrapped to (−π, π]."""
     p = np.asarray(pose, dtype=float)
     d = np.asarray(inc, dtype=float)
+    if p.shape == d.shape == (3,):  # one pose: floats, ~5x faster than 3-element ufuncs
+        x, y, th = p.tolist()
+        dx, dy, dth = d.tolist()
+        c, s = math.cos(th), math.sin(th)
+        return np.array([x + c * dx - s * dy, y + s * dx + c * dy,
+                         math.pi - (math.pi - (th + dth)) % _TWO_PI])
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     x = p[..., 0] + c * d[..., 0] - s * d[..., 1]
     y = p[..., 1] + s * d[..., 0] + c * d[..., 1]
@@ -78,6 +84,13 @@ def relative(pose_a, pose_b) -> np.ndarray:
     body frame at pose_a. Accepts (3,) or (N, 3) (broadcast)."""
     a = np.asarray(pose_a, dtype=float)
     b = np.asarray(pose_b, dtype=float)
+    if a.shape == b.shape == (3,):  # one pair: floats (the filter's predict, every bearing)
+        ax, ay, ath = a.tolist()
+        bx, by, bth = b.tolist()
+        c, s = math.cos(ath), math.sin(ath)
+        ex, ey = bx - ax, by - ay
+        return np.array([c * ex + s * ey, -s * ex + c * ey,
+                         math.pi - (math.pi - (bth - ath)) % _TWO_PI])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     ex = b[..., 0] - a[..., 0]
     ey = b[..., 1] - a[..., 1]
@@ -105,11 +118,10 @@ def interpolate_pose(t: float, t0: float, p0, t1: float, p1) -> np.ndarray:
     if t1 == t0:
         return np.asarray(p1, dtype=float).copy()
     u = (t - t0) / (t1 - t0)
-    p0 = np.asarray(p0, dtype=float)
-    p1 = np.asarray(p1, dtype=float)
-    dth = wrap_angle(float(p1[2] - p0[2]))
-    return np.array([p0[0] + u * (p1[0] - p0[0]), p0[1] + u * (p1[1] - p0[1]),
-                     wrap_angle(float(p0[2] + u * dth))])
+    x0, y0, th0 = np.asarray(p0, dtype=float).tolist()
+    x1, y1, th1 = np.asarray(p1, dtype=float).tolist()
+    dth = wrap_angle(th1 - th0)
+    return np.array([x0 + u * (x1 - x0), y0 + u * (y1 - y0), wrap_angle(th0 + u * dth)])
 
 
 @dataclass(frozen=True)
