@@ -25,7 +25,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 SYSTEM = REPO / 'config' / 'system_default.yaml'
 # Fixed simulation seeds: a site's figures do not change from run to run but for DDS timing.
-NODE_SEEDS = {'turret_sensor_node': {'seed': 12}, 'irlps_receivers': {'seed': 13},
+NODE_SEEDS = {'turret_simulator': {'seed': 12}, 'irlps_receivers': {'seed': 13},
               'robot_sim': {'seed': 11}}
 
 

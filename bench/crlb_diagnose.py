@@ -36,7 +36,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 SYSTEM = REPO / 'config' / 'system_default.yaml'
-NODE_SEEDS = {'turret_sensor_node': {'seed': 12}, 'irlps_receivers': {'seed': 13},
+NODE_SEEDS = {'turret_simulator': {'seed': 12}, 'irlps_receivers': {'seed': 13},
               'robot_sim': {'seed': 11}}
 
 

@@ -40,3 +40,34 @@
     turn_rate_correction: true  # angles from the measured ticks per turn (optical switch)
     turn_rate_window: 8         # zero-reference periods averaged for that measurement
     ground_truth_wait_s: 0.05   # longest wait of a finished revolution for the ground truth [s]
+
+# The simulated turret alone (beams_sensor turret_simulator): publishes the capture stream its PIC
+# would latch on beams/edges, for a turret_sensor_node with source: edges to decode (the default
+# system runs the pair, so every run exercises the real-driver path). Its physics must be the
+# turret's: keep the receiver values below equal to the decoder's model above unless you mean
+# to simulate a turret that differs from what the decoder assumes.
+/**/turret_simulator:
+  ros__parameters:
+    mount_x: 0.0                # with a scenario: its robot's turret_offset decides
+    mount_y: 0.0
+    mount_z: 0.35
+    timer_hz: 625000.0
+    ticks_per_turn: 62400
+    bit_period_s: 3.08e-05      # with a scenario: beams.bit_period_s decides
+    fov_sigma_deg: 1.0
+    threshold_w_m2: 0.00059
+    and_hypothesis: true
+    min_burst_s: 1.7248e-05
+    first_edge_sigma_s: 2.5e-05
+    edge_sigma_s: 1.5e-06
+    first_edge_delay_s: 0.0
+    noise_burst_rate_hz: 0.0
+    seed: -1
+    ground_truth_timeout_s: 0.5
+    max_catch_up_revolutions: 3
+    diagnostics_period_s: 1.0
+    reflection_rate: 0.0
+    reflection_wall: [0.0, 2.3, 3.0, 2.3]
+    reflection_gain: 0.5
+    turret_speed_error: 0.0
+    ground_truth_wait_s: 0.05

@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'turret_sensor_node = beams_sensor.sensor_node:main',
+            'turret_simulator = beams_sensor.simulator_node:main',
             'beams-table2 = beams_sensor.table2:main',
         ],
     },

@@ -30,7 +30,7 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
 SYSTEM = CONFIG / 'system_default.yaml'
-NODE_SEEDS = {'turret_sensor_node': {'seed': 12}, 'irlps_receivers': {'seed': 13},
+NODE_SEEDS = {'turret_simulator': {'seed': 12}, 'irlps_receivers': {'seed': 13},
               'robot_sim': {'seed': 11}}
 # 46: 7.4 x 2.3 m, 6 beacons, no receiver; 18: one receiver (no IR-LPS); 20: 1.0 m/s among 8
 # beacons; 28: 7.1 x 5.5 m, 2 receivers, 0.98 m/s; 12: 3 beacons, the path crosses their circle.
@@ -124,7 +124,7 @@ def test_a_turret_mounted_elsewhere_than_the_localization_assumes_is_an_error(tm
     sc['robot']['turret_offset'] = {'x': 0.06, 'y': 0.0, 'z': 0.35}
 
     def edit(nd):
-        if nd['name'] == 'turret_sensor_node':
+        if nd['name'] == 'turret_simulator':
             nd['scenario'] = False          # configured by hand, at its params file's (0, 0)
     msg = _first_error(_run_variant(tmp_path, sc, edit, 5.0), 'nis.')
     print(f'\nmounting mismatch: {msg}')

@@ -38,9 +38,11 @@ def test_a_seed_gives_the_same_run_and_another_seed_another():
 def test_the_offline_run_takes_the_nodes_parameters_and_the_scenario(tmp_path):
     path = write_site(random_site(46), tmp_path / 'site.yaml')     # BeAMS only, offsets
     spec = load_system(SYSTEM, {'localization': {'use_beams': True}}, path)
-    turret = node_parameters(spec, 'turret_sensor_node')
+    turret = node_parameters(spec, 'turret_simulator')             # the physics
     assert turret['mount_x'] == spec.scenario.turret_offset.x
     assert turret['threshold_w_m2'] == 0.00059          # from config/turret_sensor.yaml
+    decoder = node_parameters(spec, 'turret_sensor_node')          # decodes beams/edges
+    assert decoder['source'] == 'edges' and decoder['bit_period_s'] == spec.scenario.bit_period_s
     assert node_parameters(spec, 'receivers_node') is None   # not started without IR-LPS
     r = simulate(spec, 8.0, seed=1)
     assert r.dpoa_batches == 0 and r.fused['position_rmse_m'] < 0.01

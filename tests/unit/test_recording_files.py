@@ -160,7 +160,7 @@ def test_use_sim_time_and_record_options_of_the_orchestrator(tmp_path, capsys):
 
     repo = Path(__file__).resolve().parents[2]
     spec = with_sim_time(load_system(repo / 'config' / 'system_default.yaml'))
-    assert len(spec.nodes) == 8
+    assert len(spec.nodes) == 9
     assert all('use_sim_time:=true' in n.argv() for n in spec.nodes)
     rec = recorder_spec(tmp_path / 'rec', use_sim_time=True)
     argv = rec.argv()
@@ -170,7 +170,7 @@ def test_use_sim_time_and_record_options_of_the_orchestrator(tmp_path, capsys):
     assert '__node:=beams_bag_recorder' in argv and 'use_sim_time:=true' in argv
     assert rec.restart.policy == 'never'
     assert cli.main(['check', '--use-sim-time']) == 0
-    assert capsys.readouterr().out.count('use_sim_time:=true') == 8
+    assert capsys.readouterr().out.count('use_sim_time:=true') == 9
     (tmp_path / 'taken').mkdir()
     assert cli.main(['run', '--record', str(tmp_path / 'taken'), '--duration', '1']) == 2
     err = capsys.readouterr().err

@@ -170,12 +170,15 @@ class BearingsDecoder:
         ``stamp`` (the time of its first zero reference, else of its first event). Returns the
         detections completed by this message, one batch per revolution they belong to (usually
         one; none before the first zero reference or while a window is still open).
-        ``until_tick``: the capture is known to be complete up to this tick (a simulator knows
-        where its chunk ends; a live stream only knows its last event) — with it, a message
-        without events still closes the windows that ended before it."""
+        ``until_tick``: the capture is known to be complete up to this tick (an end-of-batch
+        event in the message says the same; without either, a live stream only knows its last
+        event and a window closes at the next message)."""
         ticks = events['tick'].astype(np.int64)
         kinds = events['kind']
         self.counts['edge_messages'] += 1
+        marks = ticks[kinds == layouts.EDGE_END_OF_BATCH]
+        if marks.size:               # the driver says the capture is complete up to there
+            until_tick = max(int(marks.max()), until_tick if until_tick is not None else 0)
         if ticks.size == 0 and until_tick is None:
             return []
         if ticks.size:

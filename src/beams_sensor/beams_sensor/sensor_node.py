@@ -53,18 +53,30 @@ from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
 from .motor import SlippingTurretTiming
 from .simulation import TurretFaults, TurretSimulator
 from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
+from .variance import bearing_variance
 
 
 class TurretSensorNode(ContainedNode):
-    """BeAMS turret: physics (or a real capture stream) + decoder -> bearings."""
+    """BeAMS turret: physics (or a real capture stream) + decoder -> bearings.
+
+    ``TurretSimulatorNode`` (the ``turret_simulator`` executable) is the physics half alone: it
+    publishes the capture stream on ``beams/edges`` and decodes nothing, for a turret sensor node
+    with ``source: edges`` — the path of a real driver — to decode."""
+
+    NODE_NAME = 'turret_sensor_node'
+    DECODES = True                # False: the simulator alone (edges out, no bearings)
 
     def __init__(self, **kwargs) -> None:
-        super().__init__('turret_sensor_node', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         scenario_file = d('scenario_file', '', 'scenario YAML: the turret mounting (its robot\'s '
                           'turret_offset) and the code bit period are taken from it when set')
         self.source = d('source', 'simulate', 'simulate the turret, or decode beams/edges from a '
-                        'real driver', choices=['simulate', 'edges'])
+                        'real driver', choices=['simulate', 'edges']) if self.DECODES \
+            else 'simulate'
+        # The decoder's parameters are not the simulator's: it does not declare them (a params
+        # file setting one for it is refused as unknown).
+        dd = d if self.DECODES else (lambda name, default, *a, **k: default)
         self.mount = (d('mount_x', 0.0, 'turret offset on base_link, x [m]'),
                       d('mount_y', 0.0, 'turret offset on base_link, y [m]'),
                       d('mount_z', 0.35, 'turret height on base_link [m]'))
@@ -72,18 +84,18 @@ class TurretSensorNode(ContainedNode):
         ticks_per_turn = d('ticks_per_turn', 62_400, 'virtual motor steps per turn', min_value=16)
         self.bit_period_s = d('bit_period_s', BIT_PERIOD_S, 'code bit period T_b [s]',
                               min_value=1e-6, max_value=1e-3)
-        separation_bits = d('separation_bits', 4.0, 'edge-group timeout [bits]', min_value=1.5,
+        separation_bits = dd('separation_bits', 4.0, 'edge-group timeout [bits]', min_value=1.5,
                             max_value=100.0)
-        tolerance_bits = d('tolerance_bits', 0.4, 'duration classification tolerance [bits]',
+        tolerance_bits = dd('tolerance_bits', 0.4, 'duration classification tolerance [bits]',
                            min_value=0.05, max_value=0.49)
-        max_bad = d('max_bad_durations', 0, 'bad durations tolerated in an accepted group',
+        max_bad = dd('max_bad_durations', 0, 'bad durations tolerated in an accepted group',
                     min_value=0, max_value=100)
-        min_votes = d('min_votes', 1, 'code triples needed to accept a group', min_value=1,
+        min_votes = dd('min_votes', 1, 'code triples needed to accept a group', min_value=1,
                       max_value=100)
-        min_checksums = d('min_checksums', 0, 'checksums (two complete bursts of the code, '
+        min_checksums = dd('min_checksums', 0, 'checksums (two complete bursts of the code, '
                           'summing to 2 Nc) needed to accept a group; 0 = one code triple '
                           'suffices', min_value=0, max_value=100)
-        first_slack = d('first_edge_slack_bits', 4.0, 'extra length allowed to the first cut '
+        first_slack = dd('first_edge_slack_bits', 4.0, 'extra length allowed to the first cut '
                         'burst (AGC jitter) [bits]', min_value=0.0, max_value=50.0)
         rx = ReceiverModel(
             fov_sigma_rad=math.radians(d('fov_sigma_deg', 1.0, 'width (sigma) of the optical '
@@ -104,8 +116,8 @@ class TurretSensorNode(ContainedNode):
                                   min_value=0.0, max_value=1e5),
         )
         self.receiver = rx
-        self.publish_edges = d('publish_edges', False, 'also publish the simulated capture '
-                               'stream on beams/edges')
+        self.publish_edges = (d('publish_edges', False, 'also publish the simulated capture '
+                                'stream on beams/edges') if self.DECODES else True)
         seed = d('seed', -1, 'random seed of the simulation; negative: entropy')
         self.gt_timeout_s = d('ground_truth_timeout_s', 0.5, 'simulate only while the ground '
                               'truth is fresher than this [s]', min_value=0.01, max_value=60.0)
@@ -131,14 +143,14 @@ class TurretSensorNode(ContainedNode):
             'reflection_gain': d('reflection_gain', 0.5, 'radiant intensity of a mirror image '
                                  'over its beacon\'s [-]; dynamic', min_value=1e-3,
                                  max_value=1.0, read_only=False),
-            'turn_rate_correction': d('turn_rate_correction', True, 'angles from the ticks per '
+            'turn_rate_correction': dd('turn_rate_correction', True, 'angles from the ticks per '
                                       'turn measured between optical-switch zero references '
                                       '(false: the nominal ticks_per_turn); dynamic',
                                       read_only=False),
         }
         speed_error = d('turret_speed_error', 0.0, 'simulation: relative error of the true turret '
                         'speed (motor slip; 0.01 = 1 % fast) [-]', min_value=-0.1, max_value=0.1)
-        turn_window = d('turn_rate_window', 8, 'zero-reference periods averaged to measure the '
+        turn_window = dd('turn_rate_window', 8, 'zero-reference periods averaged to measure the '
                         'ticks per turn [turns]', min_value=1, max_value=1000)
         self.gt_wait_s = d('ground_truth_wait_s', 0.05, 'simulation: a finished revolution waits '
                            'at most this long for the ground truth covering it (then the pose is '
@@ -161,7 +173,7 @@ class TurretSensorNode(ContainedNode):
                                            t0_s=self.t_start, zero_tick=zero_tick,
                                            speed_error=speed_error)
         # The one path from edges to bearings (a real driver's stream or the simulator's).
-        self.bearings = BearingsDecoder(
+        self.bearings = None if not self.DECODES else BearingsDecoder(
             timer_hz=timer_hz, ticks_per_turn=ticks_per_turn, bit_period_s=self.bit_period_s,
             receiver=rx, settings=DecoderSettings(separation_bits, tolerance_bits, max_bad,
                                                   min_votes, first_slack, min_checksums),
@@ -174,11 +186,13 @@ class TurretSensorNode(ContainedNode):
             if self.source == 'simulate' else None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
+        self._in_view: set[int] = set()      # beacons whose window was simulated (simulator)
         self.pose = PoseHistory(max_age_s=2.0)
         self.drops = diagnostics.DropCounter()
 
         self.create_subscription(PointCloud2, topics.BEACONS, self._on_beacons, qos.LATCHED_SUB)
-        self._bearings_pub = self.create_publisher(PointCloud2, topics.BEARINGS, qos.SENSOR_PUB)
+        self._bearings_pub = self.create_publisher(PointCloud2, topics.BEARINGS, qos.SENSOR_PUB) \
+            if self.DECODES else None
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.RELIABLE)
         if self.source == 'simulate':
             self.create_subscription(Odometry, topics.GROUND_TRUTH, self._on_ground_truth,
@@ -195,7 +209,8 @@ class TurretSensorNode(ContainedNode):
             self._edges_pub = None
             self.create_subscription(PointCloud2, topics.EDGES, self._on_edges, qos.SENSOR_SUB)
         self.create_timer(diag_period, self._publish_diagnostics)
-        self.get_logger().info(f'BeAMS turret ({self.source}), mount {self.mount} m, '
+        what = self.source if self.DECODES else 'simulator: capture stream on beams/edges'
+        self.get_logger().info(f'BeAMS turret ({what}), mount {self.mount} m, '
                                f'{ticks_per_turn} ticks/turn at {timer_hz:.0f} Hz')
 
     # ---------------------------------------------------------------- inputs
@@ -267,7 +282,9 @@ class TurretSensorNode(ContainedNode):
                                         phase_s=float(rec['phase']),
                                         drift_ppm=float(rec['drift_ppm']), ref_time_s=stamp)
                 # before anything is stored: a code the model refuses must leave no trace
-                self.bearings.bearing_variance(code)
+                bearing_variance(code, self.receiver, bit_period_s=self.bit_period_s,
+                                 timer_hz=self.timing.timer_hz,
+                                 ticks_per_turn=self.timing.ticks_per_turn)
             except ValueError as exc:
                 self._drop('beacon_invalid', f'beacon {bid}: {exc}')
                 continue
@@ -290,7 +307,8 @@ class TurretSensorNode(ContainedNode):
             self.beacons[bid] = (stamp, emitter)
             changed = True
         if changed:
-            self.bearings.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
+            if self.bearings is not None:
+                self.bearings.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})
             if self.simulator is not None:
                 self.simulator.emitters = {bid: e for bid, (_, e) in self.beacons.items()}
 
@@ -336,8 +354,9 @@ class TurretSensorNode(ContainedNode):
             ticks = ev['tick'].astype(np.int64)
             if np.any(np.diff(ticks) < 0):
                 raise LayoutError(f'{topics.EDGES}: ticks are not in increasing order', 'tick')
-            if np.any(ev['level'] > 1) or np.any(ev['kind'] > 1):
-                raise LayoutError(f'{topics.EDGES}: level and kind must be 0 or 1', 'level')
+            if np.any(ev['level'] > 1) or np.any(ev['kind'] > layouts.EDGE_END_OF_BATCH):
+                raise LayoutError(f'{topics.EDGES}: level must be 0 or 1 and kind 0, 1 or 2',
+                                  'level')
         except LayoutError as exc:
             self._drop('edges_malformed', str(exc))
             return None
@@ -416,7 +435,8 @@ class TurretSensorNode(ContainedNode):
             self.get_logger().info('fault injection: ' + ', '.join(
                 f'{k} = {sorted(v) if isinstance(v, frozenset) else v}' for k, v in new.items()))
         self.fault.update(new)
-        self.bearings.turn_rate_correction = self.fault['turn_rate_correction']
+        if self.bearings is not None:
+            self.bearings.turn_rate_correction = self.fault['turn_rate_correction']
         if self.simulator is not None:
             self.simulator.faults = self._faults()
         return SetParametersResult(successful=True)
@@ -432,18 +452,20 @@ class TurretSensorNode(ContainedNode):
         detection goes out as soon as its window has closed."""
         for chunk in self.simulator.step(self._clock_s(), self.pose):
             events, stamp, end_tick = self.simulator.edges_message(chunk)
-            if self._edges_pub is not None and events.size:
+            if self._edges_pub is not None:
                 self._edges_pub.publish(pack(layouts.EDGES, events,
                                              stamp=seconds_to_stamp(stamp),
                                              frame_id=frames.TURRET))
-            for batch in self.bearings.feed(events, stamp, until_tick=end_tick):
-                self._publish(batch)
+            if self.bearings is not None:
+                for batch in self.bearings.feed(events, stamp, until_tick=end_tick):
+                    self._publish(batch)
+            self._in_view.update(w.beacon_id for w in chunk.capture.windows if w.beacon_id >= 0)
 
     # ---------------------------------------------------------------- outputs
     @property
     def counts(self) -> dict[str, int]:
         """Decoder counters (revolutions, detections by status) and the simulator's skips."""
-        out = dict(self.bearings.counts)
+        out = dict(self.bearings.counts) if self.bearings is not None else {}
         if self.simulator is not None:
             out['revolutions_skipped'] = self.simulator.counts['revolutions_skipped']
         return out
@@ -458,7 +480,8 @@ class TurretSensorNode(ContainedNode):
         simulated revolutions lost for want of ground truth."""
         drops = diagnostics.DropCounter()
         drops.by_reason.update(self.drops.by_reason)
-        drops.by_reason.update(self.bearings.drops)
+        if self.bearings is not None:
+            drops.by_reason.update(self.bearings.drops)
         if self.simulator is not None:
             c = self.simulator.counts
             for reason in ('revolution_without_ground_truth', 'revolution_ground_truth_stale'):
@@ -475,11 +498,13 @@ class TurretSensorNode(ContainedNode):
 
     def _motor_and_fault_values(self) -> dict:
         """Measured turn rate (optical-switch period) and the fault-injection state."""
-        est = self.bearings.turn_rate
-        out = {'ticks_per_turn_measured': est.ticks_per_turn if est.measured else math.nan,
-               'turret_speed_error_measured': est.speed_error,
-               'turn_rate_correction': self.fault['turn_rate_correction'],
-               'zero_reference_restarts': est.resets}
+        out = {}
+        if self.bearings is not None:
+            est = self.bearings.turn_rate
+            out = {'ticks_per_turn_measured': est.ticks_per_turn if est.measured else math.nan,
+                   'turret_speed_error_measured': est.speed_error,
+                   'turn_rate_correction': self.fault['turn_rate_correction'],
+                   'zero_reference_restarts': est.resets}
         if self.source == 'simulate':
             out.update(turret_speed_error_simulated=self.timing.speed_error,
                        occluded_beacons=' '.join(map(str, sorted(self.fault['occluded_beacons']))),
@@ -488,24 +513,31 @@ class TurretSensorNode(ContainedNode):
         return out
 
     def _publish_diagnostics(self) -> None:
-        seen = self.bearings.take_seen()
+        if self.bearings is not None:
+            seen, what = self.bearings.take_seen(), 'seen'
+        else:                 # the simulator: the beacons whose window it simulated
+            seen, what = sorted(self._in_view), 'in view'
+        self._in_view = set()
         # A beacon of the map that gave no valid detection this period: out of the turret's
         # range (a large room), hidden, or its code colliding. Named per id.
         unseen = sorted(set(self.beacons) - set(seen))
-        level, message = diagnostics.OK, f'{len(seen)} beacons seen' + (
-            f'; unseen: {" ".join(map(str, unseen))} (out of range or hidden)' if unseen else '')
+        level, message = diagnostics.OK, f'{len(seen)} beacons {what}' + (
+            f'; {"unseen" if self.DECODES else "out of view"}: {" ".join(map(str, unseen))} '
+            f'(out of range or hidden)' if unseen else '')
         if self.source == 'simulate' and self.pose.last_time is None:
             level, message = diagnostics.WARN, 'no ground truth yet'
         elif self.source == 'edges' and self.bearings.origin is None:
             level, message = diagnostics.WARN, 'no zero reference yet'
         elif len(seen) < 3:
-            level, message = diagnostics.WARN, (f'only {len(seen)} beacons seen (3 needed); '
+            level, message = diagnostics.WARN, (f'only {len(seen)} beacons {what} (3 needed); '
                                                 f'unseen: {" ".join(map(str, unseen))}')
-        values = {'source': self.source, 'turn_rate_hz': self.bearings.turn_rate.turn_rate_hz,
+        values = {'source': self.source if self.DECODES else 'simulator',
                   'beacons_known': len(self.beacons),
-                  'beacons_seen': ' '.join(map(str, seen)),
+                  f'beacons_{what.replace(" ", "_")}': ' '.join(map(str, seen)),
                   'beacons_unseen': ' '.join(map(str, unseen)), **self.counts,
                   **self._drop_values(), **self._motor_and_fault_values()}
+        if self.bearings is not None:
+            values['turn_rate_hz'] = self.bearings.turn_rate.turn_rate_hz
         slip = values.get('turret_speed_error_measured', math.nan)
         if level == diagnostics.OK and abs(slip) > 1e-3:   # > 0.1 %: the motor slips
             how = 'corrected' if self.fault['turn_rate_correction'] else 'NOT corrected'
@@ -515,7 +547,8 @@ class TurretSensorNode(ContainedNode):
                        f'angles {how}); '
                        f'{message}')
         level, message = self.callback_guard.report(level, message, values)
-        status = diagnostics.make_status(f'{self.get_name()}: BeAMS turret', level, message,
+        title = 'BeAMS turret' if self.DECODES else 'BeAMS turret simulator'
+        status = diagnostics.make_status(f'{self.get_name()}: {title}', level, message,
                                          values, hardware_id='beams_turret')
         self._diag_pub.publish(diagnostics.make_array(self.get_clock().now().to_msg(), [status]))
 

@@ -176,14 +176,15 @@ class TurretSimulator:
         return out
 
     def edges_message(self, chunk: CaptureChunk) -> tuple[np.ndarray, float, int]:
-        """What a driver publishes for ``chunk``: its EDGES records, the message stamp (EDGES
-        convention: the instant of its first zero reference, else of its first event; the
-        revolution start for an empty chunk) and the tick up to which the capture is complete."""
-        events = capture_events(chunk.capture)
+        """What a driver publishes for ``chunk``: its EDGES records ending with the end-of-batch
+        marker (the decoder closes the chunk's last window at once), the message stamp (EDGES
+        convention: the instant of its first zero reference, else of its first event) and the
+        tick up to which the capture is complete."""
+        end = int(math.floor(chunk.count_range[1]))
+        events = capture_events(chunk.capture, end_tick=end)
         zeros = events['tick'][events['kind'] == layouts.EDGE_ZERO_REFERENCE]
-        ref = zeros[0] if zeros.size else (events['tick'][0] if events.size else None)
-        stamp = chunk.t0 if ref is None else float(self.timing.time_at(float(ref)))
-        return events, stamp, int(math.floor(chunk.count_range[1]))
+        ref = zeros[0] if zeros.size else events['tick'][0]
+        return events, float(self.timing.time_at(float(ref))), end
 
     def _revolution_of(self, c: float) -> int:
         """The revolution counts c lies in (its zero reference at or before c)."""
@@ -205,10 +206,12 @@ class TurretSimulator:
         self.next_count = start
 
 
-def capture_events(cap: Capture) -> np.ndarray:
+def capture_events(cap: Capture, end_tick: int | None = None) -> np.ndarray:
     """The EDGES records of a capture: its zero references (kind 1) and receiver edges (kind 0,
-    level after the edge), in tick order — what a real turret driver publishes."""
+    level after the edge), in tick order — what a real turret driver publishes — followed, with
+    ``end_tick``, by the end-of-batch marker (kind 2) at that tick."""
     n_e, n_z = cap.ticks.size, cap.zero_ticks.size
+    n_m = 0 if end_tick is None else 1
     ev = layouts.EDGES.empty(n_e + n_z)
     ev['tick'][:n_z] = cap.zero_ticks
     ev['kind'][:n_z] = layouts.EDGE_ZERO_REFERENCE
@@ -216,4 +219,11 @@ def capture_events(cap: Capture) -> np.ndarray:
     ev['tick'][n_z:] = cap.ticks
     ev['level'][n_z:] = cap.levels
     ev['kind'][n_z:] = layouts.EDGE_CAPTURE
-    return ev[np.argsort(ev['tick'], kind='stable')]
+    ev = ev[np.argsort(ev['tick'], kind='stable')]
+    if n_m:
+        mark = layouts.EDGES.empty(1)
+        mark['tick'][0] = max(int(end_tick), int(ev['tick'][-1]) if ev.size else int(end_tick))
+        mark['kind'][0] = layouts.EDGE_END_OF_BATCH
+        mark['level'][0] = 0
+        ev = np.concatenate([ev, mark])
+    return ev

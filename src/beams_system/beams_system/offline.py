@@ -132,7 +132,10 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     streams = [np.random.default_rng(s) for s in rng.integers(0, 2 ** 63, 6)]
     robot = sc.robot(system.robots[0] if system.robots else '/')
     sim_p = node_parameters(system, 'robot_sim_node') or {}
-    turret_p = node_parameters(system, 'turret_sensor_node') or {}
+    # The turret's physics from its simulator node (the default system), else from the turret
+    # sensor node simulating it itself; the decoder's settings from the turret sensor node.
+    decoder_p = node_parameters(system, 'turret_sensor_node') or {}
+    turret_p = node_parameters(system, 'turret_simulator') or decoder_p
     rx_p = node_parameters(system, 'receivers_node')
     loc_p = node_parameters(system, 'localization_node') or {}
 
@@ -165,16 +168,18 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
                                                  turret_p.get('reflection_gain', 0.5)),
                              max_catch_up=10 ** 9)
     turret.emitters = emitters
+    dp = decoder_p
     decoder = BearingsDecoder(
-        timer_hz=timer_hz, ticks_per_turn=ticks, bit_period_s=bit_period, receiver=receiver,
-        settings=DecoderSettings(turret_p.get('separation_bits', 4.0),
-                                 turret_p.get('tolerance_bits', 0.4),
-                                 turret_p.get('max_bad_durations', 0),
-                                 turret_p.get('min_votes', 1),
-                                 turret_p.get('first_edge_slack_bits', 4.0),
-                                 turret_p.get('min_checksums', 0)),
-        turn_rate_window=turret_p.get('turn_rate_window', 8),
-        turn_rate_correction=turret_p.get('turn_rate_correction', True))
+        timer_hz=dp.get('timer_hz', timer_hz), ticks_per_turn=dp.get('ticks_per_turn', ticks),
+        bit_period_s=dp.get('bit_period_s', bit_period), receiver=_receiver(dp),
+        settings=DecoderSettings(dp.get('separation_bits', 4.0),
+                                 dp.get('tolerance_bits', 0.4),
+                                 dp.get('max_bad_durations', 0),
+                                 dp.get('min_votes', 1),
+                                 dp.get('first_edge_slack_bits', 4.0),
+                                 dp.get('min_checksums', 0)),
+        turn_rate_window=dp.get('turn_rate_window', 8),
+        turn_rate_correction=dp.get('turn_rate_correction', True))
     decoder.set_codes(codes)
     truth = PoseHistory(max_age_s=2.0)
 

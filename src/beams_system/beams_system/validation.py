@@ -86,7 +86,7 @@ class LiveGraph:
     old twist and measure bearings degrees off the true pose — a simulation artefact, not the
     sensor physics being validated."""
 
-    NODE_SEEDS = {'turret_sensor_node': {'seed': 12, 'ground_truth_wait_s': 1.0},
+    NODE_SEEDS = {'turret_simulator': {'seed': 12, 'ground_truth_wait_s': 1.0},
                   'irlps_receivers': {'seed': 13}, 'robot_sim': {'seed': 11}}
 
     def __init__(self, system_file: str | Path, domain_id: int | None = None) -> None:

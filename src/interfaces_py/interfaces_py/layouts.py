@@ -138,7 +138,11 @@ DPOA = Layout(
         Field('time', FLOAT64, 's', 'measurement instant relative to header.stamp'),
     ))
 
-EDGE_CAPTURE, EDGE_ZERO_REFERENCE = 0, 1
+# kind: a receiver edge, an optical-switch zero reference, or the end of the batch: a driver
+# may end a message with that marker to say the capture is complete up to its tick (nothing
+# else will come before it), so the decoder closes a window at once instead of at the next
+# message. Its level is ignored.
+EDGE_CAPTURE, EDGE_ZERO_REFERENCE, EDGE_END_OF_BATCH = 0, 1, 2
 
 EDGES = Layout(
     'edges', 'beams/edges',
@@ -146,7 +150,8 @@ EDGES = Layout(
     (
         Field('tick', FLOAT64, 'tick', 'absolute 625 kHz timer tick of the event', integral=True),
         Field('level', UINT8, '-', 'receiver output after the edge (1 = carrier present)'),
-        Field('kind', UINT8, '-', '0 capture edge, 1 optical-switch zero reference'),
+        Field('kind', UINT8, '-', '0 capture edge, 1 optical-switch zero reference, 2 end '
+              'of batch (capture complete up to this tick)'),
     ))
 
 ALL_LAYOUTS = (BEACONS, BEARINGS, DPOA, EDGES)

@@ -166,6 +166,7 @@ def beacon(sc: Scenario, b: BeaconSpec) -> NodeBinding:
 # beacon by the orchestrator (per_beacon) and take every value from their beacon's entry.
 BY_EXECUTABLE: dict[str, Callable[..., NodeBinding]] = {
     'turret_sensor_node': turret_sensor,
+    'turret_simulator': turret_sensor,
     'receivers_node': receivers,
     'localization_node': localization,
     'robot_sim_node': robot_sim,
