@@ -39,7 +39,8 @@
     turret_speed_error: 0.0     # true turret speed error (0.01 = 1 % fast)
     turn_rate_correction: true  # angles from the measured ticks per turn (optical switch)
     turn_rate_window: 8         # zero-reference periods averaged for that measurement
-    ground_truth_wait_s: 0.05   # longest wait of a finished revolution for the ground truth [s]
+    ground_truth_wait_s: 0.25   # longest wait of the capture for the ground truth [s]; then
+                                # extrapolated (a loaded machine), counted: chunks_extrapolated
 
 # The simulated turret alone (beams_sensor turret_simulator): publishes the capture stream its PIC
 # would latch on beams/edges, for a turret_sensor_node with source: edges to decode (the default
@@ -70,4 +71,4 @@
     reflection_wall: [0.0, 2.3, 3.0, 2.3]
     reflection_gain: 0.5
     turret_speed_error: 0.0
-    ground_truth_wait_s: 0.05
+    ground_truth_wait_s: 0.25

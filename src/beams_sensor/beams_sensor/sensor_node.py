@@ -152,9 +152,10 @@ class TurretSensorNode(ContainedNode):
                         'speed (motor slip; 0.01 = 1 % fast) [-]', min_value=-0.1, max_value=0.1)
         turn_window = dd('turn_rate_window', 8, 'zero-reference periods averaged to measure the '
                         'ticks per turn [turns]', min_value=1, max_value=1000)
-        self.gt_wait_s = d('ground_truth_wait_s', 0.05, 'simulation: a finished revolution waits '
-                           'at most this long for the ground truth covering it (then the pose is '
-                           'extrapolated with the last twist) [s]', min_value=0.0, max_value=1.0)
+        self.gt_wait_s = d('ground_truth_wait_s', 0.25, 'simulation: the capture waits at most '
+                           'this long behind the clock for the ground truth covering it (then the '
+                           'pose is extrapolated with the last twist, counted in '
+                           'chunks_extrapolated) [s]', min_value=0.0, max_value=1.0)
         reject_unknown(self)
         if scenario_file:
             sc = load_scenario_param(self, scenario_file)
@@ -468,6 +469,9 @@ class TurretSensorNode(ContainedNode):
         out = dict(self.bearings.counts) if self.bearings is not None else {}
         if self.simulator is not None:
             out['revolutions_skipped'] = self.simulator.counts['revolutions_skipped']
+            # captures simulated past the latest ground truth (it came > ground_truth_wait_s
+            # late: a loaded machine): their bearings rest on an extrapolated pose
+            out['chunks_extrapolated'] = self.simulator.counts['chunks_extrapolated']
         return out
 
     @property

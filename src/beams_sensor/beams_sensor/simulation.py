@@ -63,7 +63,7 @@ class TurretSimulator:
     def __init__(self, timing: SlippingTurretTiming, receiver: ReceiverModel,
                  mount: tuple[float, float, float], rng: np.random.Generator,
                  fault_rng: np.random.Generator, *, faults: TurretFaults = TurretFaults(),
-                 max_catch_up: int = 3, ground_truth_wait_s: float = 0.05,
+                 max_catch_up: int = 3, ground_truth_wait_s: float = 0.25,
                  ground_truth_timeout_s: float = 0.5) -> None:
         self.timing = timing
         self.receiver = receiver
@@ -78,7 +78,8 @@ class TurretSimulator:
         self._visible_k: int | None = None
         self._visible_of: dict | None = None
         self.counts = {'revolutions_skipped': 0, 'revolution_without_ground_truth': 0,
-                       'revolution_ground_truth_stale': 0, 'reflections_injected': 0}
+                       'revolution_ground_truth_stale': 0, 'reflections_injected': 0,
+                       'chunks_extrapolated': 0}
         self._reflection_credit = 0.0
 
     @property
@@ -147,6 +148,9 @@ class TurretSimulator:
             self._skip(target - self.max_catch_up * Tt, 'revolutions_skipped')
         if target - self.next_count < self.MIN_CHUNK_TURNS * Tt:
             return []
+        gt_c = float(tm.count_at(last))
+        if target > gt_c + 1.0:      # the ground truth lagged: the pose is extrapolated
+            self.counts['chunks_extrapolated'] += 1
         out = []
         margin = capture_margin(self.receiver, tm.timer_hz)
         while self.next_count < target:
