@@ -31,7 +31,8 @@ import numpy as np
 from localization import bearing_ls, tdoa
 from localization.ekf import PoseEKF, range_difference_model
 from localization.fusion import FusionConfig, FusionCore
-from localization.motion import OdometryNoise, compose
+from interfaces_py.planar import compose
+from localization.motion import OdometryNoise
 from localization.triangulation import total, total_batch, total_with_reliability
 
 TABLE_BEACONS = np.array([[-0.05, -0.05], [-0.05, 2.05], [3.05, 1.0], [1.5, 2.05]])

@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 from localization import bearing_ls as bl
-from localization.motion import compose
+from interfaces_py.planar import compose
 from localization.triangulation import UndeterminedPoseError, total
 
 TABLE_BEACONS = np.array([[-0.05, -0.05], [-0.05, 2.05], [3.05, 1.0], [1.5, 2.05], [1.5, -0.05],

@@ -16,7 +16,7 @@ from localization.bounds import (BearingRecord, PosteriorBound, RangeDifferenceR
                                  range_difference_information_grid, true_odometry_noise)
 from localization.bearing_ls import bearing_model
 from localization.ekf import PoseEKF, range_difference_model
-from localization.motion import compose, compose_jacobians, relative
+from interfaces_py.planar import compose, compose_jacobians, relative
 from robot_sim.drive import OdometryNoise as WheelNoise
 from robot_sim.drive import WheelOdometry
 

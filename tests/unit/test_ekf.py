@@ -8,7 +8,8 @@ from scipy.stats import chi2
 
 from localization.ekf import PoseEKF, chi2_threshold, range_difference_model
 from localization.bearing_ls import bearing_model
-from localization.motion import OdometryNoise, compose, inverse, relative
+from interfaces_py.planar import compose, inverse, relative
+from localization.motion import OdometryNoise
 
 BEACONS = np.array([[-0.05, -0.05], [-0.05, 2.05], [3.05, 1.0], [1.5, 2.05]])
 RECEIVERS = np.array([[0.0, 0.0, 2.5], [3.0, 0.0, 2.5], [3.0, 2.0, 2.5], [0.0, 2.0, 2.5],
@@ -97,7 +98,7 @@ def test_bearing_update_wraps_the_residual():
 def test_predict_equals_filterpy_predict():
     """predict's float path gives filterpy's predict (x ⊕ u, F·P·Fᵀ + G·Σ·Gᵀ) to 1e-12."""
     from localization.ekf import _SE2ExtendedKalmanFilter
-    from localization.motion import compose_jacobians
+    from interfaces_py.planar import compose_jacobians
 
     rng = np.random.default_rng(15)
     for _ in range(300):

@@ -14,7 +14,8 @@ import pytest
 from scipy.stats import chi2
 
 from localization.fusion import FusionConfig, FusionCore
-from localization.motion import OdometryNoise, compose, relative
+from interfaces_py.planar import compose, relative
+from localization.motion import OdometryNoise
 
 BEACONS = {1: (-0.05, -0.05), 2: (-0.05, 2.05), 3: (3.05, 1.0), 4: (1.5, 2.05)}
 RECEIVERS = np.array([[1.5, 1.0, 2.5], [0.0, 0.0, 2.5], [3.0, 0.0, 2.5], [3.0, 2.0, 2.5],

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from interfaces_py.planar import wrap_angle
 
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
 
 
 @dataclass
@@ -55,7 +55,7 @@ class TrackEvaluator:
         yaw_unwrapped = np.unwrap(tr[:, 3])
         tyaw = np.interp(est[:, 0], tr[:, 0], yaw_unwrapped)
         return np.column_stack([est[:, 0], est[:, 1] - tx, est[:, 2] - ty,
-                                _wrap(est[:, 3] - tyaw), est[:, 4], est[:, 5], est[:, 6]])
+                                wrap_angle(est[:, 3] - tyaw), est[:, 4], est[:, 5], est[:, 6]])
 
     def summary(self, run_duration_s: float) -> dict:
         err = self.errors()

@@ -37,7 +37,7 @@ from localization import bearing_ls
 from localization.bearing_ls import bearing_model
 from localization.bounds import range_difference_covariance
 from localization.ekf import range_difference_model
-from localization.motion import wrap_angle
+from interfaces_py.planar import wrap_angle
 
 __all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'single_instant_fixes',
            'predicted_at', 'compare', 'Comparison', 'run_static', 'predicted_run_bound']

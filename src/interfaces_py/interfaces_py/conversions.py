@@ -15,12 +15,6 @@ from .checks import MAX_COORDINATE_M
 from .errors import LayoutError
 
 
-def wrap_angle(a):
-    """Wrap an angle (scalar or array) to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(a, np.ndarray) \
-        else (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation of ``yaw`` about z."""
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))

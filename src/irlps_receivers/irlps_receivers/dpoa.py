@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from interfaces_py.planar import wrap_angle
+
 from .hardware import SPEED_OF_LIGHT_M_PER_S, HardwareParams
 
 
@@ -69,8 +71,6 @@ class EstimatorErrors:
         return 0.5 * (self.offset_i_rad + self.offset_q_rad) if self.calibrated else 0.0
 
 
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def estimate(true_phase_rad, noise_i, noise_q, pll_noise_rad, errors: EstimatorErrors):
@@ -81,13 +81,13 @@ def estimate(true_phase_rad, noise_i, noise_q, pll_noise_rad, errors: EstimatorE
     arg = np.asarray(true_phase_rad, dtype=float) + pll_noise_rad
     num = (1.0 + errors.delta_k) * (np.sin(arg + errors.offset_i_rad) + noise_i)   # eq. (14)
     den = np.cos(arg + errors.offset_q_rad) + noise_q                              # eq. (14)
-    return _wrap(np.arctan2(num, den) - errors.calibration_rad)
+    return wrap_angle(np.arctan2(num, den) - errors.calibration_rad)
 
 
 def systematic_error(true_phase_rad, errors: EstimatorErrors):
     """Deterministic error of eq. (14) without noise (gain mismatch and offsets) [rad]."""
     phase = np.asarray(true_phase_rad, dtype=float)
-    return _wrap(estimate(phase, 0.0, 0.0, 0.0, errors) - phase)
+    return wrap_angle(estimate(phase, 0.0, 0.0, 0.0, errors) - phase)
 
 
 def simulate(true_phase_rad, snr_eff_db, n_samples: int, errors: EstimatorErrors, *,
@@ -123,7 +123,7 @@ def precision(true_phase_rad, snr_eff_db: float, errors: EstimatorErrors, *,
     """The precision of eq. (16) from ``n_samples`` Monte Carlo draws per phase (Fig. 7)."""
     rng = rng if rng is not None else np.random.default_rng(0)
     phase = np.atleast_1d(np.asarray(true_phase_rad, dtype=float))
-    err = _wrap(simulate(phase, snr_eff_db, n_samples, errors, snr_pll_db=snr_pll_db, rng=rng)
+    err = wrap_angle(simulate(phase, snr_eff_db, n_samples, errors, snr_pll_db=snr_pll_db, rng=rng)
                 - phase[:, None])
     rms = np.sqrt(np.mean(err ** 2, axis=1))                                        # eq. (16)
     return Precision(phase, rms, np.std(err, axis=1), np.mean(err, axis=1))

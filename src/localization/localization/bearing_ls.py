@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .motion import compose, relative, wrap_angle
+from interfaces_py.planar import compose, relative, wrap_angle
 from .triangulation import UndeterminedPoseError, _total_scalar, total_batch
 
 __all__ = ['BearingFix', 'bearing_model', 'sensor_offsets', 'best_triple_start', 'solve']
@@ -171,8 +171,6 @@ def _best_triple(b: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, tuple[in
         'every triple, or repeated beacons)')
 
 
-def _wrap(a: float) -> float:
-    return math.pi - (math.pi - a) % _TWO_PI
 
 
 _TWO_PI = 2.0 * math.pi
@@ -310,7 +308,7 @@ def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 3
         # increase the cost
         step = 1.0
         for _ in range(30):
-            cand = (px + step * d0, py + step * d1, _wrap(pth + step * d2))
+            cand = (px + step * d0, py + step * d1, wrap_angle(pth + step * d2))
             cn, rn, an, gn = model.at(*cand)
             if cn <= cost * (1.0 + 1e-12) + 1e-300:
                 break

@@ -35,7 +35,9 @@ import numpy as np
 
 from .bearing_ls import bearing_model
 from .ekf import range_difference_model
-from .motion import OdometryNoise, compose, compose_jacobians, relative, wrap_angle
+from interfaces_py.planar import compose, compose_jacobians, relative, wrap_angle
+
+from .motion import OdometryNoise
 
 __all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_covariance',
            'range_difference_information', 'range_difference_information_grid',

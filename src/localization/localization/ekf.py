@@ -26,7 +26,9 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
-from .motion import OdometryNoise, compose, wrap_angle
+from interfaces_py.planar import compose, wrap_angle
+
+from .motion import OdometryNoise
 from .triangulation import UndeterminedPoseError
 
 __all__ = ['GateResult', 'PoseEKF', 'chi2_threshold', 'range_difference_model']

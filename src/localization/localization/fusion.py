@@ -6,7 +6,7 @@ arguments below (seconds, metres, radians, numpy arrays) and publishes what Fusi
 Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
 - add_odometry(t, x, y, yaw): wheel-odometry poses in `odom` (nav_msgs/Odometry). Kept in a
   bounded history; the filter is predicted with the body-frame increment between the odometry
-  poses interpolated at the two instants (motion.relative), so any odometry rate works.
+  poses interpolated at the two instants (planar.relative), so any odometry rate works.
 - set_beacon_map({id: (x, y)}): BeAMS beacon positions in `map` (/beams/beacons).
 - add_bearings(t0, times, beacon_ids, bearings, variances): bearings of one turret revolution,
   all of it or the part just decoded (/beams/bearings: header.stamp = t0 the revolution's start,
@@ -59,11 +59,12 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
+from interfaces_py.planar import (compose, compose_jacobians, interpolate_pose, inverse, relative,
+                                  wrap_angle)
 
 from . import bearing_ls, tdoa
 from .ekf import PoseEKF, chi2_threshold
-from .motion import (OdometryNoise, compose, compose_jacobians, interpolate_pose, inverse,
-                     relative, wrap_angle)
+from .motion import OdometryNoise
 from .triangulation import UndeterminedPoseError
 
 __all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'FusionCore',

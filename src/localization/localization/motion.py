@@ -1,4 +1,4 @@
-"""Planar (SE(2)) pose algebra and the differential-drive odometry increment model.
+"""The differential-drive odometry increment model (the pose algebra: ``interfaces_py.planar``).
 
 Poses are (x [m], y [m], θ [rad]). The odometry of a differential-drive base is reported as
 poses in the `odom` frame; the filter consumes the body-frame increment between two of them
@@ -29,100 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = [
-    'wrap_angle',
-    'compose',
-    'inverse',
-    'relative',
-    'compose_jacobians',
-    'OdometryNoise',
-    'interpolate_pose',
-]
-
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a):
-    """Wrap angle(s) [rad] to (−π, π] (scalar or numpy array)."""
-    if isinstance(a, np.ndarray):
-        return np.pi - np.remainder(np.pi - a, _TWO_PI)
-    return math.pi - (math.pi - float(a)) % _TWO_PI
-
-
-def compose(pose, inc) -> np.ndarray:
-    """pose ⊕ inc: apply a body-frame increment (dx, dy, dθ) to a pose (x, y, θ).
-
-    Both may be (3,) or (N, 3) (broadcast). Returns the new pose(s), θ wrapped to (−π, π]."""
-    p = np.asarray(pose, dtype=float)
-    d = np.asarray(inc, dtype=float)
-    if p.shape == d.shape == (3,):  # one pose: floats, ~5x faster than 3-element ufuncs
-        x, y, th = p.tolist()
-        dx, dy, dth = d.tolist()
-        c, s = math.cos(th), math.sin(th)
-        return np.array([x + c * dx - s * dy, y + s * dx + c * dy,
-                         math.pi - (math.pi - (th + dth)) % _TWO_PI])
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    x = p[..., 0] + c * d[..., 0] - s * d[..., 1]
-    y = p[..., 1] + s * d[..., 0] + c * d[..., 1]
-    th = wrap_angle(np.asarray(p[..., 2] + d[..., 2]))
-    return np.stack([x, y, th], axis=-1)
-
-
-def inverse(pose) -> np.ndarray:
-    """⊖pose: the inverse transform, so that compose(pose, inverse(pose)) = 0."""
-    p = np.asarray(pose, dtype=float)
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    x = -(c * p[..., 0] + s * p[..., 1])
-    y = -(-s * p[..., 0] + c * p[..., 1])
-    return np.stack([x, y, wrap_angle(np.asarray(-p[..., 2]))], axis=-1)
-
-
-def relative(pose_a, pose_b) -> np.ndarray:
-    """Body-frame increment from pose_a to pose_b: ⊖pose_a ⊕ pose_b = (dx, dy, dθ).
-
-    For two odometry poses this is the motion the base measured between them, expressed in the
-    body frame at pose_a. Accepts (3,) or (N, 3) (broadcast)."""
-    a = np.asarray(pose_a, dtype=float)
-    b = np.asarray(pose_b, dtype=float)
-    if a.shape == b.shape == (3,):  # one pair: floats (the filter's predict, every bearing)
-        ax, ay, ath = a.tolist()
-        bx, by, bth = b.tolist()
-        c, s = math.cos(ath), math.sin(ath)
-        ex, ey = bx - ax, by - ay
-        return np.array([c * ex + s * ey, -s * ex + c * ey,
-                         math.pi - (math.pi - (bth - ath)) % _TWO_PI])
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    ex = b[..., 0] - a[..., 0]
-    ey = b[..., 1] - a[..., 1]
-    return np.stack([c * ex + s * ey, -s * ex + c * ey,
-                     wrap_angle(np.asarray(b[..., 2] - a[..., 2]))], axis=-1)
-
-
-def compose_jacobians(pose, inc) -> tuple[np.ndarray, np.ndarray]:
-    """Jacobians of compose(pose, inc) w.r.t. pose (F) and w.r.t. inc (G), each (3, 3)."""
-    th = float(pose[2])
-    dx, dy = float(inc[0]), float(inc[1])
-    c, s = math.cos(th), math.sin(th)
-    F = np.array([[1.0, 0.0, -s * dx - c * dy],
-                  [0.0, 1.0, c * dx - s * dy],
-                  [0.0, 0.0, 1.0]])
-    G = np.array([[c, -s, 0.0],
-                  [s, c, 0.0],
-                  [0.0, 0.0, 1.0]])
-    return F, G
-
-
-def interpolate_pose(t: float, t0: float, p0, t1: float, p1) -> np.ndarray:
-    """Linear interpolation of a pose at t between (t0, p0) and (t1, p1) [s], yaw along the
-    short arc."""
-    if t1 == t0:
-        return np.asarray(p1, dtype=float).copy()
-    u = (t - t0) / (t1 - t0)
-    x0, y0, th0 = np.asarray(p0, dtype=float).tolist()
-    x1, y1, th1 = np.asarray(p1, dtype=float).tolist()
-    dth = wrap_angle(th1 - th0)
-    return np.array([x0 + u * (x1 - x0), y0 + u * (y1 - y0), wrap_angle(th0 + u * dth)])
-
+__all__ = ['OdometryNoise']
 
 @dataclass(frozen=True)
 class OdometryNoise:

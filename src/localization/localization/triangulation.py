@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from interfaces_py.planar import wrap_angle
+
 __all__ = [
     'TotalResult',
     'TotalBatchResult',
@@ -110,9 +112,6 @@ class TotalBatchResult:
     valid: np.ndarray
 
 
-def _wrap(a: float) -> float:
-    """Wrap an angle to (−π, π]."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 def _check_scalar_input(beacons, angles) -> tuple[np.ndarray, np.ndarray]:
@@ -215,7 +214,7 @@ def _total_scalar(x1: float, y1: float, x2: float, y2: float, x3: float, y3: flo
     xr = x2 + f * dy12
     yr = y2 + f * dx12
     # step 7: heading from B1
-    theta = _wrap(math.atan2(by1 - yr, bx1 - xr) - al1)
+    theta = wrap_angle(math.atan2(by1 - yr, bx1 - xr) - al1)
     return xr, yr, theta, den / dh
 
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from interfaces_py.planar import wrap_angle
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+
 
 
 @dataclass
@@ -78,7 +78,7 @@ class PurePursuit:
             self.finished = True
             return 0.0, 0.0
         target = self.point_at(self.progress + self.lookahead)
-        alpha = _wrap(math.atan2(target[1] - st.y, target[0] - st.x) - st.yaw)
+        alpha = wrap_angle(math.atan2(target[1] - st.y, target[0] - st.x) - st.yaw)
         if abs(alpha) > math.pi / 2:       # facing away: turn in place first
             return 0.0, math.copysign(self.max_yaw_rate, alpha)
         v = self.speed
@@ -96,7 +96,7 @@ def integrate(st: State, v: float, w: float, dt: float) -> State:
         r = v / w
         x = st.x + r * (math.sin(st.yaw + w * dt) - math.sin(st.yaw))
         y = st.y - r * (math.cos(st.yaw + w * dt) - math.cos(st.yaw))
-    return State(x, y, _wrap(st.yaw + w * dt), v, w)
+    return State(x, y, wrap_angle(st.yaw + w * dt), v, w)
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ class WheelOdometry:
         mid = self.yaw + 0.5 * dyaw_m
         self.x += ds_m * math.cos(mid)
         self.y += ds_m * math.sin(mid)
-        self.yaw = _wrap(self.yaw + dyaw_m)
+        self.yaw = wrap_angle(self.yaw + dyaw_m)
         self.last_ds, self.last_dyaw = ds_m, dyaw_m
         return ds_m, dyaw_m
 
