@@ -46,7 +46,9 @@ def test_derived_values():
 
 
 def test_config_file_equals_the_dataclass_defaults():
-    assert default_hardware_path() == REPO / 'config' / 'irlps_hardware.yaml'
+    assert default_hardware_path() == (REPO / 'src' / 'irlps_receivers' / 'irlps_receivers' / 'config'
+                                       / 'irlps_hardware.yaml')   # package data (editable here)
+    assert (REPO / 'config' / 'irlps_hardware.yaml').resolve() == default_hardware_path()
     data = yaml.safe_load(default_hardware_path().read_text())
     assert set(data) == set(KEYS)                  # every key written out, none extra
     assert load_hardware(default_hardware_path()) == HardwareParams() == default_hardware()

@@ -23,13 +23,11 @@ from .system_file import load_system, recorder_spec, with_sim_time
 
 
 def default_system_file() -> Path:
-    """config/system_default.yaml of the workspace this package is installed from."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        candidate = parent / 'config' / 'system_default.yaml'
-        if candidate.is_file():
-            return candidate
-    return Path('config/system_default.yaml')
+    """The default system: ``system_default.yaml``, package data of beams_system (the
+    repository's ``config/system_default.yaml`` is a symlink to it)."""
+    from interfaces_py.package_files import config_file
+
+    return config_file('beams_system', 'system_default.yaml')
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -107,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest='command', required=True)
     run = sub.add_parser('run', help='start the system, supervise it, stop it, report')
     run.add_argument('--system', type=Path, default=None,
-                     help='system file (default: config/system_default.yaml)')
+                     help='system file, or the name of one shipped with beams_system '
+                          '(default: system_default.yaml, the default system)')
     run.add_argument('--scenario', type=Path, default=None,
                      help='scenario file replacing the system file\'s system.scenario (your own '
                           'site); every node that models the world takes it')

@@ -4,7 +4,7 @@ ROS ``launch`` is not available as a wheel, so this small YAML format replaces a
 
     system:
       name: default
-      scenario: scenario_default.yaml        # relative to this file; passed as scenario_file
+      scenario: scenario_default.yaml        # see "Relative paths" below; passed as scenario_file
       startup_timeout_s: 30
       expect_topics: [/beams/beacons, /odom]  # must have a publisher before the run counts as up
       nodes:
@@ -12,11 +12,19 @@ ROS ``launch`` is not available as a wheel, so this small YAML format replaces a
           package: robot_sim                 # a package installed in the venv
           executable: robot_sim_node         # one of its console scripts
           namespace: /                       # -r __ns:=
-          params_files: [robot_sim.yaml]     # --params-file, relative to this file
+          params_files: [robot_sim.yaml]     # --params-file, see "Relative paths" below
           parameters: {rate_hz: 50.0}        # -p name:=value
           scenario: true                     # pass -p scenario_file:=<scenario>
           per_beacon: false                  # one process per scenario beacon (beacon nodes)
           restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
+
+Relative paths: a relative ``scenario:`` is looked up beside the system file, then in the
+``config/`` of package ``beams_system`` (which ships the scenarios); a relative parameter file of
+a node beside the system file, then in the ``config/`` of that node's ``package`` (which ships its
+parameter file): ``interfaces_py.package_files.find_config``. So the installed default system
+(package data of ``beams_system``) finds ``robot_sim.yaml`` in package ``robot_sim``, and a copy
+of it in your own folder uses the files you put beside it and the shipped ones for the rest.
+Paths keep the symlinks they were given (``config/x.yaml`` stays that, not its target).
 
 Everything is checked before anything starts: an unknown key, a package or executable that is not
 installed, a missing parameter file, a malformed value -- each refused with the file, the line and
@@ -38,9 +46,11 @@ import yaml
 
 from interfaces_py import scenario_binding
 from interfaces_py.errors import ConfigError
+from interfaces_py.package_files import absolute, find_config
 from interfaces_py.scenario import Scenario, load_scenario
 
 RESTART_POLICIES = ('never', 'on-failure', 'always')
+SYSTEM_PACKAGE = 'beams_system'        # ships the system files and scenarios (package data)
 _NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 _NS_RE = re.compile(r'^/([A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*)?$')
 
@@ -158,6 +168,12 @@ class _Checker:
         return value
 
 
+def _also(tried: list[Path]) -> str:
+    """' (nor in ...)' naming the other places a relative file was looked for."""
+    rest = [str(t.parent) for t in tried[1:]]
+    return f' (nor in {", ".join(rest)})' if rest else ''
+
+
 def resolve_executable(package: str, executable: str) -> tuple[str, ...] | None:
     """The command running ``executable`` of installed ``package`` (its console script), or None."""
     try:
@@ -191,10 +207,11 @@ def load_system(path: str | Path, overrides: dict | None = None,
     ``system.scenario`` (``--scenario``). Every node whose executable models something the
     scenario describes is given the scenario (``scenario: false`` opts out), and an explicit
     parameter that contradicts it is refused naming both places (scenario_binding)."""
-    path = Path(path).resolve() if Path(path).exists() else Path(path)
+    path, _ = find_config(path, Path.cwd(), SYSTEM_PACKAGE)
     if not path.is_file():
         raise ConfigError(f'{path}: system file not found. Fix: pass an existing file to '
-                          f'--system (see config/system_default.yaml)')
+                          f'--system, or the name of one shipped with {SYSTEM_PACKAGE} '
+                          f'(e.g. system_default.yaml, two_robots.yaml)')
     text = path.read_text()
     try:
         composed = yaml.compose(text)
@@ -211,14 +228,14 @@ def load_system(path: str | Path, overrides: dict | None = None,
 
     scenario = None
     if scenario_path is not None:
-        spath = Path(scenario_path)
+        spath, _ = find_config(scenario_path, Path.cwd(), SYSTEM_PACKAGE)
         if not spath.is_file():
-            raise ConfigError(f'--scenario {spath}: scenario file not found')
+            raise ConfigError(f'--scenario {scenario_path}: scenario file not found')
         scenario = load_scenario(spath)
     elif 'scenario' in sysd:
-        spath = base / str(sysd['scenario'])
+        spath, tried = find_config(str(sysd['scenario']), base, SYSTEM_PACKAGE)
         if not spath.is_file():
-            c.fail(('system', 'scenario'), f'scenario file {spath} not found',
+            c.fail(('system', 'scenario'), f'scenario file {spath} not found{_also(tried)}',
                    'give a path relative to the system file')
         scenario = load_scenario(spath)
 
@@ -272,15 +289,15 @@ def load_system(path: str | Path, overrides: dict | None = None,
             c.fail(kp + ('params_files',), 'must be a list of file names')
         resolved = []
         for j, pf in enumerate(pfiles):
-            p = base / str(pf)
+            p, tried = find_config(str(pf), base, str(package))
             if not p.is_file():
-                c.fail(kp + ('params_files', j), f'parameter file {p} not found',
+                c.fail(kp + ('params_files', j), f'parameter file {p} not found{_also(tried)}',
                        'give a path relative to the system file')
             try:
                 yaml.safe_load(p.read_text())
             except yaml.YAMLError as exc:
                 c.fail(kp + ('params_files', j), f'parameter file {p} is not valid YAML: {exc}')
-            resolved.append(p.resolve())
+            resolved.append(absolute(p))
         params = nd.get('parameters', {})
         if not isinstance(params, dict):
             c.fail(kp + ('parameters',), 'must be a mapping of parameter: value')
@@ -306,7 +323,7 @@ def load_system(path: str | Path, overrides: dict | None = None,
                 c.fail(kp + ('scenario',), 'the node needs a scenario but system.scenario is '
                                            'not set', 'add system.scenario: <file>')
         if wants_scenario:
-            params['scenario_file'] = str(scenario.path.resolve())
+            params['scenario_file'] = str(absolute(scenario.path))
         rd = nd.get('restart', {})
         c.mapping(rd, kp + ('restart',), {'policy', 'max_restarts', 'backoff_s', 'backoff_max_s'})
         policy = rd.get('policy', 'on-failure')

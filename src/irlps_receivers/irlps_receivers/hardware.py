@@ -278,8 +278,10 @@ def load_hardware(path: str | Path) -> HardwareParams:
 
 
 def default_hardware_path() -> Path:
-    """``config/irlps_hardware.yaml`` of the workspace this package is installed (editable) from."""
-    return Path(__file__).resolve().parents[3] / 'config' / 'irlps_hardware.yaml'
+    """``irlps_hardware.yaml``, package data of irlps_receivers (``irlps_receivers/config/``)."""
+    from interfaces_py.package_files import config_file
+
+    return config_file('irlps_receivers', 'irlps_hardware.yaml')
 
 
 def default_hardware() -> HardwareParams:
