@@ -118,7 +118,7 @@ def test_default_system_checks_from_the_wheels(wheel_venv):
     assert str(REPO) not in text, 'a path into the repository: the wheels are not self-contained'
     last = text.strip().splitlines()[-1]
     assert last.startswith(str(venv)) and last.endswith('/beams_system/config/system_default.yaml: '
-                                                         'OK (8 node processes)'), last
+                                                         'OK (9 node processes)'), last
     params = [a for line in text.splitlines() for a in line.split()
               if a.endswith('.yaml') and a.startswith('/')]
     assert params and all(a.startswith(str(venv)) for a in params), params
