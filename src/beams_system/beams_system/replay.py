@@ -69,8 +69,12 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
         name['bearings'] = name['edges'] = None
     if not use['dpoa']:
         name['dpoa'] = None
+    # The bearings the localization received when they were recorded; the capture stream (a
+    # real driver's, or the turret simulator's) decoded here only when they were not.
     use_edges = name['bearings'] not in info.topics and name['edges'] in info.topics
     decoder = BearingsDecoder() if use_edges else None
+    if not use_edges:
+        name['edges'] = None
     fused, live = TrackEvaluator(), TrackEvaluator()    # windowed below, on common stamps
     counts = {k: 0 for k in ('odom', 'bearings', 'dpoa', 'beacons', 'initialpose', 'truth')}
     beacons: dict[int, tuple[float, float]] = {}
