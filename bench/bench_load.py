@@ -17,11 +17,13 @@ steady window that starts ``--warmup`` seconds after the system is up:
   the orchestrator (its monitor node scores every robot) and this script are listed too;
 - end-to-end latency, bearings -> pose. Method: every message carries its DDS source timestamp
   (the publisher's clock at ``publish``; all processes share this machine's clock). The
-  localization fuses a bearings batch in one callback that publishes the batch's triangulated
-  fix (``<ns>/beams/triangulated_pose``) and then the pose. So for each bearings message B, the
-  first triangulated fix F published after B marks B's callback, and the first pose P published
-  at or after F is the first pose that includes B: latency = t_pub(P) - t_pub(B). Bearings
-  batches without a fix (fewer than 3 beacons decoded) are left out. The same pairs measured
+  localization fuses a bearings batch in one callback that publishes the pose and then, when the
+  batch began a new revolution, the previous revolution's triangulated fix
+  (``<ns>/beams/triangulated_pose``). So for each bearings message B, the first fix F published
+  after B marks B's callback, and the last pose P published before F is the pose that includes
+  B: latency = t_pub(P) - t_pub(B). Batches without a fix (the turret publishes each detection
+  as it is decoded: about one message in four begins a revolution) are left out; the
+  localization's own figure (every fused message) is printed too. The same pairs measured
   with this script's receive times (``time.time_ns()`` in the callbacks) are printed as well:
   they add this script's own scheduling delay. For comparison, the latency the localization
   nodes report themselves in /diagnostics (source timestamp of the fused message -> pose
@@ -80,8 +82,10 @@ def _cpu_seconds(procs: dict[int, psutil.Process]) -> dict[int, float]:
 
 
 def _latencies(bearings: list[int], fixes: list[int], poses: list[int]) -> np.ndarray:
-    """t(P) - t(B) [ms] for each bearings message B (times in ns, sorted): F = first fix after
-    B, P = first pose at or after F; B is skipped when F is not before the next bearings."""
+    """t(P) - t(B) [ms] for each bearings message B (times in ns, sorted) whose callback
+    published a revolution fix F (the localization publishes the refined pose P first, then
+    F): F = first fix after B, P = last pose before F; B is skipped when F is not before the
+    next bearings."""
     out = []
     for i, b in enumerate(bearings):
         j = bisect.bisect_right(fixes, b)
@@ -90,9 +94,9 @@ def _latencies(bearings: list[int], fixes: list[int], poses: list[int]) -> np.nd
         f = fixes[j]
         if i + 1 < len(bearings) and f > bearings[i + 1]:
             continue                               # this batch gave no fix
-        k = bisect.bisect_left(poses, f)
-        if k == len(poses):
-            break
+        k = bisect.bisect_right(poses, f) - 1
+        if k < 0 or poses[k] < b:
+            continue                               # no pose between B and F
         out.append((poses[k] - b) * 1e-6)
     return np.array(out)
 

@@ -207,7 +207,7 @@ class LocalizationNode(ContainedNode):
         self._beacon_xyz: dict[int, tuple[float, float, float]] = {}
         # End-to-end latency: DDS source timestamp of a sensor message (when the driver published
         # it) to the publication of the pose that fused it, on the same machine clock.
-        # A fused message whose pose is not out yet waits in _pending (the next pose includes it).
+        # A fused message waits in _pending until the pose of its callback is out.
         self.latency_ms = {'bearings': deque(maxlen=2000), 'dpoa': deque(maxlen=2000)}
         self._pending: list[tuple[str, int]] = []
 
@@ -440,11 +440,11 @@ class LocalizationNode(ContainedNode):
         self._drops('bearings', out)
         if not out.fused:
             return
+        self._fused('bearings', info)
+        self._publish_pose(None)            # the refined pose first, then the by-product
         if out.fix is not None:
             f = out.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
-        self._fused('bearings', info)
-        self._publish_pose(None)
 
     def _on_dpoa(self, msg: PointCloud2, info) -> None:
         self.received['dpoa'] += 1
@@ -461,6 +461,8 @@ class LocalizationNode(ContainedNode):
         self._drops('dpoa', out)
         if not out.fused:
             return
+        self._fused('dpoa', info)
+        self._publish_pose(None)            # the refined pose first, then the by-product
         if out.fix is not None:
             f = out.fix
             cov = np.array(f.cov, dtype=float)
@@ -469,8 +471,6 @@ class LocalizationNode(ContainedNode):
             yaw = f.pose[2] if math.isfinite(f.pose[2]) else 0.0
             self.tdoa_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, f.pose[0],
                                                            f.pose[1], yaw, cov))
-        self._fused('dpoa', info)
-        self._publish_pose(None)
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self.received['initialpose'] += 1
@@ -498,15 +498,15 @@ class LocalizationNode(ContainedNode):
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish_pose(self, twist) -> bool:
-        """Publish the current estimate; False when there is nothing new to publish."""
+        """Publish the current estimate; False when there is nothing new to publish (the
+        messages fused since the last pose then count no latency: no pose of theirs went out)."""
         pose = self.core.pose()
-        if pose is None:
-            return False
-        t, x, P = pose
         # Equal stamps are allowed: a bearing fused after the odometry of the same instant
         # refines that instant's estimate, and waiting for the next odometry would add latency.
-        if t < self.last_published_t:
+        if pose is None or pose[0] < self.last_published_t:
+            self._pending.clear()
             return False
+        t, x, P = pose
         self.last_published_t = t
         self.published += 1
         msg = pose_with_covariance_msg(t, self.map_frame, x[0], x[1], x[2], P)
