@@ -199,10 +199,7 @@ def consumers(n: Nodes, topic: str) -> list[tuple]:
     if topic in loc_src:
         src = loc_src[topic]
         for loc in (n.loc, n.loc_bare):
-            cb = {'odom': loc._on_odom, 'initialpose': loc._on_initial_pose,
-                  'beacons': loc._on_beacons}.get(src)
-            if cb is None:
-                cb = (lambda m, f=getattr(loc, f'_on_{src}'): f(m, {}))
+            cb = getattr(loc, f'_on_{src.replace("initialpose", "initial_pose")}')
             out.append((loc.get_name(), cb, lambda loc=loc, s=src: loc.drops[s].total,
                         lambda loc=loc: loc_snapshot(loc), True))
     if topic == topics.GROUND_TRUTH:

@@ -59,8 +59,7 @@ def test_dpoa_positions_beyond_the_map_are_refused_without_overflow(make_node):
     rec = layouts.DPOA.empty(3)
     for k in range(3):
         rec[k] = (1e300, 0.0, 3.0, k + 1, 5, 1.5, 1.0, 3.0, 0.0, 0.1, 60.0, 2e-6, 1e-6, 0.0)
-    loc._on_dpoa(pack(layouts.DPOA, rec, stamp=seconds_to_stamp(_now(loc)), frame_id=frames.MAP),
-                 {})
+    loc._on_dpoa(pack(layouts.DPOA, rec, stamp=seconds_to_stamp(_now(loc)), frame_id=frames.MAP))
     assert loc.drops['dpoa'].by_reason == {'invalid_record': 3}
 
 
@@ -73,8 +72,7 @@ def test_dpoa_time_offsets_are_checked_before_their_mean(make_node):
     rec = layouts.DPOA.empty(2)
     for k, rid in enumerate((1, 2)):
         rec[k] = (*rx[rid], rid, 5, *rx[5], 0.0, 0.1, 60.0, 2e-6, 1e-6, 1e308)
-    loc._on_dpoa(pack(layouts.DPOA, rec, stamp=seconds_to_stamp(_now(loc)), frame_id=frames.MAP),
-                 {})
+    loc._on_dpoa(pack(layouts.DPOA, rec, stamp=seconds_to_stamp(_now(loc)), frame_id=frames.MAP))
     assert loc.drops['dpoa'].by_reason == {'invalid_record': 2}
 
 
@@ -91,14 +89,14 @@ def test_a_subnormal_bearing_variance_is_refused(make_node):
     """Was: accepted (> 0); its weight 1/variance overflowed the bearing least squares."""
     loc = _localization(make_node)
     loc.core.set_beacon_map({1: (0.0, 0.0), 2: (3.0, 0.0), 3: (3.0, 2.0)})
-    loc._on_bearings(_bearings(loc, 1e-300), {})
+    loc._on_bearings(_bearings(loc, 1e-300))
     assert loc.drops['bearings'].by_reason == {'invalid_record': 3}
 
 
 def test_an_unknown_detection_status_is_counted(make_node):
     """Was: a status other than 0/1/2 was skipped without a count."""
     loc = _localization(make_node)
-    loc._on_bearings(_bearings(loc, 1e-6, status=7), {})
+    loc._on_bearings(_bearings(loc, 1e-6, status=7))
     assert loc.drops['bearings'].by_reason == {'invalid_record': 3}
 
 

@@ -127,8 +127,9 @@ class Supervisor:
             plot_path: str | None = None) -> int:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
+
+        from interfaces_py.runner import make_executor
 
         from .monitor import SystemMonitor
 
@@ -137,7 +138,7 @@ class Supervisor:
         os.environ.setdefault('ROS_LOG_DIR', self.log_dir)
         context = Context()
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         robots = tuple(self.spec.robots) or ('/',)
         monitor = SystemMonitor(robots=robots, context=context)
         executor.add_node(monitor)

@@ -34,7 +34,7 @@ class _StopRequest:
 def run_node(node_cls, args=None, **node_kwargs) -> None:
     """Initialise rclpy, build ``node_cls(**node_kwargs)``, spin it until interrupted, clean up."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -43,7 +43,7 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
     code = 0
     try:
         node = node_cls(**node_kwargs)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         # Wake up at least every 100 ms: with rclpy's own signal handling switched off, a wait
         # with no timer due blocks in C and a Python signal handler would never get to run.
@@ -59,6 +59,36 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
     finally:
         shut_down(node)
     sys.exit(code)
+
+
+EXECUTOR_ENV = 'BEAMS_EXECUTOR'
+
+
+def make_executor(context=None):
+    """The executor a process spins: rclpy's EventsExecutor (``BEAMS_EXECUTOR=events``, the
+    default) or its SingleThreadedExecutor (``BEAMS_EXECUTOR=single``).
+
+    Why the events executor: the SingleThreadedExecutor rebuilds its wait set in Python for every
+    callback, a quarter to a third of each node's CPU at ~100 callbacks/s; measured on the default
+    system (bench/bench_load.py, README "Performance") the events executor cuts the node processes'
+    CPU by a third and the bearings -> pose latency with it. It is marked experimental in Jazzy,
+    and it cannot pass a subscription's MessageInfo (rclpy 7.1.6: a callback taking (msg, info)
+    fails inside the executor): no callback of this project takes one. The in-process tests spin
+    the same nodes on a SingleThreadedExecutor, so both executors run the same code."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    choice = os.environ.get(EXECUTOR_ENV, 'events')
+    if choice not in ('events', 'single'):
+        raise ConfigError(f'environment {EXECUTOR_ENV}={choice!r}: expected events or single')
+    if choice == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:                      # an rclpy without it
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def stop_on_signals() -> '_StopRequest':

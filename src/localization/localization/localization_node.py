@@ -205,8 +205,8 @@ class LocalizationNode(ContainedNode):
         self._last_odom_clock = -math.inf      # node clock when it arrived [s]
         self._recent = {'bearings': deque(maxlen=256), 'dpoa': deque(maxlen=256)}
         self._beacon_xyz: dict[int, tuple[float, float, float]] = {}
-        # End-to-end latency: DDS source timestamp of a sensor message (when the driver published
-        # it) to the publication of the pose that fused it, on the same machine clock.
+        # Latency: a sensor message's arrival in its callback to the publication of the pose that
+        # fused it (the node's own share; bench/bench_load.py measures from the driver's publish).
         # A fused message waits in _pending until the pose of its callback is out.
         self.latency_ms = {'bearings': deque(maxlen=2000), 'dpoa': deque(maxlen=2000)}
         self._pending: list[tuple[str, int]] = []
@@ -416,15 +416,15 @@ class LocalizationNode(ContainedNode):
             self.core.set_beacon_map(beacons)
         self.used['beacons'] += usable
 
-    def _fused(self, source: str, info) -> None:
-        """Note that a message of ``source`` was fused; its latency ends at the next pose."""
+    def _fused(self, source: str, arrived_ns: int) -> None:
+        """Note that a message of ``source`` (arrived at ``arrived_ns``, wall clock) was fused;
+        its latency ends at the pose its callback publishes."""
         self.used[source] += 1
         self.last_arrival[source] = self._now()
-        sent = info.get('source_timestamp') if isinstance(info, dict) else None
-        if sent:
-            self._pending.append((source, sent))
+        self._pending.append((source, arrived_ns))
 
-    def _on_bearings(self, msg: PointCloud2, info) -> None:
+    def _on_bearings(self, msg: PointCloud2) -> None:
+        arrived = time.time_ns()
         self.received['bearings'] += 1
         batch = self._decode('bearings', layouts.BEARINGS, msg)
         if batch is None or not self._frame_ok('bearings', msg.header.frame_id,
@@ -440,13 +440,14 @@ class LocalizationNode(ContainedNode):
         self._drops('bearings', out)
         if not out.fused:
             return
-        self._fused('bearings', info)
+        self._fused('bearings', arrived)
         self._publish_pose(None)            # the refined pose first, then the by-product
         if out.fix is not None:
             f = out.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
 
-    def _on_dpoa(self, msg: PointCloud2, info) -> None:
+    def _on_dpoa(self, msg: PointCloud2) -> None:
+        arrived = time.time_ns()
         self.received['dpoa'] += 1
         batch = self._decode('dpoa', layouts.DPOA, msg)
         if batch is None or not self._frame_ok('dpoa', msg.header.frame_id, self.map_frame):
@@ -461,7 +462,7 @@ class LocalizationNode(ContainedNode):
         self._drops('dpoa', out)
         if not out.fused:
             return
-        self._fused('dpoa', info)
+        self._fused('dpoa', arrived)
         self._publish_pose(None)            # the refined pose first, then the by-product
         if out.fix is not None:
             f = out.fix
