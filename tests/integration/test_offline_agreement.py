@@ -26,10 +26,12 @@ N_OFFLINE = 30
 
 def _lost_real_time(result: dict) -> dict:
     """What a live run lost by not keeping real time (a starved process): turret revolutions
-    skipped or simulated without ground truth, measurements too old to fuse."""
+    skipped, captures simulated on an extrapolated pose (the ground truth came late), measurements
+    too old to fuse."""
     lost = {}
     for name, (_, _, values) in result['diagnostics'].items():
-        for key in ('revolutions_skipped', 'dropped.revolution_ground_truth_stale',
+        for key in ('revolutions_skipped', 'chunks_extrapolated',
+                    'dropped.revolution_ground_truth_stale',
                     'bearings.dropped.too_old', 'dpoa.dropped.too_old'):
             if float(values.get(key, 0) or 0) > 0:
                 lost[f'{name}: {key}'] = values[key]
