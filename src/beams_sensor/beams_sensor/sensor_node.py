@@ -40,7 +40,7 @@ from sensor_msgs.msg import PointCloud2
 
 from beams_beacons.codes import bits_to_code
 from interfaces_py import diagnostics, frames, layouts, qos, scenario_binding, topics
-from interfaces_py.checks import beacon_record_problems
+from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
@@ -186,6 +186,7 @@ class TurretSensorNode(ContainedNode):
                                          ground_truth_timeout_s=self.gt_timeout_s) \
             if self.source == 'simulate' else None
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.beacon_map = BeaconMap()           # the one rule every node applies
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
         self._in_view: set[int] = set()      # beacons whose window was simulated (simulator)
         self.pose = PoseHistory(max_age_s=2.0)
@@ -269,44 +270,35 @@ class TurretSensorNode(ContainedNode):
             self._drop('beacons_nonfinite', f'{int(np.sum(~finite))} record(s) with NaN/Inf',
                        int(np.sum(~finite)))
             recs = recs[finite]
-        changed = False
-        for rec, problem in zip(recs, beacon_record_problems(recs)):
-            bid = int(rec['beacon_id'])
-            if problem is not None:
-                self._drop('beacon_invalid', f'beacon {bid}: {problem}')
-                continue
+
+        def emitter(b) -> BeaconEmitter:
+            return BeaconEmitter(b.beacon_id, b.x, b.y, b.z,
+                                 bits_to_code(b.code_bits, b.code_length),
+                                 bit_period_s=b.bit_period, power_w_sr=b.power, phase_s=b.phase,
+                                 drift_ppm=b.drift_ppm, ref_time_s=b.stamp)
+
+        def accept(b) -> str | None:
+            # before anything is stored: a code the model refuses must leave no trace
             try:
-                code = bits_to_code(int(rec['code_bits']), int(rec['code_length']))
-                emitter = BeaconEmitter(bid, float(rec['x']), float(rec['y']), float(rec['z']),
-                                        code, bit_period_s=float(rec['bit_period']),
-                                        power_w_sr=float(rec['power']),
-                                        phase_s=float(rec['phase']),
-                                        drift_ppm=float(rec['drift_ppm']), ref_time_s=stamp)
-                # before anything is stored: a code the model refuses must leave no trace
-                bearing_variance(code, self.receiver, bit_period_s=self.bit_period_s,
+                bearing_variance(emitter(b).code, self.receiver, bit_period_s=self.bit_period_s,
                                  timer_hz=self.timing.timer_hz,
                                  ticks_per_turn=self.timing.ticks_per_turn)
             except ValueError as exc:
-                self._drop('beacon_invalid', f'beacon {bid}: {exc}')
-                continue
-            old = self.beacons.get(bid)
-            if old is not None:
-                o = old[1]
-                same_beacon = o.code == emitter.code and math.dist(
-                    (o.x, o.y, o.z), (emitter.x, emitter.y, emitter.z)) <= 1e-3
-                if not same_beacon:
-                    self._drop('beacon_id_conflict', f'two beacons publish id {bid}; keeping '
-                                                     f'the one that started first')
-                    if old[0] <= stamp:
-                        continue
-                if same_beacon and old[0] > stamp:
-                    continue     # an older announcement of the beacon already known
-            if abs(emitter.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
-                self.get_logger().warning(f'beacon {bid} bit period {emitter.bit_period_s} s '
+                return str(exc)
+            return None
+
+        update = self.beacon_map.update(recs, stamp, accept)
+        for reason, bid, detail in update.refused:
+            self._drop('beacon_invalid' if reason == 'invalid' else 'beacon_id_conflict',
+                       f'beacon {bid}: {detail}')
+        for bid in update.changed:
+            e = emitter(self.beacon_map.beacons[bid])
+            if abs(e.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
+                self.get_logger().warning(f'beacon {bid} bit period {e.bit_period_s} s '
                                           f'differs from the decoder bit_period_s '
                                           f'{self.bit_period_s} s', throttle_duration_sec=30.0)
-            self.beacons[bid] = (stamp, emitter)
-            changed = True
+            self.beacons[bid] = (e.ref_time_s, e)
+        changed = bool(update.changed)
         if changed:
             if self.bearings is not None:
                 self.bearings.set_codes({bid: e.code for bid, (_, e) in self.beacons.items()})

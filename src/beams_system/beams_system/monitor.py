@@ -17,7 +17,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import PointCloud2
 
 from interfaces_py import frames, layouts, qos, topics
-from interfaces_py.checks import beacon_record_problems
+from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
@@ -55,6 +55,7 @@ class SystemMonitor(ContainedNode):
         self.dpoa_log = {r: [] for r in self.robots}
         self.truth_path = {r: [] for r in self.robots}
         self.estimate_path = {r: [] for r in self.robots}
+        self.beacon_map = BeaconMap()      # the rule every node applies
         self.beacons: dict[int, tuple[float, float]] = {}
         self.receivers: dict[int, tuple[float, float, float]] = {}
         self.coverage: OccupancyGrid | None = None
@@ -155,11 +156,9 @@ class SystemMonitor(ContainedNode):
                 stamp_to_seconds(msg.header.stamp) > self.stamp_now() + self.MAX_FUTURE_STAMP_S:
             self.malformed += 1
             return
-        for rec, problem in zip(batch, beacon_record_problems(batch)):
-            if problem is None:
-                self.beacons.setdefault(int(rec['beacon_id']), (float(rec['x']), float(rec['y'])))
-            else:
-                self.malformed += 1
+        update = self.beacon_map.update(batch, stamp_to_seconds(msg.header.stamp))
+        self.malformed += sum(reason == 'invalid' for reason, _, _ in update.refused)
+        self.beacons = self.beacon_map.xy()
 
     def _coverage(self, msg: OccupancyGrid) -> None:
         self.coverage = msg

@@ -36,7 +36,8 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 
 from interfaces_py import frames, layouts, qos, scenario_binding, topics
-from interfaces_py.checks import beacon_record_problems, covariance_problem
+from interfaces_py.beacon_map import BeaconMap
+from interfaces_py.checks import covariance_problem
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
                                        pose_with_covariance_msg, pose_with_covariance_to_pose2d,
@@ -204,7 +205,7 @@ class LocalizationNode(ContainedNode):
         self._odom_stamps: deque[float] = deque(maxlen=256)   # recent fused odometry stamps
         self._last_odom_clock = -math.inf      # node clock when it arrived [s]
         self._recent = {'bearings': deque(maxlen=256), 'dpoa': deque(maxlen=256)}
-        self._beacon_xyz: dict[int, tuple[float, float, float]] = {}
+        self.beacon_map = BeaconMap()
         # Latency: a sensor message's arrival in its callback to the publication of the pose that
         # fused it (the node's own share; bench/bench_load.py measures from the driver's publish).
         # A fused message waits in _pending until the pose of its callback is out.
@@ -376,8 +377,9 @@ class LocalizationNode(ContainedNode):
 
     def _on_beacons(self, msg: PointCloud2) -> None:
         """The beacon map. A latched record's stamp is the instant its emission phase refers to:
-        a beacon started long ago is normal, so only a stamp ahead of the clock is refused. An id
-        already mapped elsewhere keeps its first position ('conflicting_beacon_id')."""
+        a beacon started long ago is normal, so only a stamp ahead of the clock is refused. Two
+        beacons claiming one id: the one announced first (the earliest stamp) stays, the rule
+        every node applies (``interfaces_py.beacon_map``; 'conflicting_beacon_id')."""
         self.received['beacons'] += 1
         batch = self._decode('beacons', layouts.BEACONS, msg)
         if batch is None or not self._frame_ok('beacons', msg.header.frame_id, self.map_frame):
@@ -390,31 +392,16 @@ class LocalizationNode(ContainedNode):
         batch = self._records('beacons', batch)
         if batch is None:
             return
-        beacons = self.core.beacon_map
-        changed = usable = False
-        for rec, problem in zip(batch, beacon_record_problems(batch)):
-            bid = int(rec['beacon_id'])
-            xyz = (float(rec['x']), float(rec['y']), float(rec['z']))
-            if problem is not None:    # e.g. an id > 2^31-1: bearings carry an int32 id
-                self._drop('beacons', 'invalid_record', f'beacon {bid}: {problem}')
-                continue
-            known = self._beacon_xyz.get(bid)
-            if known is not None:
-                if math.dist(known, xyz) > 1e-3:
-                    self.get_logger().error(
-                        f'beacon id {bid} announced at ({xyz[0]:.3f}, {xyz[1]:.3f}, {xyz[2]:.3f})'
-                        f' but mapped at ({known[0]:.3f}, {known[1]:.3f}, {known[2]:.3f}): '
-                        f'keeping the first position', throttle_duration_sec=5.0)
-                    self._drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
-                else:
-                    usable = True      # a known beacon announced again (a restart, a late join)
-                continue
-            self._beacon_xyz[bid] = xyz
-            beacons[bid] = xyz[:2]
-            changed = usable = True
-        if changed:
-            self.core.set_beacon_map(beacons)
-        self.used['beacons'] += usable
+        update = self.beacon_map.update(batch, t)
+        for reason, bid, detail in update.refused:
+            if reason == 'invalid':   # e.g. an id > 2^31-1: bearings carry an int32 id
+                self._drop('beacons', 'invalid_record', f'beacon {bid}: {detail}')
+            else:
+                self.get_logger().error(detail, throttle_duration_sec=5.0)
+                self._drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
+        if update.changed:
+            self.core.set_beacon_map(self.beacon_map.xy())
+        self.used['beacons'] += update.usable
 
     def _fused(self, source: str, arrived_ns: int) -> None:
         """Note that a message of ``source`` (arrived at ``arrived_ns``, wall clock) was fused;
