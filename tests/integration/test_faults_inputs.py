@@ -845,7 +845,7 @@ def test_row2_duplicated_and_out_of_order_odometry(system):
 
     def fused_last():     # the last odometry message the localization fused (not one it lost)
         return next((m for m in reversed(s.odom)
-                     if stamp_to_seconds(m.header.stamp) == s.loc._last_odom_t), None)
+                     if stamp_to_seconds(m.header.stamp) == s.loc.inputs.last_odometry_t), None)
 
     s.spin_until(lambda: fused_last() is not None, 5.0, 'an odometry message both received')
     last = fused_last()

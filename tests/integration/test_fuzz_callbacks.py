@@ -146,7 +146,7 @@ class Nodes:
         rb = self.receivers.robots['']
         gt = (self.turret.pose.last_time, rb.latest[1], self.monitor.tracks['/'].truth[-1][0])
         return {topics.GROUND_TRUTH: min(gt),
-                topics.ODOM: min(self.loc._last_odom_t, self.loc_bare._last_odom_t)}
+                topics.ODOM: min(self.loc.inputs.last_odometry_t, self.loc_bare.inputs.last_odometry_t)}
 
     def run_timers(self) -> None:
         """What each node does between messages, on whatever the messages left behind."""

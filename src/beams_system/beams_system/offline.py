@@ -239,7 +239,7 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
         for ev in (fused, *fixes.values()):
             ev.add_truth(t, st.x, st.y, st.yaw)
         o = base.odometry
-        if core.add_odometry(t, o.x, o.y, o.yaw):
+        if inputs.odometry(t, o.x, o.y, o.yaw, clock_now=t).fused:
             publish_pose(t)
         if use_beams:
             batches = []

@@ -111,7 +111,7 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
                 counts['beacons'] += 1
             elif m.topic == name['odom']:
                 p = odometry_to_pose2d(msg)
-                if core.add_odometry(p.t, p.x, p.y, p.yaw):
+                if inputs.odometry(p.t, p.x, p.y, p.yaw, clock_now=p.t).fused:
                     counts['odom'] += 1
                     publish_pose()
             elif m.topic in (name['bearings'], name['edges']):

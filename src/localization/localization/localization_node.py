@@ -201,9 +201,6 @@ class LocalizationNode(ContainedNode):
         self.published = 0
         # Input bookkeeping of the checks below (see _drop / _on_odom / _seen_before).
         self._drop_loggers: dict[tuple[str, str], object] = {}
-        self._last_odom_t = -math.inf          # stamp of the last odometry given to the core [s]
-        self._odom_stamps: deque[float] = deque(maxlen=256)   # recent fused odometry stamps
-        self._last_odom_clock = -math.inf      # node clock when it arrived [s]
         self._recent = {'bearings': deque(maxlen=256), 'dpoa': deque(maxlen=256)}
         self.beacon_map = BeaconMap()
         # Latency: a sensor message's arrival in its callback to the publication of the pose that
@@ -351,27 +348,11 @@ class LocalizationNode(ContainedNode):
             return
         if not self._stamp_ok('odom', p.t):
             return
-        now = self._now()
-        clock_jumped_back = now < self._last_odom_clock - 1.0   # a restarted sim / looping bag
-        self._last_odom_clock = now
-        if clock_jumped_back:
-            self._last_odom_t = -math.inf      # the core resets itself on the time jump
-            self._odom_stamps.clear()
-        if p.t <= self._last_odom_t:
-            # Odometry is the prediction input: it must arrive in time order. A late sample is
-            # not fused (robot_localization drops it too); it must never reset the filter.
-            if p.t in self._odom_stamps:
-                self._drop('odom', 'duplicate', f'stamp {p.t:.6f} already received')
-            else:
-                self._drop('odom', 'out_of_order', f'stamp {self._last_odom_t - p.t:.3f} s '
-                           f'older than the last odometry')
+        out = self.inputs.odometry(p.t, p.x, p.y, p.yaw, self._now())
+        self._drops('odom', out)
+        if not out.fused:
             return
-        if not self.core.add_odometry(p.t, p.x, p.y, p.yaw):
-            self._drop('odom', 'out_of_order', f'stamp {p.t:.6f}')
-            return
-        self._last_odom_t = p.t
         self.last_arrival['odom'] = self._now()
-        self._odom_stamps.append(p.t)
         self.used['odom'] += 1
         self._publish_pose(msg.twist.twist)
 

@@ -13,6 +13,7 @@ recording's replay call this same code, so a figure measured offline speaks abou
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +58,47 @@ class LocalizationInputs:
         self.consistency = consistency
         self.receiver_layout = receiver_layout
         self.receiver_tolerance_m = float(receiver_tolerance_m)
+        self._last_odom_t = -math.inf          # stamp of the last odometry fused [s]
+        self._odom_stamps: deque[float] = deque(maxlen=256)   # recent fused odometry stamps
+        self._last_odom_clock = -math.inf      # receiving clock when it arrived [s]
+
+    # A receiving clock that goes back by more than this is a restarted simulation or a looping
+    # recording, not a late message [s].
+    CLOCK_JUMP_S = 1.0
+
+    @property
+    def last_odometry_t(self) -> float:
+        """Stamp of the last odometry fused [s] (−inf before the first)."""
+        return self._last_odom_t
+
+    # ---- odometry ----
+    def odometry(self, t: float, x: float, y: float, yaw: float,
+                 clock_now: float = math.nan) -> Outcome:
+        """One odometry pose (odom frame) stamped t [s], received at ``clock_now`` (the
+        receiving clock, for the jump rule). Odometry is the prediction input: it must arrive in
+        time order; a late sample is not fused (robot_localization drops it too) and never
+        resets the filter ('duplicate' / 'out_of_order'). When the receiving clock jumps back the
+        order starts afresh (FusionCore resets itself on the time jump)."""
+        out = Outcome()
+        if clock_now < self._last_odom_clock - self.CLOCK_JUMP_S:
+            self._last_odom_t = -math.inf
+            self._odom_stamps.clear()
+        if math.isfinite(clock_now):
+            self._last_odom_clock = clock_now
+        if t <= self._last_odom_t:
+            if t in self._odom_stamps:
+                out.drops.append(Drop('duplicate', f'stamp {t:.6f} already received'))
+            else:
+                out.drops.append(Drop('out_of_order', f'stamp {self._last_odom_t - t:.3f} s '
+                                                      f'older than the last odometry'))
+            return out
+        if not self.core.add_odometry(t, x, y, yaw):
+            out.drops.append(Drop('out_of_order', f'stamp {t:.6f}'))
+            return out
+        self._last_odom_t = t
+        self._odom_stamps.append(t)
+        out.fused = True
+        return out
 
     def _too_old(self, t: float) -> Drop | None:
         """Older than history_length behind the newest data: outside the rewind/replay window
