@@ -192,54 +192,63 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
     if G == 0:
         return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad,
                                    checks)
-    col = np.arange(K)[None, :]
-    valid_b = col < nb[:, None]
-    burst = np.where(valid_b, fall - rise, 0.0)
+    # Column-major work: (K, G) arrays, so the per-group sums run over contiguous rows.
+    rise, fall = np.ascontiguousarray(rise.T), np.ascontiguousarray(fall.T)
+    col = np.arange(K)[:, None]
+    nbr = nb[None, :]
+    valid_b = col < nbr
+    burst = fall - rise
+    burst[~valid_b] = 0.0
     if K > 1:
-        gap = np.where(col[:, :-1] < (nb[:, None] - 1), rise[:, 1:] - fall[:, :-1], 0.0)
-        valid_g = col[:, :-1] < (nb[:, None] - 1)
+        valid_g = col[:-1] < (nbr - 1)
+        gap = rise[1:] - fall[:-1]
+        gap[~valid_g] = 0.0
     else:
-        gap = np.zeros((G, 0))
-        valid_g = np.zeros((G, 0), dtype=bool)
-    cb = book.classify(burst)
-    cg = book.classify(gap)
-    interior = valid_b & (col >= 1) & (col <= nb[:, None] - 2)
-    first_b = valid_b & (col == 0) & (nb[:, None] >= 2)
-    last_b = valid_b & (col == nb[:, None] - 1) & (nb[:, None] >= 2)
+        gap = np.zeros((0, G))
+        valid_g = np.zeros((0, G), dtype=bool)
+    cb = _classes(burst, book)
+    cg = _classes(gap, book)
+    interior = valid_b & (col >= 1) & (col <= nbr - 2)
+    two = nb >= 2
     # Durations that fit no code of the family.
-    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=1)
-    bad += np.sum(interior & ~book.valid_burst[cb], axis=1)
+    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=0)
+    bad += np.sum(interior & ~book.valid_burst[cb], axis=0)
     # Bursts longer than any run of the family: carriers of several beacons merged (OR).
     too_long = (book.max_burst_bits + book.tolerance_bits) * book.bit_ticks
-    long_cut = np.sum(last_b & (burst > too_long), axis=1) + \
-        np.sum(first_b & (burst > too_long + book.first_edge_slack_bits * book.bit_ticks), axis=1)
-    long_b = long_cut + np.sum(interior & (burst > too_long), axis=1)  # interior: already bad
+    rows = np.arange(G)
+    if K:
+        last_burst = burst[np.maximum(nb - 1, 0), rows]
+        long_cut = (two & (last_burst > too_long)).astype(np.int64) + \
+            (two & (burst[0] > too_long + book.first_edge_slack_bits * book.bit_ticks))
+    else:
+        long_cut = np.zeros(G, dtype=np.int64)
+    long_b = long_cut + np.sum(interior & (burst > too_long), axis=0)  # interior: already bad
     if book.constant_index >= 0:
         long_cut[:] = 0    # a constant-carrier code has no maximum burst
         long_b[:] = 0
     bad += long_cut
     C = book.n_classes
     if K >= 3:
-        # (gap, burst, gap) around every complete burst k = 1..nb−2.
-        key = (cg[:, :-1] * C + cb[:, 1:-1]) * C + cg[:, 1:]
-        m = interior[:, 1:-1]
-        comps_ok = (cg[:, :-1] > 0) & (cb[:, 1:-1] > 0) & (cg[:, 1:] > 0)
-        _vote(book.table_gbg[key], m, comps_ok, votes, bad)
+        # (gap, burst, gap) around every complete burst k = 1..nb−2 (class 0: a bad duration,
+        # already counted, never a vote).
+        key = (cg[:-1] * C + cb[1:-1]) * C + cg[1:]
+        m = interior[1:-1] & (cg[:-1] > 0) & (cb[1:-1] > 0) & (cg[1:] > 0)
+        _vote(book.table_gbg[key], m, votes, bad)
         # (burst, gap, burst) around every gap k = 1..nb−3 between two complete bursts.
-        key2 = (cb[:, 1:-2] * C + cg[:, 1:-1]) * C + cb[:, 2:-1] if K >= 4 else None
-        if key2 is not None:
-            m2 = interior[:, 1:-2] & interior[:, 2:-1]
-            comps2 = (cb[:, 1:-2] > 0) & (cg[:, 1:-1] > 0) & (cb[:, 2:-1] > 0)
-            _vote(book.table_bgb[key2], m2, comps2, votes, bad, checks)
+        if K >= 4:
+            key2 = (cb[1:-2] * C + cg[1:-1]) * C + cb[2:-1]
+            m2 = interior[1:-2] & interior[2:-1] & (cb[1:-2] > 0) & (cg[1:-1] > 0) & \
+                (cb[2:-1] > 0)
+            _vote(book.table_bgb[key2], m2, votes, bad, checks)
     if book.constant_index >= 0:
         # A single unbroken burst is the constant carrier (test code C_k).
         votes[:, book.constant_index] += (nb == 1)
-    n_voted = np.sum(votes > 0, axis=1)
+    n_voted = np.count_nonzero(votes, axis=1) if n_codes > 1 else (votes[:, 0] > 0).astype(
+        np.int64) if n_codes else np.zeros(G, dtype=np.int64)
     best = np.where(n_voted > 0, np.argmax(votes, axis=1), -1) if n_codes else \
         np.full(G, -1, dtype=np.int64)
     status = np.full(G, 2, dtype=np.int8)
     one = n_voted == 1
-    rows = np.arange(G)
     checked = checks[rows, np.maximum(best, 0)] >= min_checksums if n_codes else \
         np.zeros(G, dtype=bool)
     status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes) & checked] = 0
@@ -248,15 +257,30 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
     return GroupClassification(status, best, votes, bad, checks)
 
 
-def _vote(found: np.ndarray, mask: np.ndarray, comps_ok: np.ndarray, votes: np.ndarray,
-          bad: np.ndarray, checks: np.ndarray | None = None) -> None:
-    use = mask & comps_ok
-    bad += np.sum(use & (found == _NONE), axis=1)
-    hit = use & (found >= 0)
-    g, k = np.nonzero(hit)
-    np.add.at(votes, (g, found[g, k]), 1)
+def _classes(durations: np.ndarray, book: CodeBook) -> np.ndarray:
+    """:meth:`CodeBook.classify` as int32 (the classes index the lookup tables)."""
+    n = np.rint(durations / book.bit_ticks)
+    good = (n >= 1) & (n < book.n_classes) & \
+        (np.abs(durations - n * book.bit_ticks) <= book.tolerance_bits * book.bit_ticks)
+    n[~good] = 0
+    return n.astype(np.int32)
+
+
+def _vote(found: np.ndarray, use: np.ndarray, votes: np.ndarray, bad: np.ndarray,
+          checks: np.ndarray | None = None) -> None:
+    """Count the looked-up triples (``found``, ``use``: (K', G)): a vote per group and code for
+    a match in one code, a bad duration for a triple in no code (ambiguous: neither)."""
+    bad += np.sum(use & (found == _NONE), axis=0)
+    G, n_codes = votes.shape
+    if n_codes == 1:
+        hits = np.sum(use & (found == 0), axis=0)[:, None]
+    else:
+        flat = np.where(use & (found >= 0), found * G + np.arange(G)[None, :], -1)
+        flat = flat[flat >= 0]
+        hits = np.bincount(flat, minlength=G * n_codes).reshape(n_codes, G).T
+    votes += hits
     if checks is not None:
-        np.add.at(checks, (g, found[g, k]), 1)
+        checks += hits
 
 
 class EdgeStreamDecoder:

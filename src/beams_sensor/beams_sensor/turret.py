@@ -422,15 +422,25 @@ def gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns) -> tuple[np.ndarra
     ur, uf = u_r - base, u_f - base
     n_rep = int(np.ceil(np.max(uf) / L)) + 2
     reps = (np.arange(n_rep, dtype=float) - 1.0) * L                  # start one period early
-    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)[None, :]
-    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)[None, :]
-    s = np.maximum(S, ur[:, None])
-    e = np.minimum(E, uf[:, None])
-    valid = e > s                          # a contiguous block of each row (runs are sorted)
+    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)
+    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)
+    # The ON runs cut by the window [ur, uf] are a contiguous block of the (sorted) runs: those
+    # ending after ur (a suffix, E increases) and starting before uf (a prefix, S increases).
+    first = np.searchsorted(E, ur, side='right')
+    n = np.searchsorted(S, uf, side='left') - first
+    n = np.where(uf > ur, np.maximum(n, 0), 0)
+    width = int(n.max())
+    col = np.arange(width)
+    idx = np.minimum(first[:, None] + col[None, :], S.size - 1)
+    pad = col[None, :] >= n[:, None]
+    s = np.maximum(S[idx], ur[:, None])
+    e = np.minimum(E[idx], uf[:, None])
     scale = (c_f - c_r) / (uf - ur)        # u and c are both linear in time over the window
     s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
     e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
-    return _compact(valid, s, e)
+    s[pad] = np.nan
+    e[pad] = np.nan
+    return s, e
 
 
 def merge_bursts(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,236 @@
+"""The optimised turret, decoder and localization paths against their straightforward versions.
+
+Each ``_reference_*`` function below is the code as it was before it was optimised (issue 10's
+offline speed, issue 14's Table II time), kept here verbatim as the specification: the fast path
+must give the same outputs on random cases (bit-identical where the arithmetic is the same,
+within rounding where only the evaluation order changed). No timing here: speed is measured by
+``bench/bench_sim.py``.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from beams_sensor.decoder import CodeBook, GroupClassification
+
+from beams_beacons.codes import beams_code
+from beams_sensor.turret import CodeRuns, code_runs, gate_code
+
+RNG_SEEDS = range(40)
+
+
+# --------------------------------------------------------------------------------------------
+# turret.gate_code: searchsorted of the cut runs instead of a grid and a stable argsort
+# --------------------------------------------------------------------------------------------
+
+def _reference_compact(keep, *arrays):
+    if keep.size == 0:
+        return arrays
+    order = np.argsort(~keep, axis=1, kind='stable')
+    n = keep.sum(axis=1)
+    width = int(n.max()) if n.size else 0
+    order = order[:, :width]
+    pad = np.arange(width)[None, :] >= n[:, None]
+    out = []
+    for a in arrays:
+        b = np.take_along_axis(a, order, axis=1)
+        b[pad] = np.nan
+        out.append(b)
+    return tuple(out)
+
+
+def _reference_gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns):
+    c_r = np.atleast_1d(np.asarray(c_rise, dtype=float))
+    c_f = np.atleast_1d(np.asarray(c_fall, dtype=float))
+    u_r = np.atleast_1d(np.asarray(u_rise, dtype=float))
+    u_f = np.atleast_1d(np.asarray(u_fall, dtype=float))
+    M = c_r.size
+    if M == 0:
+        return np.zeros((0, 0)), np.zeros((0, 0))
+    if runs.constant:
+        return c_r[:, None].copy(), c_f[:, None].copy()
+    L = runs.length
+    base = np.floor(u_r / L) * L
+    ur, uf = u_r - base, u_f - base
+    n_rep = int(np.ceil(np.max(uf) / L)) + 2
+    reps = (np.arange(n_rep, dtype=float) - 1.0) * L
+    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)[None, :]
+    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)[None, :]
+    s = np.maximum(S, ur[:, None])
+    e = np.minimum(E, uf[:, None])
+    valid = e > s
+    scale = (c_f - c_r) / (uf - ur)
+    s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
+    e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
+    return _reference_compact(valid, s, e)
+
+
+CODES = ['110', '1011', beams_code(1, 5), beams_code(3, 5), beams_code(2, 7), '1' * 5 + '0',
+         '1010011101', '1']
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_gate_code_equals_the_grid_version(seed):
+    rng = np.random.default_rng(seed)
+    code = CODES[seed % len(CODES)]
+    M = int(rng.integers(1, 300))
+    c_r = rng.uniform(-1e6, 1e6, M)
+    width_bits = np.where(rng.random(M) > 0.05, rng.uniform(0.0, 80.0, M), 1e-9)  # some tiny
+    bit_counts = rng.uniform(5.0, 30.0)
+    c_f = c_r + width_bits * bit_counts
+    u_r = rng.uniform(-1e5, 1e5, M)
+    if seed % 3 == 0:
+        u_r = np.round(u_r)                       # windows opening exactly on a bit boundary
+    u_f = u_r + width_bits
+    got = gate_code(c_r, c_f, u_r, u_f, code_runs(code))
+    want = _reference_gate_code(c_r, c_f, u_r, u_f, code_runs(code))
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+
+
+# --------------------------------------------------------------------------------------------
+# decoder.classify_groups: (K, G) layout, bincount votes instead of np.add.at
+# --------------------------------------------------------------------------------------------
+
+_NONE, _AMBIGUOUS = -1, -2
+
+
+def _reference_classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, book: CodeBook, *,
+                    max_bad: int = 0, min_votes: int = 1, min_checksums: int = 0,
+                    extra_bad: np.ndarray | None = None) -> GroupClassification:
+    rise = np.asarray(rise, dtype=float)
+    fall = np.asarray(fall, dtype=float)
+    nb = np.asarray(n_bursts, dtype=np.int64)
+    G = nb.size
+    K = rise.shape[1] if rise.ndim == 2 else 0
+    n_codes = len(book.ids)
+    votes = np.zeros((G, n_codes), dtype=np.int64)
+    checks = np.zeros((G, n_codes), dtype=np.int64)
+    bad = (np.zeros(G, dtype=np.int64) if extra_bad is None
+           else np.asarray(extra_bad, np.int64).copy())
+    if G == 0:
+        return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad,
+                                   checks)
+    col = np.arange(K)[None, :]
+    valid_b = col < nb[:, None]
+    burst = np.where(valid_b, fall - rise, 0.0)
+    if K > 1:
+        gap = np.where(col[:, :-1] < (nb[:, None] - 1), rise[:, 1:] - fall[:, :-1], 0.0)
+        valid_g = col[:, :-1] < (nb[:, None] - 1)
+    else:
+        gap = np.zeros((G, 0))
+        valid_g = np.zeros((G, 0), dtype=bool)
+    cb = book.classify(burst)
+    cg = book.classify(gap)
+    interior = valid_b & (col >= 1) & (col <= nb[:, None] - 2)
+    first_b = valid_b & (col == 0) & (nb[:, None] >= 2)
+    last_b = valid_b & (col == nb[:, None] - 1) & (nb[:, None] >= 2)
+    # Durations that fit no code of the family.
+    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=1)
+    bad += np.sum(interior & ~book.valid_burst[cb], axis=1)
+    # Bursts longer than any run of the family: carriers of several beacons merged (OR).
+    too_long = (book.max_burst_bits + book.tolerance_bits) * book.bit_ticks
+    long_cut = np.sum(last_b & (burst > too_long), axis=1) + \
+        np.sum(first_b & (burst > too_long + book.first_edge_slack_bits * book.bit_ticks), axis=1)
+    long_b = long_cut + np.sum(interior & (burst > too_long), axis=1)  # interior: already bad
+    if book.constant_index >= 0:
+        long_cut[:] = 0    # a constant-carrier code has no maximum burst
+        long_b[:] = 0
+    bad += long_cut
+    C = book.n_classes
+    if K >= 3:
+        # (gap, burst, gap) around every complete burst k = 1..nb−2.
+        key = (cg[:, :-1] * C + cb[:, 1:-1]) * C + cg[:, 1:]
+        m = interior[:, 1:-1]
+        comps_ok = (cg[:, :-1] > 0) & (cb[:, 1:-1] > 0) & (cg[:, 1:] > 0)
+        _reference_vote(book.table_gbg[key], m, comps_ok, votes, bad)
+        # (burst, gap, burst) around every gap k = 1..nb−3 between two complete bursts.
+        key2 = (cb[:, 1:-2] * C + cg[:, 1:-1]) * C + cb[:, 2:-1] if K >= 4 else None
+        if key2 is not None:
+            m2 = interior[:, 1:-2] & interior[:, 2:-1]
+            comps2 = (cb[:, 1:-2] > 0) & (cg[:, 1:-1] > 0) & (cb[:, 2:-1] > 0)
+            _reference_vote(book.table_bgb[key2], m2, comps2, votes, bad, checks)
+    if book.constant_index >= 0:
+        # A single unbroken burst is the constant carrier (test code C_k).
+        votes[:, book.constant_index] += (nb == 1)
+    n_voted = np.sum(votes > 0, axis=1)
+    best = np.where(n_voted > 0, np.argmax(votes, axis=1), -1) if n_codes else \
+        np.full(G, -1, dtype=np.int64)
+    status = np.full(G, 2, dtype=np.int8)
+    one = n_voted == 1
+    rows = np.arange(G)
+    checked = checks[rows, np.maximum(best, 0)] >= min_checksums if n_codes else \
+        np.zeros(G, dtype=bool)
+    status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes) & checked] = 0
+    status[one & (bad > max_bad)] = 3                   # one code, bad durations: invalid
+    status[(n_voted >= 2) | (long_b > 0)] = 1           # several codes or merged carriers
+    return GroupClassification(status, best, votes, bad, checks)
+
+
+def _reference_vote(found: np.ndarray, mask: np.ndarray, comps_ok: np.ndarray, votes: np.ndarray,
+          bad: np.ndarray, checks: np.ndarray | None = None) -> None:
+    use = mask & comps_ok
+    bad += np.sum(use & (found == _NONE), axis=1)
+    hit = use & (found >= 0)
+    g, k = np.nonzero(hit)
+    np.add.at(votes, (g, found[g, k]), 1)
+    if checks is not None:
+        np.add.at(checks, (g, found[g, k]), 1)
+
+
+def _random_groups(rng, book_bits, n_groups, K):
+    """Random edge groups: whole-bit durations with jitter, some off-grid, some very long."""
+    bit = 19.25
+    n = rng.integers(1, 12, size=(n_groups, 2 * K))
+    n[rng.random(n.shape) < 0.03] = rng.integers(20, 40)
+    d = n * bit + rng.normal(0.0, rng.choice([0.5, 4.0, 9.0]), n.shape)
+    d = np.maximum(d, 1.0)
+    edges = np.cumsum(d, axis=1) + rng.uniform(0, 62_400, (n_groups, 1))
+    rise, fall = edges[:, 0::2].copy(), edges[:, 1::2].copy()
+    nb = rng.integers(0, K + 1, n_groups)
+    pad = np.arange(K)[None, :] >= nb[:, None]
+    fill = rng.choice([-1.0, np.nan])
+    rise[pad] = fill
+    fall[pad] = fill
+    return rise, fall, nb
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_classify_groups_equals_the_row_major_version(seed):
+    from beams_sensor.decoder import CodeBook, classify_groups
+
+    rng = np.random.default_rng(100 + seed)
+    families = [{0: beams_code(1, 5)},
+                {i: beams_code(i, 5) for i in range(1, 5)},
+                {i: beams_code(i, 7) for i in range(1, 6)},
+                {0: '1', 1: beams_code(2, 5)},
+                {7: '1011', 8: '110'}]
+    codes = families[seed % len(families)]
+    book = CodeBook(codes, bit_ticks=19.25, tolerance_bits=float(rng.uniform(0.2, 0.45)))
+    if seed % 4 < 2:
+        K = int(rng.integers(0, 14))
+        rise, fall, nb = _random_groups(rng, 19.25, int(rng.integers(1, 400)), K)
+    else:       # real windows of one of the codes, jittered edges: mostly decodable
+        from beams_sensor.turret import (BeaconEmitter, ReceiverModel, TurretTiming,
+                                         simulate_static_turns)
+        bid = list(codes)[int(rng.integers(len(codes)))]
+        beacon = BeaconEmitter(bid, 1.0, 0.0, 0.0, codes[bid])
+        rx = ReceiverModel(first_edge_sigma_s=float(rng.uniform(0, 30e-6)),
+                           edge_sigma_s=float(rng.uniform(0, 4e-6)))
+        edges = simulate_static_turns(beacon, math.radians(rng.uniform(0.5, 6.0)),
+                                      float(rng.uniform(0, 2 * math.pi)), np.arange(300),
+                                      timing=TurretTiming(), receiver=rx, rng=rng,
+                                      phase_offsets_s=rng.uniform(0, 1e-3, 300))
+        rise, fall = edges.ticks()
+        nb = edges.n_bursts
+    kw = dict(max_bad=int(rng.integers(0, 3)), min_votes=int(rng.integers(1, 3)),
+              min_checksums=int(rng.integers(0, 3)))
+    extra = rng.integers(0, 2, nb.size) if seed % 2 else None
+    got = classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
+    want = _reference_classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
+    for name in ('status', 'code_index', 'votes', 'bad', 'checksums'):
+        g, w = getattr(got, name), getattr(want, name)
+        assert g.dtype == w.dtype, name
+        np.testing.assert_array_equal(g, w, err_msg=name)
