@@ -234,3 +234,99 @@ def test_classify_groups_equals_the_row_major_version(seed):
         g, w = getattr(got, name), getattr(want, name)
         assert g.dtype == w.dtype, name
         np.testing.assert_array_equal(g, w, err_msg=name)
+
+
+# --------------------------------------------------------------------------------------------
+# turret.find_windows: Newton on floats with the analytic derivative (pose.state) against the
+# array Newton with the finite difference at c + 1 (kept for plain pose callables)
+# --------------------------------------------------------------------------------------------
+
+def _random_history(rng, n=60, dt=0.02):
+    from beams_sensor.turret import PoseHistory
+
+    h = PoseHistory(max_age_s=2.0)
+    x, y, yaw = rng.uniform(0.5, 2.5), rng.uniform(0.5, 1.8), rng.uniform(-math.pi, math.pi)
+    t = rng.uniform(0.0, 5.0)
+    v, w = rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0) * (rng.random() > 0.2)
+    for _ in range(n):
+        t += dt
+        if rng.random() < 0.1:
+            v, w = rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0)
+        x += v * dt * math.cos(yaw)
+        y += v * dt * math.sin(yaw)
+        yaw = (yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
+        h.add(t, x, y, yaw, v, 0.0 if rng.random() < 0.7 else rng.uniform(-0.1, 0.1), w)
+    return h
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_pose_state_is_the_pose_function_and_its_rate(seed):
+    from beams_sensor.turret import Trajectory
+
+    rng = np.random.default_rng(200 + seed)
+    hist = _random_history(rng)
+    t_last = hist.last_time
+    traj = Trajectory(np.cumsum(rng.uniform(0.01, 0.1, 30)), rng.uniform(0, 3, 30),
+                      rng.uniform(0, 2, 30), rng.uniform(-3, 3, 30))
+    times = np.concatenate([rng.uniform(t_last - 1.5, t_last + 0.2, 50), [t_last],
+                            hist._times[-5:], [hist._times[0] - 0.1, hist._times[0]]])
+    for f, ts in ((hist, times), (traj, np.concatenate([rng.uniform(-0.5, 3.5, 50), traj.t]))):
+        x, y, yaw = f(ts)
+        for k, t in enumerate(ts.tolist()):
+            st = f.state(t)
+            assert st[:3] == pytest.approx((x[k], y[k], yaw[k]), rel=1e-15, abs=1e-15)
+            # the rate: a one-sided difference on the side the segment continues
+            eps = 1e-7
+            ahead = np.array(f(np.array([t + eps]))).ravel()
+            if any(s == t for s in (f._times if f is hist else f.t.tolist())):
+                continue                         # a kink: either side's slope is right
+            assert st[3:] == pytest.approx(tuple((ahead - np.array(st[:3])) / eps), abs=2e-5)
+
+
+def test_find_windows_matches_the_finite_difference_newton():
+    found = sum(_compare_find_windows(seed) for seed in range(60))
+    assert found > 100          # the cases do have windows, rises and falls on both paths
+
+
+def _compare_find_windows(seed):
+    from beams_sensor.motor import SlippingTurretTiming
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel, find_windows
+
+    rng = np.random.default_rng(300 + seed)
+    hist = _random_history(rng)
+    timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
+                                  t0_s=float(rng.uniform(-1, 1)),
+                                  speed_error=float(rng.uniform(-0.02, 0.02)))
+    rx = ReceiverModel(fov_sigma_rad=math.radians(rng.uniform(0.5, 2.0)),
+                       max_half_window_rad=math.radians(rng.choice([3.0, 20.0])))
+    beacons = [BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)), float(rng.uniform(-0.5, 2.5)),
+                             float(rng.uniform(0, 0.5)), power_w_sr=float(rng.uniform(0.005, 0.2)))
+               for i in range(int(rng.integers(1, 7)))]
+    mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+    c_lo = float(timing.count_at(hist.last_time - rng.uniform(0.05, 1.0)))
+    c_hi = c_lo + float(rng.uniform(100.0, 2 * 62_400))
+    kw = dict(timing=timing, receiver=rx, mount=mount)
+    fast = find_windows(beacons, hist, c_lo, c_hi, **kw)
+    slow = find_windows(beacons, lambda t: hist(t), c_lo, c_hi, **kw)   # no .state: arrays
+    assert [w.beacon_id for w in fast] == [w.beacon_id for w in slow]
+    for a, b in zip(fast, slow):
+        assert a.rise_count == pytest.approx(b.rise_count, abs=1e-6)
+        assert a.fall_count == pytest.approx(b.fall_count, abs=1e-6)
+        assert a.bearing == pytest.approx(b.bearing, abs=1e-9)
+        assert a.distance_m == pytest.approx(b.distance_m, abs=1e-9)
+        assert a.time_s == pytest.approx(b.time_s, abs=1e-12)
+    return len(fast)
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_compact_of_one_row_equals_the_argsort_version(seed):
+    from beams_sensor.turret import _compact
+
+    rng = np.random.default_rng(400 + seed)
+    n = int(rng.integers(0, 50))
+    keep = rng.random((1, n)) < rng.uniform(0, 1)
+    a, b = rng.normal(size=(1, n)), rng.normal(size=(1, n))
+    got, want = _compact(keep, a, b), _reference_compact(keep, a, b)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)

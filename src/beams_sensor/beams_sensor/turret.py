@@ -22,6 +22,7 @@ become integer "ticks" (the integer part of the count, as a capture module latch
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass, field
@@ -311,6 +312,43 @@ class Trajectory:
         flat = t.reshape(-1)
         return tuple(self._interp(flat, v).reshape(t.shape) for v in (self.x, self.y, self.yaw))
 
+    def state(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """(x, y, yaw, dx/dt, dy/dt, dyaw/dt) at one time ``t`` [s]: the pose as ``self(t)``
+        gives it (same arithmetic), and the velocity of the segment it lies on."""
+        ts = self.t
+        n = ts.size
+        if n == 1:
+            return float(self.x[0]), float(self.y[0]), float(self.yaw[0]), 0.0, 0.0, 0.0
+        if not hasattr(self, '_lists'):
+            self._lists = (ts.tolist(), self.x.tolist(), self.y.tolist(), self.yaw.tolist())
+        tl, *vals = self._lists
+        if t < tl[0]:
+            j, ext = 0, True
+        elif t > tl[-1]:
+            j, ext = n - 2, True
+        else:
+            j, ext = min(bisect.bisect_right(tl, t) - 1, n - 2), False
+        out, rates = [], []
+        for v in vals:
+            rate = (v[j + 1] - v[j]) / (tl[j + 1] - tl[j])
+            if ext and j == 0:
+                out.append(v[0] + (t - tl[0]) * (v[1] - v[0]) / (tl[1] - tl[0]))
+            elif ext:
+                out.append(v[-1] + (t - tl[-1]) * (v[-1] - v[-2]) / (tl[-1] - tl[-2]))
+            else:
+                out.append(_interp1(t, tl, v, j))
+            rates.append(rate)
+        return out[0], out[1], out[2], rates[0], rates[1], rates[2]
+
+
+def _interp1(t: float, ts: list, v: list, j: int) -> float:
+    """``np.interp(t, ts, v)`` for one ``t`` with ts[j] <= t <= ts[j+1] (same arithmetic)."""
+    if t == ts[j]:
+        return v[j]
+    if j + 1 == len(ts) - 1 and t == ts[j + 1]:
+        return v[j + 1]
+    return (v[j + 1] - v[j]) / (ts[j + 1] - ts[j]) * (t - ts[j]) + v[j]
+
 
 class PoseHistory:
     """Pose function built from timestamped odometry (ground truth) as it arrives.
@@ -326,6 +364,7 @@ class PoseHistory:
             raise ValueError(f'max_age_s must be > 0, got {max_age_s}')
         self.max_age_s = float(max_age_s)
         self._rows: list[tuple[float, float, float, float, float, float, float]] = []
+        self._times: list[float] = []               # the rows' times (for bisect)
         self._array: np.ndarray | None = None      # _rows as an array, built when asked
 
     def __len__(self) -> int:
@@ -347,8 +386,10 @@ class PoseHistory:
             prev = self._rows[-1][3]
             yaw = prev + ((yaw - prev + math.pi) % (2 * math.pi) - math.pi)
         self._rows.append((t, x, y, yaw, vx, vy, wz))
+        self._times.append(t)
         while len(self._rows) > 2 and self._rows[0][0] < t - self.max_age_s:
             self._rows.pop(0)
+            self._times.pop(0)
         self._array = None
 
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -379,6 +420,44 @@ class PoseHistory:
             yaw[late] = th
         return x, y, yaw
 
+    def state(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """(x, y, yaw, dx/dt, dy/dt, dyaw/dt) at one time ``t`` [s]: the pose as ``self(t)``
+        gives it (same arithmetic), and the velocity it moves with there (the segment's between
+        samples, the twist's after the last one, zero before the first)."""
+        rows = self._rows
+        if not rows:
+            raise ValueError('pose history is empty')
+        t1, x1, y1, th1, vx, vy, wz = rows[-1]
+        if t > t1:
+            dt = t - t1
+            th = th1 + wz * dt
+            if abs(wz) > 1e-9:
+                sx = (math.sin(th) - math.sin(th1)) / wz
+                cx = (math.cos(th1) - math.cos(th)) / wz
+            else:
+                sx = dt * math.cos(th1)
+                cx = dt * math.sin(th1)
+            c, s = math.cos(th), math.sin(th)
+            return (x1 + vx * sx - vy * cx, y1 + vx * cx + vy * sx, th,
+                    vx * c - vy * s, vx * s + vy * c, wz)
+        times = self._times
+        if t <= times[0]:
+            r = rows[0]
+            return r[1], r[2], r[3], 0.0, 0.0, 0.0
+        j = bisect.bisect_right(times, t) - 1
+        if j >= len(rows) - 1:                  # t == t1
+            r = rows[-1]
+            a = rows[-2]
+            dt = r[0] - a[0]
+            return r[1], r[2], r[3], (r[1] - a[1]) / dt, (r[2] - a[2]) / dt, (r[3] - a[3]) / dt
+        a, b = rows[j], rows[j + 1]
+        dt = b[0] - a[0]
+        rx, ry, rth = (b[1] - a[1]) / dt, (b[2] - a[2]) / dt, (b[3] - a[3]) / dt
+        if t == a[0]:
+            return a[1], a[2], a[3], rx, ry, rth
+        u = t - a[0]
+        return rx * u + a[1], ry * u + a[2], rth * u + a[3], rx, ry, rth
+
 
 # --------------------------------------------------------------------------------------------
 # The receiver output: code AND window, AND hypothesis, jitter, capture
@@ -388,6 +467,9 @@ def _compact(keep: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     """Move the kept entries of each row to the left (order preserved), NaN elsewhere."""
     if keep.size == 0:
         return arrays
+    if keep.shape[0] == 1:               # one row (the stream path): no padding to do
+        k = keep[0]
+        return tuple(a[:, k] for a in arrays)
     order = np.argsort(~keep, axis=1, kind='stable')
     n = keep.sum(axis=1)
     width = int(n.max()) if n.size else 0
@@ -646,10 +728,91 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
         return []
     f0, f1 = f[b_idx, k_idx], f[b_idx, k_idx + 1]
     c = grid[k_idx] + step * (-f0) / (f1 - f0)
+    if hasattr(pose, 'state'):
+        out = _refine_windows(pose, timing, mount, beacons, receiver, b_idx.tolist(), c.tolist(),
+                              c_lo, c_hi)
+    else:
+        out = _refine_windows_fd(pose, timing, mount, beacons, bx, by, bz, pw, receiver, b_idx,
+                                 c, c_lo, c_hi)
+    out.sort(key=lambda w: w.rise_count)
+    return out
+
+
+def _refine_windows(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
+                    b_idx: list, c_start: list, c_lo: float, c_hi: float) -> list[WindowTruth]:
+    """Newton refinement of the bracketed crossings, one at a time on floats, with the analytic
+    derivative of δ(c) ± h(c) (``pose.state`` gives the robot's velocity): the root of the
+    same equation as :func:`_refine_windows_fd`, in fewer evaluations and without numpy's
+    per-call cost on arrays of one or two crossings."""
+    f_hz, t0 = timing.timer_hz, timing.t0_s
+    zc = timing.zero_count
+    Tt = float(getattr(timing, 'true_ticks_per_turn', timing.ticks_per_turn))
+    T = timing.ticks_per_turn
+    two_pi = 2.0 * math.pi
+    psi_rate = two_pi / Tt
+    mx, my, mz = mount
+    sigma, p_th = receiver.fov_sigma_rad, receiver.threshold_w_m2
+    h_max = receiver.max_half_window_rad
+    state = pose.state
+
+    def geometry(c: float, b: BeaconEmitter, rates: bool):
+        t = t0 + c / f_hz
+        x, y, yaw, xd, yd, wd = state(t)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        ox, oy = cy * mx - sy * my, sy * mx + cy * my
+        dx, dy, dz = b.x - (x + ox), b.y - (y + oy), b.z - mz
+        beta = math.atan2(dy, dx)
+        r2 = dx * dx + dy * dy
+        dist = math.sqrt(r2 + dz * dz)
+        psi = yaw + two_pi * (c - zc) / Tt
+        delta = (psi - beta + math.pi) % two_pi - math.pi
+        ratio = b.power_w_sr / (dist * dist * p_th)
+        if ratio > 1.0:
+            h = min(sigma * math.sqrt(2.0 * math.log(ratio)), h_max)
+        else:
+            h = math.nan
+        if not rates:
+            return delta, h, beta, yaw, dist, t
+        txd, tyd = xd - wd * oy, yd + wd * ox              # the turret's velocity in map
+        d_delta = (wd - (dy * txd - dx * tyd) / r2) / f_hz + psi_rate
+        d_h = 0.0
+        if h < h_max:                                      # dh/dd = −2σ²/(d h)
+            d_h = 2.0 * sigma * sigma / (dist * h) * (dx * txd + dy * tyd) / dist / f_hz
+        return delta, h, d_delta, d_h
+
+    def newton(c: float, b: BeaconEmitter, sign: float) -> float:
+        # Quadratic convergence from the bracket; stop once the crossing moved by less than
+        # 1e-7 count, far below the 1-tick quantisation of the capture.
+        for _ in range(6):
+            delta, h, d_delta, d_h = geometry(c, b, True)
+            step_c = (delta + sign * h) / (d_delta + sign * d_h)
+            c = c - step_c
+            if not abs(step_c) >= 1e-7:
+                break
+        return c
+
+    out = []
+    for i, c in zip(b_idx, c_start):
+        b = beacons[i]
+        c_r = newton(c, b, +1.0)
+        if not math.isfinite(c_r):
+            continue
+        h_r = geometry(c_r, b, False)[1]
+        c_f = newton(c_r + 2.0 * h_r / two_pi * T, b, -1.0)
+        if not (math.isfinite(c_f) and c_f > c_r and c_f >= c_lo and c_r <= c_hi):
+            continue
+        _, _, beta, yaw, dist, t_m = geometry(0.5 * (c_r + c_f), b, False)
+        out.append(WindowTruth(b.beacon_id, c_r, c_f, (beta - yaw) % two_pi, dist, t_m))
+    return out
+
+
+def _refine_windows_fd(pose, timing, mount, beacons, bx, by, bz, pw, receiver, b_idx, c,
+                       c_lo, c_hi) -> list[WindowTruth]:
+    """Newton refinement of all crossings at once with a finite-difference derivative (any pose
+    callable t -> (x, y, yaw) arrays)."""
+    T = timing.ticks_per_turn
 
     def newton(c: np.ndarray, sign: float) -> np.ndarray:
-        # Converges quadratically from the bracket (a few iterations); stop once every crossing
-        # moved by less than 1e-7 count, far below the 1-tick quantisation of the capture.
         for _ in range(6):
             d0, h0, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c, b_idx)
             d1, h1, *_ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c + 1.0, b_idx)
@@ -668,10 +831,8 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     b_idx, c_r, c_f = b_idx[ok], c_r[ok], c_f[ok]
     c_m = 0.5 * (c_r + c_f)
     _, _, bearing, dist, t_m = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, c_m, b_idx)
-    out = [WindowTruth(beacons[i].beacon_id, float(r), float(fa), float(br), float(d), float(tm))
-           for i, r, fa, br, d, tm in zip(b_idx, c_r, c_f, bearing, dist, t_m)]
-    out.sort(key=lambda w: w.rise_count)
-    return out
+    return [WindowTruth(beacons[i].beacon_id, float(r), float(fa), float(br), float(d), float(tm))
+            for i, r, fa, br, d, tm in zip(b_idx, c_r, c_f, bearing, dist, t_m)]
 
 
 def simulate_interval(beacons: Sequence[BeaconEmitter], pose, t_start: float, t_end: float, *,
