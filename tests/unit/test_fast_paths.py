@@ -330,3 +330,22 @@ def test_compact_of_one_row_equals_the_argsort_version(seed):
     for g, w in zip(got, want):
         assert g.shape == w.shape
         np.testing.assert_array_equal(g, w)
+
+
+# --------------------------------------------------------------------------------------------
+# bounds.bound_along_run: the true poses of all events interpolated at once
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_truth_at_equals_the_per_event_interpolator(seed):
+    from localization.bounds import _truth_at, _truth_interpolator
+
+    rng = np.random.default_rng(500 + seed)
+    n = int(rng.integers(1, 200))
+    truth = np.column_stack([rng.permutation(np.cumsum(rng.uniform(0.001, 0.05, n))),
+                             rng.uniform(0, 3, n), rng.uniform(0, 2, n),
+                             rng.uniform(-math.pi, math.pi, n)])
+    t0, t1, at = _truth_interpolator(truth)
+    times = np.sort(np.concatenate([rng.uniform(t0, t1, 50), truth[:5, 0]]))
+    for got, t in zip(_truth_at(truth, times), times):
+        np.testing.assert_array_equal(got, at(float(t)))

@@ -356,6 +356,17 @@ def _truth_interpolator(truth):
     return tr[0, 0], tr[-1, 0], at
 
 
+def _truth_at(truth, times) -> list[np.ndarray]:
+    """``_truth_interpolator(truth)[2](t)`` for every t of ``times`` (the same values: np.interp
+    is elementwise, the heading wrapped one float at a time as there)."""
+    tr = np.asarray(truth, dtype=float).reshape(-1, 4)
+    tr = tr[np.argsort(tr[:, 0], kind='stable')]
+    yaw = np.unwrap(tr[:, 3])
+    t = np.asarray(times, dtype=float)
+    x, y, th = (np.interp(t, tr[:, 0], v).tolist() for v in (tr[:, 1], tr[:, 2], yaw))
+    return [np.array([a, b, wrap_angle(c)]) for a, b, c in zip(x, y, th)]
+
+
 def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
                     bearings: Iterable[BearingRecord] = (),
                     range_differences: Iterable[RangeDifferenceRecord] = (),
@@ -375,17 +386,18 @@ def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
     events += [(float(t), 1, k) for k, t in enumerate(q)]
     events = [e for e in events if t_first <= e[0] <= t_last]
     events.sort(key=lambda e: (e[0], e[1]))
+    poses = _truth_at(truth, [e[0] for e in events])     # = at(t) of each event, in one go
     pos = np.full(q.shape, np.nan)
     head = np.full(q.shape, np.nan)
     bound: PosteriorBound | None = None
     t_prev = None
-    for t, kind, item in events:
+    for (t, kind, item), true_pose in zip(events, poses):
         if bound is None:
             if kind == 1:
                 continue        # no measurement yet: no bound
-            bound = PosteriorBound(noise, at(t))
+            bound = PosteriorBound(noise, true_pose)
         else:
-            bound.predict_to(at(t), t - t_prev)
+            bound.predict_to(true_pose, t - t_prev)
         t_prev = t
         if kind == 1:
             pos[item], head[item] = bound.std()
