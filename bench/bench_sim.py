@@ -57,7 +57,9 @@ PARENT = {'turret: find_windows': 'turret: step (capture stream)',
 
 @contextlib.contextmanager
 def stage_timers():
-    """Wrap every stage in STAGES with a wall-clock accumulator; yields {stage: seconds}."""
+    """Wrap every stage in STAGES with a CPU-time accumulator (the machine may be shared: CPU
+    time is what the stage costs, wall time also holds the other processes' turns); yields
+    {stage: seconds}."""
     import importlib
 
     acc: dict[str, float] = {}
@@ -69,11 +71,11 @@ def stage_timers():
         acc.setdefault(name, 0.0)
 
         def wrapped(*a, __fn=fn, __name=name, **k):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             try:
                 return __fn(*a, **k)
             finally:
-                acc[__name] += time.perf_counter() - t0
+                acc[__name] += time.process_time() - t0
         functools.update_wrapper(wrapped, fn)
         setattr(owner, attr, wrapped)
         undo.append((owner, attr, fn))
@@ -85,13 +87,13 @@ def stage_timers():
 
 
 def breakdown(spec, duration: float) -> dict:
-    """{stage: {'s', 'share'}} of one run (seed 0), plus the rest of ``simulate``'s time."""
+    """{stage: {'s', 'share'}} of one run (seed 0) in CPU seconds, plus the rest of ``simulate``."""
     from beams_system.offline import simulate
 
     with stage_timers() as acc:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         simulate(spec, duration, 0)
-        total = time.perf_counter() - t0
+        total = time.process_time() - t0
     out = {}
     for name, s in acc.items():
         out[name] = {'s': s, 'share': s / total}
@@ -151,7 +153,7 @@ def main() -> int:
             print(f'against {args.baseline}: {v["cpu_ratio"]:.2f}x less CPU, '
                   f'{v["wall_ratio"]:.2f}x less wall; same RMSE: {v["rmse_same"]}')
         b = out['breakdown']
-        print(f'\nwhere the time goes (seed 0, {b["total_s"]:.3f} s with the timers):')
+        print(f'\nwhere the time goes (seed 0, {b["total_s"]:.3f} s of CPU with the timers):')
         for name, v in sorted(b['stages'].items(), key=lambda kv: -kv[1]['s']):
             inner = '   (inside the turret step)' if PARENT.get(name) else ''
             print(f'  {name:40s} {v["s"]:7.3f} s  {100 * v["share"]:5.1f} %{inner}')

@@ -171,8 +171,9 @@ class ReceiverModel:
         """Half angular window h [rad] where P_IR(±h) = P_th (eq. 4); NaN when out of range."""
         ratio = (np.asarray(intensity_w_sr, dtype=float)
                  / (np.asarray(distance_m, dtype=float) ** 2 * self.threshold_w_m2))
-        with np.errstate(invalid='ignore', divide='ignore'):
-            h = self.fov_sigma_rad * np.sqrt(2.0 * np.log(ratio))
+        # log of max(ratio, 1): the same h where the beacon is in range, no 0/negative log to
+        # silence elsewhere (NaN there)
+        h = self.fov_sigma_rad * np.sqrt(2.0 * np.log(np.maximum(ratio, 1.0)))
         h = np.where(ratio > 1.0, np.minimum(h, self.max_half_window_rad), np.nan)
         return h if h.ndim else float(h)
 
@@ -365,7 +366,7 @@ class PoseHistory:
         self.max_age_s = float(max_age_s)
         self._rows: list[tuple[float, float, float, float, float, float, float]] = []
         self._times: list[float] = []               # the rows' times (for bisect)
-        self._array: np.ndarray | None = None      # _rows as an array, built when asked
+        self._array: tuple | None = None           # _rows' t, x, y, yaw as arrays, when asked
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -396,15 +397,15 @@ class PoseHistory:
         if not self._rows:
             raise ValueError('pose history is empty')
         t = np.asarray(t, dtype=float)
-        if self._array is None:
-            self._array = np.asarray(self._rows)
-        a = self._array
-        x = np.interp(t, a[:, 0], a[:, 1])
-        y = np.interp(t, a[:, 0], a[:, 2])
-        yaw = np.interp(t, a[:, 0], a[:, 3])
+        if self._array is None:     # contiguous columns: np.interp would copy strided ones
+            self._array = tuple(np.ascontiguousarray(c) for c in np.asarray(self._rows).T[:4])
+        ts, xs, ys, yaws = self._array
+        x = np.interp(t, ts, xs)
+        y = np.interp(t, ts, ys)
+        yaw = np.interp(t, ts, yaws)
         t1, x1, y1, th1, vx, vy, wz = self._rows[-1]
         late = t > t1
-        if np.any(late):
+        if late.any():
             dt = t[late] - t1
             th = th1 + wz * dt
             # exact integration of a constant body twist (arc), straight line when wz ~ 0
@@ -717,9 +718,9 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     step = T / 64.0
     grid = np.arange(c_lo - w_max - step, c_hi + step, step)
     B = len(beacons)
-    bi = np.repeat(np.arange(B), grid.size).reshape(B, grid.size)
-    cg = np.broadcast_to(grid, (B, grid.size))
-    delta, h, _, _, _ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, cg, bi)
+    # (1, N) counts against (B, 1) beacons: the pose is evaluated once per grid count
+    delta, h, _, _, _ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, grid[None, :],
+                                  np.arange(B)[:, None])
     f = delta + h
     d_delta = np.diff(delta, axis=1)
     cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0) & (d_delta > 0) & (d_delta < np.pi)
