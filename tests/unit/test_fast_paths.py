@@ -7,15 +7,17 @@ within rounding where only the evaluation order changed). No timing here: speed 
 ``bench/bench_sim.py``.
 """
 
+from __future__ import annotations
+
 import math
 
 import numpy as np
 import pytest
 
-from beams_sensor.decoder import CodeBook, GroupClassification
-
 from beams_beacons.codes import beams_code
-from beams_sensor.turret import CodeRuns, code_runs, gate_code
+from beams_sensor.decoder import CodeBook, GroupClassification
+from beams_sensor.turret import (Capture, CodeRuns, capture_margin, code_runs, find_windows,
+                                 gate_code, merge_bursts, receiver_response)
 
 RNG_SEEDS = range(40)
 
@@ -97,7 +99,8 @@ def test_gate_code_equals_the_grid_version(seed):
 _NONE, _AMBIGUOUS = -1, -2
 
 
-def _reference_classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, book: CodeBook, *,
+def _reference_classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray,
+                                book: CodeBook, *,
                     max_bad: int = 0, min_votes: int = 1, min_checksums: int = 0,
                     extra_bad: np.ndarray | None = None) -> GroupClassification:
     rise = np.asarray(rise, dtype=float)
@@ -349,3 +352,84 @@ def test_truth_at_equals_the_per_event_interpolator(seed):
     times = np.sort(np.concatenate([rng.uniform(t0, t1, 50), truth[:5, 0]]))
     for got, t in zip(_truth_at(truth, times), times):
         np.testing.assert_array_equal(got, at(float(t)))
+
+
+# --------------------------------------------------------------------------------------------
+# turret.simulate_counts: a chunk without windows returns at once (nothing latched, no draw)
+# --------------------------------------------------------------------------------------------
+
+def _reference_simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float, *,
+                    timing: TurretTiming, receiver: ReceiverModel,
+                    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    rng: np.random.Generator | None = None,
+                    windows: list[WindowTruth] | None = None) -> Capture:
+    if not c1 > c0:
+        raise ValueError(f'c1 ({c1}) must be after c0 ({c0})')
+    mount = tuple(float(v) for v in mount)
+    f_hz = timing.timer_hz
+    margin = capture_margin(receiver, f_hz)
+    if windows is None:
+        windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
+                               receiver=receiver, mount=mount)
+    by_id = {b.beacon_id: b for b in beacons}
+    starts, ends = [], []
+    for bid in sorted({w.beacon_id for w in windows}):
+        b = by_id[bid]
+        ws = [w for w in windows if w.beacon_id == bid]
+        c_r = np.array([w.rise_count for w in ws])
+        c_f = np.array([w.fall_count for w in ws])
+        dt0 = timing.t0_s - b.ref_time_s
+        s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz),
+                         b.bit_position(dt0 + c_f / f_hz), code_runs(b.code))
+        starts.append(s.reshape(-1))
+        ends.append(e.reshape(-1))
+    if receiver.noise_burst_rate_hz > 0 and rng is not None:
+        lo, hi = c0 - margin, c1 + margin
+        n = rng.poisson(receiver.noise_burst_rate_hz * (hi - lo) / f_hz)
+        ns = rng.uniform(lo, hi, n)
+        starts.append(ns)
+        ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
+    if starts:
+        s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
+    else:
+        s, e = np.zeros(0), np.zeros(0)
+    resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
+    r_t, f_t = resp.ticks()
+    ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
+    edges_tick = np.concatenate([r_t[0][ok_r], f_t[0][ok_f]])
+    edges_level = np.concatenate([np.ones(ok_r.sum(), np.uint8), np.zeros(ok_f.sum(), np.uint8)])
+    nominal = np.concatenate([resp.nominal_rise[0][ok_r], resp.nominal_fall[0][ok_f]])
+    jittered = np.concatenate([resp.rise[0][ok_r], resp.fall[0][ok_f]])
+    order = np.argsort(jittered, kind='stable')
+    edges_tick, edges_level = edges_tick[order], edges_level[order]
+    nominal = np.sort(nominal)             # ownership by the nominal (noise-free) instant
+    own = (nominal >= c0) & (nominal < c1)
+    win = [w for w in windows if c0 <= w.rise_count < c1]
+    return Capture(edges_tick[own], edges_level[own], timing.zero_references(c0, c1), win, (c0, c1))
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:20])
+def test_simulate_counts_equals_the_previous_version(seed):
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_counts
+
+    rng = np.random.default_rng(600 + seed)
+    hist = _random_history(rng)
+    timing = TurretTiming(zero_tick=int(rng.integers(0, 62_400)))
+    rx = ReceiverModel(noise_burst_rate_hz=float(rng.choice([0.0, 0.0, 300.0])))
+    beacons = [BeaconEmitter(i, float(rng.uniform(0, 3)), float(rng.uniform(0, 2)), 0.4,
+                             beams_code(i + 1, 5), phase_s=float(rng.uniform(0, 1e-3)))
+               for i in range(int(rng.integers(1, 6)))]
+    c = float(timing.count_at(hist.last_time - 0.5))
+    seed_rng = int(rng.integers(2 ** 32))
+    for _ in range(12):                      # consecutive chunks, some of them without windows
+        c1 = c + float(rng.uniform(200.0, 20_000.0))
+        got = simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
+                              rng=np.random.default_rng(seed_rng))
+        want = _reference_simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
+                                          rng=np.random.default_rng(seed_rng))
+        for name in ('ticks', 'levels', 'zero_ticks'):
+            g, w = getattr(got, name), getattr(want, name)
+            assert g.dtype == w.dtype and g.shape == w.shape, name
+            np.testing.assert_array_equal(g, w)
+        assert got.windows == want.windows and got.count_range == want.count_range
+        c = c1

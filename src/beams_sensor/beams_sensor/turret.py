@@ -905,10 +905,10 @@ def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float
         ns = rng.uniform(lo, hi, n)
         starts.append(ns)
         ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
-    if starts:
-        s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
-    else:
-        s, e = np.zeros(0), np.zeros(0)
+    if not starts:              # no window, no spurious burst: nothing to latch, no noise drawn
+        return Capture(np.zeros(0, np.int64), np.zeros(0, np.uint8),
+                       timing.zero_references(c0, c1), [], (c0, c1))
+    s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
     resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
     r_t, f_t = resp.ticks()
     ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
