@@ -433,3 +433,18 @@ def test_simulate_counts_equals_the_previous_version(seed):
             np.testing.assert_array_equal(g, w)
         assert got.windows == want.windows and got.count_range == want.count_range
         c = c1
+
+
+# --------------------------------------------------------------------------------------------
+# localization.measurements: the status check without np.isin
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_known_status_equals_isin(seed):
+    from interfaces_py import layouts
+    from localization.measurements import _known_status
+
+    rng = np.random.default_rng(700 + seed)
+    status = rng.integers(-2, 7, int(rng.integers(0, 30))).astype(np.int8)
+    np.testing.assert_array_equal(_known_status(status),
+                                  np.isin(status, list(layouts.STATUS_NAMES)))

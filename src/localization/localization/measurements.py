@@ -75,7 +75,7 @@ class LocalizationInputs:
     def bearings(self, t0: float, batch: np.ndarray) -> Outcome:
         """One revolution's BEARINGS records (finite values) stamped t0 [s]."""
         out = Outcome()
-        status_known = np.isin(batch['status'], list(layouts.STATUS_NAMES))
+        status_known = _known_status(batch['status'])
         if not np.all(status_known):
             out.drops.append(Drop('invalid_record', 'status not 0 (ok), 1 (collision), '
                                   '2 (unknown) or 3 (invalid)', int(np.sum(~status_known))))
@@ -188,3 +188,12 @@ class LocalizationInputs:
         self._feed_innovations()
         out.fix, out.fused = result.fix, True
         return out
+
+
+def _known_status(status: np.ndarray) -> np.ndarray:
+    """np.isin(status, layouts.STATUS_NAMES) for a revolution's few records (one comparison
+    per status instead of isin's sort)."""
+    known = np.zeros(status.shape, dtype=bool)
+    for code in layouts.STATUS_NAMES:
+        known |= status == code
+    return known
