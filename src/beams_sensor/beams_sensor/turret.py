@@ -513,17 +513,19 @@ def gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns) -> tuple[np.ndarra
     n = np.searchsorted(S, uf, side='left') - first
     n = np.where(uf > ur, np.maximum(n, 0), 0)
     width = int(n.max())
-    col = np.arange(width)
-    idx = np.minimum(first[:, None] + col[None, :], S.size - 1)
-    pad = col[None, :] >= n[:, None]
-    s = np.maximum(S[idx], ur[:, None])
-    e = np.minimum(E[idx], uf[:, None])
+    # Worked as (K, M): each operation runs along the M windows (a long inner loop); the result
+    # is returned as its (M, K) transpose (a view).
+    col = np.arange(width)[:, None]
+    idx = np.minimum(first[None, :] + col, S.size - 1)
+    pad = col >= n[None, :]
+    s = np.maximum(S[idx], ur[None, :])
+    e = np.minimum(E[idx], uf[None, :])
     scale = (c_f - c_r) / (uf - ur)        # u and c are both linear in time over the window
-    s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
-    e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
+    s = c_r[None, :] + (s - ur[None, :]) * scale[None, :]
+    e = c_r[None, :] + (e - ur[None, :]) * scale[None, :]
     s[pad] = np.nan
     e[pad] = np.nan
-    return s, e
+    return s.T, e.T
 
 
 def merge_bursts(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -575,8 +577,8 @@ def receiver_response(start: np.ndarray, end: np.ndarray, *, receiver: ReceiverM
        ``agc_silence_s`` uses the AGC's larger sigma (and optional mean delay).
     3. Bursts that jitter turned inside out are lost; the edge stream is kept sorted.
     """
-    s = np.atleast_2d(np.asarray(start, dtype=float)).copy()
-    e = np.atleast_2d(np.asarray(end, dtype=float)).copy()
+    s = np.atleast_2d(np.asarray(start, dtype=float)).copy(order='K')   # keep the layout
+    e = np.atleast_2d(np.asarray(end, dtype=float)).copy(order='K')
     if receiver.and_hypothesis and s.size:
         keep = np.isfinite(s) & ((e - s) >= receiver.min_burst_s * timer_hz)
         s, e = _compact(keep, s, e)
