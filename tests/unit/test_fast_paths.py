@@ -15,9 +15,12 @@ import numpy as np
 import pytest
 
 from beams_beacons.codes import beams_code
-from beams_sensor.decoder import CodeBook, GroupClassification
+from beams_sensor.bearings import STATUS_CODE
+from beams_sensor.decoder import (STATUS_COLLISION, STATUS_INVALID, STATUS_OK, CodeBook,
+                                  GroupClassification)
 from beams_sensor.turret import (Capture, CodeRuns, capture_margin, code_runs, find_windows,
                                  gate_code, merge_bursts, receiver_response)
+from interfaces_py import layouts
 
 RNG_SEEDS = range(40)
 
@@ -448,3 +451,102 @@ def test_known_status_equals_isin(seed):
     status = rng.integers(-2, 7, int(rng.integers(0, 30))).astype(np.int8)
     np.testing.assert_array_equal(_known_status(status),
                                   np.isin(status, list(layouts.STATUS_NAMES)))
+
+
+# --------------------------------------------------------------------------------------------
+# bearings.BearingsDecoder: records filled column by column, angles without dataclasses.replace;
+# decoder.EdgeStreamDecoder.feed: Python ints skip the per-value check
+# --------------------------------------------------------------------------------------------
+
+def _reference_angles(self, det):
+    import dataclasses
+
+    corrected = self.turn_rate_correction
+    return dataclasses.replace(
+        det, bearing=self.turn_rate.angle(det.mid_tick + self.origin, corrected),
+        window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
+
+
+def _reference_records(self, dets: list[Detection], stamp: float) -> np.ndarray:
+    origin = self.origin if self.origin is not None else 0
+    if self.turn_rate.started and self.origin is not None:
+        dets = [_reference_angles(self, det) for det in dets]
+    rec = layouts.BEARINGS.empty(len(dets))
+    worst = max(self.variance.values(), default=math.nan)
+    for i, det in enumerate(dets):
+        bid = det.beacon_id if det.beacon_id is not None else -1
+        rec['beacon_id'][i] = bid
+        rec['bearing'][i] = det.bearing
+        rec['x'][i], rec['y'][i] = math.cos(det.bearing), math.sin(det.bearing)
+        rec['window'][i] = det.window
+        rec['rising'][i] = det.rising_tick + origin
+        rec['falling'][i] = det.falling_tick + origin
+        rec['variance'][i] = self.variance.get(bid, worst) if det.status == STATUS_OK \
+            else worst
+        rec['status'][i] = STATUS_CODE[det.status]
+        if self._anchor is not None:
+            t_a, tick_a = self._anchor
+            rec['time'][i] = t_a + (det.mid_tick + origin - tick_a) / self.timer_hz - stamp
+        if det.status == STATUS_OK:
+            self.counts['detections_ok'] += 1
+            self.seen.add(bid)
+        elif det.status == STATUS_COLLISION:     # overlapping beacons
+            self.counts['collisions_rejected'] += 1
+        elif det.status == STATUS_INVALID:       # one code, bad durations
+            self.counts['invalid_rejected'] += 1
+        else:
+            self.counts['unknown_groups'] += 1
+    return rec
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:6])
+def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
+    import types
+
+    from beams_sensor.bearings import BearingsDecoder
+    from beams_sensor.decoder import EdgeStreamDecoder
+    from beams_sensor.motor import SlippingTurretTiming
+    from beams_sensor.simulation import TurretSimulator
+    from beams_sensor.turret import BeaconEmitter, PoseHistory, ReceiverModel
+
+    rng = np.random.default_rng(800 + seed)
+    timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
+                                  speed_error=float(rng.uniform(-0.01, 0.01)))
+    rx = ReceiverModel()
+    codes = {i: beams_code(i, 5) for i in range(1, 5)}
+    emitters = {i: BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)), float(rng.uniform(-0.5, 2.5)),
+                                 0.4, codes[i], phase_s=float(rng.uniform(0, 1e-3)))
+                for i in codes}
+    sim = TurretSimulator(timing, rx, (0.05, 0.0, 0.3), np.random.default_rng(seed),
+                          np.random.default_rng(seed + 1), max_catch_up=10 ** 9)
+    sim.emitters = emitters
+    fast, slow = BearingsDecoder(receiver=rx), BearingsDecoder(receiver=rx)
+    slow.records = types.MethodType(_reference_records, slow)
+    for d in (fast, slow):
+        d.set_codes(codes)
+    hist = PoseHistory()
+    x, y, yaw, t = 1.5, 1.0, 0.3, 0.0
+    n_records = 0
+    for _ in range(100):
+        t += 0.02
+        x, y, yaw = x + 0.004 * math.cos(yaw), y + 0.004 * math.sin(yaw), yaw + 0.02
+        hist.add(t, x, y, yaw, 0.2, 0.0, 1.0)
+        for chunk in sim.step(t, hist):
+            events, stamp, end = sim.edges_message(chunk)
+            a = fast.feed(events, stamp, until_tick=end)
+            b = slow.feed(events, stamp, until_tick=end)
+            assert len(a) == len(b)
+            for ba, bb in zip(a, b):
+                assert ba.stamp == bb.stamp
+                assert ba.records.dtype == bb.records.dtype
+                for name in ba.records.dtype.names:
+                    np.testing.assert_array_equal(ba.records[name], bb.records[name])
+                n_records += len(ba.records)
+    assert fast.counts == slow.counts and n_records > 20
+    # the stream decoder's ints: Python ints (no check) and numpy ints (checked) decode alike
+    edges = [(int(k), int(v)) for k, v in zip(np.cumsum(rng.integers(5, 200, 400)),
+                                               np.arange(400) % 2 == 0)]
+    as_np = [(np.int64(k), np.uint8(v)) for k, v in edges]
+    assert EdgeStreamDecoder(codes).feed(edges) == EdgeStreamDecoder(codes).feed(as_np)
+    with pytest.raises(ValueError):
+        EdgeStreamDecoder(codes).feed([(10, True)])

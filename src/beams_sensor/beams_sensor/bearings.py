@@ -23,7 +23,6 @@ covers, every 20 ms): a detection goes out as soon as its window has closed.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -238,35 +237,37 @@ class BearingsDecoder:
             self.origin = z
         self.turn_rate.add(z)
 
-    def _angles(self, det: Detection) -> Detection:
-        """Φ_b and Φ_w (eq. 7, 23) from the measured ticks per turn (or the nominal count when
-        turn_rate_correction is off)."""
-        corrected = self.turn_rate_correction
-        return dataclasses.replace(
-            det, bearing=self.turn_rate.angle(det.mid_tick + self.origin, corrected),
-            window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
-
     def records(self, dets: list[Detection], stamp: float) -> np.ndarray:
         """BEARINGS records of ``dets`` (ticks from ``origin``), times relative to ``stamp``."""
         origin = self.origin if self.origin is not None else 0
-        if self.turn_rate.started and self.origin is not None:
-            dets = [self._angles(det) for det in dets]
+        measured = self.turn_rate.started and self.origin is not None   # else: nominal angles
+        corrected = self.turn_rate_correction
         rec = layouts.BEARINGS.empty(len(dets))
         worst = max(self.variance.values(), default=math.nan)
-        for i, det in enumerate(dets):
+        cols: dict[str, list] = {k: [] for k in ('beacon_id', 'bearing', 'x', 'y', 'window',
+                                                 'rising', 'falling', 'variance', 'status',
+                                                 'time')}
+        for det in dets:
             bid = det.beacon_id if det.beacon_id is not None else -1
-            rec['beacon_id'][i] = bid
-            rec['bearing'][i] = det.bearing
-            rec['x'][i], rec['y'][i] = math.cos(det.bearing), math.sin(det.bearing)
-            rec['window'][i] = det.window
-            rec['rising'][i] = det.rising_tick + origin
-            rec['falling'][i] = det.falling_tick + origin
-            rec['variance'][i] = self.variance.get(bid, worst) if det.status == STATUS_OK \
-                else worst
-            rec['status'][i] = STATUS_CODE[det.status]
+            if measured:        # Φ_b, Φ_w from the measured ticks per turn (_angles)
+                bearing = self.turn_rate.angle(det.mid_tick + self.origin, corrected)
+                window = self.turn_rate.span(det.falling_tick - det.rising_tick, corrected)
+            else:
+                bearing, window = det.bearing, det.window
+            cols['beacon_id'].append(bid)
+            cols['bearing'].append(bearing)
+            cols['x'].append(math.cos(bearing))
+            cols['y'].append(math.sin(bearing))
+            cols['window'].append(window)
+            cols['rising'].append(det.rising_tick + origin)
+            cols['falling'].append(det.falling_tick + origin)
+            cols['variance'].append(self.variance.get(bid, worst) if det.status == STATUS_OK
+                                    else worst)
+            cols['status'].append(STATUS_CODE[det.status])
             if self._anchor is not None:
                 t_a, tick_a = self._anchor
-                rec['time'][i] = t_a + (det.mid_tick + origin - tick_a) / self.timer_hz - stamp
+                cols['time'].append(t_a + (det.mid_tick + origin - tick_a) / self.timer_hz
+                                    - stamp)
             if det.status == STATUS_OK:
                 self.counts['detections_ok'] += 1
                 self.seen.add(bid)
@@ -276,6 +277,10 @@ class BearingsDecoder:
                 self.counts['invalid_rejected'] += 1
             else:
                 self.counts['unknown_groups'] += 1
+        if dets:                # one column at a time (the values as a per-row fill gives them)
+            for k, v in cols.items():
+                if v:
+                    rec[k] = v
         return rec
 
     def take_seen(self) -> list[int]:

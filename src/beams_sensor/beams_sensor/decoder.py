@@ -369,8 +369,12 @@ class EdgeStreamDecoder:
              now_tick: int | None = None) -> list[Detection]:
         """Add edges (tick order); return detections of the groups closed so far. ``now_tick``
         (the current timer value) also closes a group whose timeout has expired without edges."""
+        push = self._push
         for tick, level in edges:
-            self._push(_as_int(tick, 'tick'), _as_int(level, 'level'))
+            if type(tick) is int and type(level) is int:    # the common case: checked ints
+                push(tick, level)
+            else:
+                push(_as_int(tick, 'tick'), _as_int(level, 'level'))
         if now_tick is not None and self._bursts and self._rise is None \
                 and now_tick - self._bursts[-1][1] > self.separation:
             self._close()
