@@ -211,8 +211,8 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
     interior = valid_b & (col >= 1) & (col <= nbr - 2)
     two = nb >= 2
     # Durations that fit no code of the family.
-    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=0)
-    bad += np.sum(interior & ~book.valid_burst[cb], axis=0)
+    bad += (valid_g & ~book.valid_gap[cg]).sum(axis=0)
+    bad += (interior & ~book.valid_burst[cb]).sum(axis=0)
     # Bursts longer than any run of the family: carriers of several beacons merged (OR).
     too_long = (book.max_burst_bits + book.tolerance_bits) * book.bit_ticks
     rows = np.arange(G)
@@ -222,7 +222,7 @@ def classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray, bo
             (two & (burst[0] > too_long + book.first_edge_slack_bits * book.bit_ticks))
     else:
         long_cut = np.zeros(G, dtype=np.int64)
-    long_b = long_cut + np.sum(interior & (burst > too_long), axis=0)  # interior: already bad
+    long_b = long_cut + (interior & (burst > too_long)).sum(axis=0)  # interior: already bad
     if book.constant_index >= 0:
         long_cut[:] = 0    # a constant-carrier code has no maximum burst
         long_b[:] = 0
@@ -270,10 +270,10 @@ def _vote(found: np.ndarray, use: np.ndarray, votes: np.ndarray, bad: np.ndarray
           checks: np.ndarray | None = None) -> None:
     """Count the looked-up triples (``found``, ``use``: (K', G)): a vote per group and code for
     a match in one code, a bad duration for a triple in no code (ambiguous: neither)."""
-    bad += np.sum(use & (found == _NONE), axis=0)
+    bad += (use & (found == _NONE)).sum(axis=0)
     G, n_codes = votes.shape
     if n_codes == 1:
-        hits = np.sum(use & (found == 0), axis=0)[:, None]
+        hits = (use & (found == 0)).sum(axis=0)[:, None]
     else:
         flat = np.where(use & (found >= 0), found * G + np.arange(G)[None, :], -1)
         flat = flat[flat >= 0]
