@@ -1,0 +1,552 @@
+"""The optimised turret, decoder and localization paths against their straightforward versions.
+
+Each ``_reference_*`` function below is the code as it was before it was optimised (issue 10's
+offline speed, issue 14's Table II time), kept here verbatim as the specification: the fast path
+must give the same outputs on random cases (bit-identical where the arithmetic is the same,
+within rounding where only the evaluation order changed). No timing here: speed is measured by
+``bench/bench_sim.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from beams_beacons.codes import beams_code
+from beams_sensor.bearings import STATUS_CODE
+from beams_sensor.decoder import (STATUS_COLLISION, STATUS_INVALID, STATUS_OK, CodeBook,
+                                  GroupClassification)
+from beams_sensor.turret import (Capture, CodeRuns, capture_margin, code_runs, find_windows,
+                                 gate_code, merge_bursts, receiver_response)
+from interfaces_py import layouts
+
+RNG_SEEDS = range(40)
+
+
+# --------------------------------------------------------------------------------------------
+# turret.gate_code: searchsorted of the cut runs instead of a grid and a stable argsort
+# --------------------------------------------------------------------------------------------
+
+def _reference_compact(keep, *arrays):
+    if keep.size == 0:
+        return arrays
+    order = np.argsort(~keep, axis=1, kind='stable')
+    n = keep.sum(axis=1)
+    width = int(n.max()) if n.size else 0
+    order = order[:, :width]
+    pad = np.arange(width)[None, :] >= n[:, None]
+    out = []
+    for a in arrays:
+        b = np.take_along_axis(a, order, axis=1)
+        b[pad] = np.nan
+        out.append(b)
+    return tuple(out)
+
+
+def _reference_gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns):
+    c_r = np.atleast_1d(np.asarray(c_rise, dtype=float))
+    c_f = np.atleast_1d(np.asarray(c_fall, dtype=float))
+    u_r = np.atleast_1d(np.asarray(u_rise, dtype=float))
+    u_f = np.atleast_1d(np.asarray(u_fall, dtype=float))
+    M = c_r.size
+    if M == 0:
+        return np.zeros((0, 0)), np.zeros((0, 0))
+    if runs.constant:
+        return c_r[:, None].copy(), c_f[:, None].copy()
+    L = runs.length
+    base = np.floor(u_r / L) * L
+    ur, uf = u_r - base, u_f - base
+    n_rep = int(np.ceil(np.max(uf) / L)) + 2
+    reps = (np.arange(n_rep, dtype=float) - 1.0) * L
+    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)[None, :]
+    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)[None, :]
+    s = np.maximum(S, ur[:, None])
+    e = np.minimum(E, uf[:, None])
+    valid = e > s
+    scale = (c_f - c_r) / (uf - ur)
+    s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
+    e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
+    return _reference_compact(valid, s, e)
+
+
+CODES = ['110', '1011', beams_code(1, 5), beams_code(3, 5), beams_code(2, 7), '1' * 5 + '0',
+         '1010011101', '1']
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_gate_code_equals_the_grid_version(seed):
+    rng = np.random.default_rng(seed)
+    code = CODES[seed % len(CODES)]
+    M = int(rng.integers(1, 300))
+    c_r = rng.uniform(-1e6, 1e6, M)
+    width_bits = np.where(rng.random(M) > 0.05, rng.uniform(0.0, 80.0, M), 1e-9)  # some tiny
+    bit_counts = rng.uniform(5.0, 30.0)
+    c_f = c_r + width_bits * bit_counts
+    u_r = rng.uniform(-1e5, 1e5, M)
+    if seed % 3 == 0:
+        u_r = np.round(u_r)                       # windows opening exactly on a bit boundary
+    u_f = u_r + width_bits
+    got = gate_code(c_r, c_f, u_r, u_f, code_runs(code))
+    want = _reference_gate_code(c_r, c_f, u_r, u_f, code_runs(code))
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+
+
+# --------------------------------------------------------------------------------------------
+# decoder.classify_groups: (K, G) layout, bincount votes instead of np.add.at
+# --------------------------------------------------------------------------------------------
+
+_NONE, _AMBIGUOUS = -1, -2
+
+
+def _reference_classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray,
+                                book: CodeBook, *,
+                    max_bad: int = 0, min_votes: int = 1, min_checksums: int = 0,
+                    extra_bad: np.ndarray | None = None) -> GroupClassification:
+    rise = np.asarray(rise, dtype=float)
+    fall = np.asarray(fall, dtype=float)
+    nb = np.asarray(n_bursts, dtype=np.int64)
+    G = nb.size
+    K = rise.shape[1] if rise.ndim == 2 else 0
+    n_codes = len(book.ids)
+    votes = np.zeros((G, n_codes), dtype=np.int64)
+    checks = np.zeros((G, n_codes), dtype=np.int64)
+    bad = (np.zeros(G, dtype=np.int64) if extra_bad is None
+           else np.asarray(extra_bad, np.int64).copy())
+    if G == 0:
+        return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad,
+                                   checks)
+    col = np.arange(K)[None, :]
+    valid_b = col < nb[:, None]
+    burst = np.where(valid_b, fall - rise, 0.0)
+    if K > 1:
+        gap = np.where(col[:, :-1] < (nb[:, None] - 1), rise[:, 1:] - fall[:, :-1], 0.0)
+        valid_g = col[:, :-1] < (nb[:, None] - 1)
+    else:
+        gap = np.zeros((G, 0))
+        valid_g = np.zeros((G, 0), dtype=bool)
+    cb = book.classify(burst)
+    cg = book.classify(gap)
+    interior = valid_b & (col >= 1) & (col <= nb[:, None] - 2)
+    first_b = valid_b & (col == 0) & (nb[:, None] >= 2)
+    last_b = valid_b & (col == nb[:, None] - 1) & (nb[:, None] >= 2)
+    # Durations that fit no code of the family.
+    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=1)
+    bad += np.sum(interior & ~book.valid_burst[cb], axis=1)
+    # Bursts longer than any run of the family: carriers of several beacons merged (OR).
+    too_long = (book.max_burst_bits + book.tolerance_bits) * book.bit_ticks
+    long_cut = np.sum(last_b & (burst > too_long), axis=1) + \
+        np.sum(first_b & (burst > too_long + book.first_edge_slack_bits * book.bit_ticks), axis=1)
+    long_b = long_cut + np.sum(interior & (burst > too_long), axis=1)  # interior: already bad
+    if book.constant_index >= 0:
+        long_cut[:] = 0    # a constant-carrier code has no maximum burst
+        long_b[:] = 0
+    bad += long_cut
+    C = book.n_classes
+    if K >= 3:
+        # (gap, burst, gap) around every complete burst k = 1..nb−2.
+        key = (cg[:, :-1] * C + cb[:, 1:-1]) * C + cg[:, 1:]
+        m = interior[:, 1:-1]
+        comps_ok = (cg[:, :-1] > 0) & (cb[:, 1:-1] > 0) & (cg[:, 1:] > 0)
+        _reference_vote(book.table_gbg[key], m, comps_ok, votes, bad)
+        # (burst, gap, burst) around every gap k = 1..nb−3 between two complete bursts.
+        key2 = (cb[:, 1:-2] * C + cg[:, 1:-1]) * C + cb[:, 2:-1] if K >= 4 else None
+        if key2 is not None:
+            m2 = interior[:, 1:-2] & interior[:, 2:-1]
+            comps2 = (cb[:, 1:-2] > 0) & (cg[:, 1:-1] > 0) & (cb[:, 2:-1] > 0)
+            _reference_vote(book.table_bgb[key2], m2, comps2, votes, bad, checks)
+    if book.constant_index >= 0:
+        # A single unbroken burst is the constant carrier (test code C_k).
+        votes[:, book.constant_index] += (nb == 1)
+    n_voted = np.sum(votes > 0, axis=1)
+    best = np.where(n_voted > 0, np.argmax(votes, axis=1), -1) if n_codes else \
+        np.full(G, -1, dtype=np.int64)
+    status = np.full(G, 2, dtype=np.int8)
+    one = n_voted == 1
+    rows = np.arange(G)
+    checked = checks[rows, np.maximum(best, 0)] >= min_checksums if n_codes else \
+        np.zeros(G, dtype=bool)
+    status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes) & checked] = 0
+    status[one & (bad > max_bad)] = 3                   # one code, bad durations: invalid
+    status[(n_voted >= 2) | (long_b > 0)] = 1           # several codes or merged carriers
+    return GroupClassification(status, best, votes, bad, checks)
+
+
+def _reference_vote(found: np.ndarray, mask: np.ndarray, comps_ok: np.ndarray, votes: np.ndarray,
+          bad: np.ndarray, checks: np.ndarray | None = None) -> None:
+    use = mask & comps_ok
+    bad += np.sum(use & (found == _NONE), axis=1)
+    hit = use & (found >= 0)
+    g, k = np.nonzero(hit)
+    np.add.at(votes, (g, found[g, k]), 1)
+    if checks is not None:
+        np.add.at(checks, (g, found[g, k]), 1)
+
+
+def _random_groups(rng, book_bits, n_groups, K):
+    """Random edge groups: whole-bit durations with jitter, some off-grid, some very long."""
+    bit = 19.25
+    n = rng.integers(1, 12, size=(n_groups, 2 * K))
+    n[rng.random(n.shape) < 0.03] = rng.integers(20, 40)
+    d = n * bit + rng.normal(0.0, rng.choice([0.5, 4.0, 9.0]), n.shape)
+    d = np.maximum(d, 1.0)
+    edges = np.cumsum(d, axis=1) + rng.uniform(0, 62_400, (n_groups, 1))
+    rise, fall = edges[:, 0::2].copy(), edges[:, 1::2].copy()
+    nb = rng.integers(0, K + 1, n_groups)
+    pad = np.arange(K)[None, :] >= nb[:, None]
+    fill = rng.choice([-1.0, np.nan])
+    rise[pad] = fill
+    fall[pad] = fill
+    return rise, fall, nb
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_classify_groups_equals_the_row_major_version(seed):
+    from beams_sensor.decoder import CodeBook, classify_groups
+
+    rng = np.random.default_rng(100 + seed)
+    families = [{0: beams_code(1, 5)},
+                {i: beams_code(i, 5) for i in range(1, 5)},
+                {i: beams_code(i, 7) for i in range(1, 6)},
+                {0: '1', 1: beams_code(2, 5)},
+                {7: '1011', 8: '110'}]
+    codes = families[seed % len(families)]
+    book = CodeBook(codes, bit_ticks=19.25, tolerance_bits=float(rng.uniform(0.2, 0.45)))
+    if seed % 4 < 2:
+        K = int(rng.integers(0, 14))
+        rise, fall, nb = _random_groups(rng, 19.25, int(rng.integers(1, 400)), K)
+    else:       # real windows of one of the codes, jittered edges: mostly decodable
+        from beams_sensor.turret import (BeaconEmitter, ReceiverModel, TurretTiming,
+                                         simulate_static_turns)
+        bid = list(codes)[int(rng.integers(len(codes)))]
+        beacon = BeaconEmitter(bid, 1.0, 0.0, 0.0, codes[bid])
+        rx = ReceiverModel(first_edge_sigma_s=float(rng.uniform(0, 30e-6)),
+                           edge_sigma_s=float(rng.uniform(0, 4e-6)))
+        edges = simulate_static_turns(beacon, math.radians(rng.uniform(0.5, 6.0)),
+                                      float(rng.uniform(0, 2 * math.pi)), np.arange(300),
+                                      timing=TurretTiming(), receiver=rx, rng=rng,
+                                      phase_offsets_s=rng.uniform(0, 1e-3, 300))
+        rise, fall = edges.ticks()
+        nb = edges.n_bursts
+    kw = dict(max_bad=int(rng.integers(0, 3)), min_votes=int(rng.integers(1, 3)),
+              min_checksums=int(rng.integers(0, 3)))
+    extra = rng.integers(0, 2, nb.size) if seed % 2 else None
+    got = classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
+    want = _reference_classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
+    for name in ('status', 'code_index', 'votes', 'bad', 'checksums'):
+        g, w = getattr(got, name), getattr(want, name)
+        assert g.dtype == w.dtype, name
+        np.testing.assert_array_equal(g, w, err_msg=name)
+
+
+# --------------------------------------------------------------------------------------------
+# turret.find_windows: Newton on floats with the analytic derivative (pose.state) against the
+# array Newton with the finite difference at c + 1 (kept for plain pose callables)
+# --------------------------------------------------------------------------------------------
+
+def _random_history(rng, n=60, dt=0.02):
+    from beams_sensor.turret import PoseHistory
+
+    h = PoseHistory(max_age_s=2.0)
+    x, y, yaw = rng.uniform(0.5, 2.5), rng.uniform(0.5, 1.8), rng.uniform(-math.pi, math.pi)
+    t = rng.uniform(0.0, 5.0)
+    v, w = rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0) * (rng.random() > 0.2)
+    for _ in range(n):
+        t += dt
+        if rng.random() < 0.1:
+            v, w = rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0)
+        x += v * dt * math.cos(yaw)
+        y += v * dt * math.sin(yaw)
+        yaw = (yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
+        h.add(t, x, y, yaw, v, 0.0 if rng.random() < 0.7 else rng.uniform(-0.1, 0.1), w)
+    return h
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_pose_state_is_the_pose_function_and_its_rate(seed):
+    from beams_sensor.turret import Trajectory
+
+    rng = np.random.default_rng(200 + seed)
+    hist = _random_history(rng)
+    t_last = hist.last_time
+    traj = Trajectory(np.cumsum(rng.uniform(0.01, 0.1, 30)), rng.uniform(0, 3, 30),
+                      rng.uniform(0, 2, 30), rng.uniform(-3, 3, 30))
+    times = np.concatenate([rng.uniform(t_last - 1.5, t_last + 0.2, 50), [t_last],
+                            hist._times[-5:], [hist._times[0] - 0.1, hist._times[0]]])
+    for f, ts in ((hist, times), (traj, np.concatenate([rng.uniform(-0.5, 3.5, 50), traj.t]))):
+        x, y, yaw = f(ts)
+        for k, t in enumerate(ts.tolist()):
+            st = f.state(t)
+            assert st[:3] == pytest.approx((x[k], y[k], yaw[k]), rel=1e-15, abs=1e-15)
+            # the rate: a one-sided difference on the side the segment continues
+            eps = 1e-7
+            ahead = np.array(f(np.array([t + eps]))).ravel()
+            if any(s == t for s in (f._times if f is hist else f.t.tolist())):
+                continue                         # a kink: either side's slope is right
+            assert st[3:] == pytest.approx(tuple((ahead - np.array(st[:3])) / eps), abs=2e-5)
+
+
+def test_find_windows_matches_the_finite_difference_newton():
+    found = sum(_compare_find_windows(seed) for seed in range(60))
+    assert found > 100          # the cases do have windows, rises and falls on both paths
+
+
+def _compare_find_windows(seed):
+    from beams_sensor.motor import SlippingTurretTiming
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel, find_windows
+
+    rng = np.random.default_rng(300 + seed)
+    hist = _random_history(rng)
+    timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
+                                  t0_s=float(rng.uniform(-1, 1)),
+                                  speed_error=float(rng.uniform(-0.02, 0.02)))
+    rx = ReceiverModel(fov_sigma_rad=math.radians(rng.uniform(0.5, 2.0)),
+                       max_half_window_rad=math.radians(rng.choice([3.0, 20.0])))
+    beacons = [BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)), float(rng.uniform(-0.5, 2.5)),
+                             float(rng.uniform(0, 0.5)), power_w_sr=float(rng.uniform(0.005, 0.2)))
+               for i in range(int(rng.integers(1, 7)))]
+    mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+    c_lo = float(timing.count_at(hist.last_time - rng.uniform(0.05, 1.0)))
+    c_hi = c_lo + float(rng.uniform(100.0, 2 * 62_400))
+    kw = dict(timing=timing, receiver=rx, mount=mount)
+    fast = find_windows(beacons, hist, c_lo, c_hi, **kw)
+    slow = find_windows(beacons, lambda t: hist(t), c_lo, c_hi, **kw)   # no .state: arrays
+    assert [w.beacon_id for w in fast] == [w.beacon_id for w in slow]
+    for a, b in zip(fast, slow):
+        assert a.rise_count == pytest.approx(b.rise_count, abs=1e-6)
+        assert a.fall_count == pytest.approx(b.fall_count, abs=1e-6)
+        assert a.bearing == pytest.approx(b.bearing, abs=1e-9)
+        assert a.distance_m == pytest.approx(b.distance_m, abs=1e-9)
+        assert a.time_s == pytest.approx(b.time_s, abs=1e-12)
+    return len(fast)
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_compact_of_one_row_equals_the_argsort_version(seed):
+    from beams_sensor.turret import _compact
+
+    rng = np.random.default_rng(400 + seed)
+    n = int(rng.integers(0, 50))
+    keep = rng.random((1, n)) < rng.uniform(0, 1)
+    a, b = rng.normal(size=(1, n)), rng.normal(size=(1, n))
+    got, want = _compact(keep, a, b), _reference_compact(keep, a, b)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+
+
+# --------------------------------------------------------------------------------------------
+# bounds.bound_along_run: the true poses of all events interpolated at once
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_truth_at_equals_the_per_event_interpolator(seed):
+    from localization.bounds import _truth_at, _truth_interpolator
+
+    rng = np.random.default_rng(500 + seed)
+    n = int(rng.integers(1, 200))
+    truth = np.column_stack([rng.permutation(np.cumsum(rng.uniform(0.001, 0.05, n))),
+                             rng.uniform(0, 3, n), rng.uniform(0, 2, n),
+                             rng.uniform(-math.pi, math.pi, n)])
+    t0, t1, at = _truth_interpolator(truth)
+    times = np.sort(np.concatenate([rng.uniform(t0, t1, 50), truth[:5, 0]]))
+    for got, t in zip(_truth_at(truth, times), times):
+        np.testing.assert_array_equal(got, at(float(t)))
+
+
+# --------------------------------------------------------------------------------------------
+# turret.simulate_counts: a chunk without windows returns at once (nothing latched, no draw)
+# --------------------------------------------------------------------------------------------
+
+def _reference_simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float, *,
+                    timing: TurretTiming, receiver: ReceiverModel,
+                    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    rng: np.random.Generator | None = None,
+                    windows: list[WindowTruth] | None = None) -> Capture:
+    if not c1 > c0:
+        raise ValueError(f'c1 ({c1}) must be after c0 ({c0})')
+    mount = tuple(float(v) for v in mount)
+    f_hz = timing.timer_hz
+    margin = capture_margin(receiver, f_hz)
+    if windows is None:
+        windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
+                               receiver=receiver, mount=mount)
+    by_id = {b.beacon_id: b for b in beacons}
+    starts, ends = [], []
+    for bid in sorted({w.beacon_id for w in windows}):
+        b = by_id[bid]
+        ws = [w for w in windows if w.beacon_id == bid]
+        c_r = np.array([w.rise_count for w in ws])
+        c_f = np.array([w.fall_count for w in ws])
+        dt0 = timing.t0_s - b.ref_time_s
+        s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz),
+                         b.bit_position(dt0 + c_f / f_hz), code_runs(b.code))
+        starts.append(s.reshape(-1))
+        ends.append(e.reshape(-1))
+    if receiver.noise_burst_rate_hz > 0 and rng is not None:
+        lo, hi = c0 - margin, c1 + margin
+        n = rng.poisson(receiver.noise_burst_rate_hz * (hi - lo) / f_hz)
+        ns = rng.uniform(lo, hi, n)
+        starts.append(ns)
+        ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
+    if starts:
+        s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
+    else:
+        s, e = np.zeros(0), np.zeros(0)
+    resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
+    r_t, f_t = resp.ticks()
+    ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
+    edges_tick = np.concatenate([r_t[0][ok_r], f_t[0][ok_f]])
+    edges_level = np.concatenate([np.ones(ok_r.sum(), np.uint8), np.zeros(ok_f.sum(), np.uint8)])
+    nominal = np.concatenate([resp.nominal_rise[0][ok_r], resp.nominal_fall[0][ok_f]])
+    jittered = np.concatenate([resp.rise[0][ok_r], resp.fall[0][ok_f]])
+    order = np.argsort(jittered, kind='stable')
+    edges_tick, edges_level = edges_tick[order], edges_level[order]
+    nominal = np.sort(nominal)             # ownership by the nominal (noise-free) instant
+    own = (nominal >= c0) & (nominal < c1)
+    win = [w for w in windows if c0 <= w.rise_count < c1]
+    return Capture(edges_tick[own], edges_level[own], timing.zero_references(c0, c1), win, (c0, c1))
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:20])
+def test_simulate_counts_equals_the_previous_version(seed):
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_counts
+
+    rng = np.random.default_rng(600 + seed)
+    hist = _random_history(rng)
+    timing = TurretTiming(zero_tick=int(rng.integers(0, 62_400)))
+    rx = ReceiverModel(noise_burst_rate_hz=float(rng.choice([0.0, 0.0, 300.0])))
+    beacons = [BeaconEmitter(i, float(rng.uniform(0, 3)), float(rng.uniform(0, 2)), 0.4,
+                             beams_code(i + 1, 5), phase_s=float(rng.uniform(0, 1e-3)))
+               for i in range(int(rng.integers(1, 6)))]
+    c = float(timing.count_at(hist.last_time - 0.5))
+    seed_rng = int(rng.integers(2 ** 32))
+    for _ in range(12):                      # consecutive chunks, some of them without windows
+        c1 = c + float(rng.uniform(200.0, 20_000.0))
+        got = simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
+                              rng=np.random.default_rng(seed_rng))
+        want = _reference_simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
+                                          rng=np.random.default_rng(seed_rng))
+        for name in ('ticks', 'levels', 'zero_ticks'):
+            g, w = getattr(got, name), getattr(want, name)
+            assert g.dtype == w.dtype and g.shape == w.shape, name
+            np.testing.assert_array_equal(g, w)
+        assert got.windows == want.windows and got.count_range == want.count_range
+        c = c1
+
+
+# --------------------------------------------------------------------------------------------
+# localization.measurements: the status check without np.isin
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_known_status_equals_isin(seed):
+    from interfaces_py import layouts
+    from localization.measurements import _known_status
+
+    rng = np.random.default_rng(700 + seed)
+    status = rng.integers(-2, 7, int(rng.integers(0, 30))).astype(np.int8)
+    np.testing.assert_array_equal(_known_status(status),
+                                  np.isin(status, list(layouts.STATUS_NAMES)))
+
+
+# --------------------------------------------------------------------------------------------
+# bearings.BearingsDecoder: records filled column by column, angles without dataclasses.replace;
+# decoder.EdgeStreamDecoder.feed: Python ints skip the per-value check
+# --------------------------------------------------------------------------------------------
+
+def _reference_angles(self, det):
+    import dataclasses
+
+    corrected = self.turn_rate_correction
+    return dataclasses.replace(
+        det, bearing=self.turn_rate.angle(det.mid_tick + self.origin, corrected),
+        window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
+
+
+def _reference_records(self, dets: list[Detection], stamp: float) -> np.ndarray:
+    origin = self.origin if self.origin is not None else 0
+    if self.turn_rate.started and self.origin is not None:
+        dets = [_reference_angles(self, det) for det in dets]
+    rec = layouts.BEARINGS.empty(len(dets))
+    worst = max(self.variance.values(), default=math.nan)
+    for i, det in enumerate(dets):
+        bid = det.beacon_id if det.beacon_id is not None else -1
+        rec['beacon_id'][i] = bid
+        rec['bearing'][i] = det.bearing
+        rec['x'][i], rec['y'][i] = math.cos(det.bearing), math.sin(det.bearing)
+        rec['window'][i] = det.window
+        rec['rising'][i] = det.rising_tick + origin
+        rec['falling'][i] = det.falling_tick + origin
+        rec['variance'][i] = self.variance.get(bid, worst) if det.status == STATUS_OK \
+            else worst
+        rec['status'][i] = STATUS_CODE[det.status]
+        if self._anchor is not None:
+            t_a, tick_a = self._anchor
+            rec['time'][i] = t_a + (det.mid_tick + origin - tick_a) / self.timer_hz - stamp
+        if det.status == STATUS_OK:
+            self.counts['detections_ok'] += 1
+            self.seen.add(bid)
+        elif det.status == STATUS_COLLISION:     # overlapping beacons
+            self.counts['collisions_rejected'] += 1
+        elif det.status == STATUS_INVALID:       # one code, bad durations
+            self.counts['invalid_rejected'] += 1
+        else:
+            self.counts['unknown_groups'] += 1
+    return rec
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:6])
+def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
+    import types
+
+    from beams_sensor.bearings import BearingsDecoder
+    from beams_sensor.decoder import EdgeStreamDecoder
+    from beams_sensor.motor import SlippingTurretTiming
+    from beams_sensor.simulation import TurretSimulator
+    from beams_sensor.turret import BeaconEmitter, PoseHistory, ReceiverModel
+
+    rng = np.random.default_rng(800 + seed)
+    timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
+                                  speed_error=float(rng.uniform(-0.01, 0.01)))
+    rx = ReceiverModel()
+    codes = {i: beams_code(i, 5) for i in range(1, 5)}
+    emitters = {i: BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)), float(rng.uniform(-0.5, 2.5)),
+                                 0.4, codes[i], phase_s=float(rng.uniform(0, 1e-3)))
+                for i in codes}
+    sim = TurretSimulator(timing, rx, (0.05, 0.0, 0.3), np.random.default_rng(seed),
+                          np.random.default_rng(seed + 1), max_catch_up=10 ** 9)
+    sim.emitters = emitters
+    fast, slow = BearingsDecoder(receiver=rx), BearingsDecoder(receiver=rx)
+    slow.records = types.MethodType(_reference_records, slow)
+    for d in (fast, slow):
+        d.set_codes(codes)
+    hist = PoseHistory()
+    x, y, yaw, t = 1.5, 1.0, 0.3, 0.0
+    n_records = 0
+    for _ in range(100):
+        t += 0.02
+        x, y, yaw = x + 0.004 * math.cos(yaw), y + 0.004 * math.sin(yaw), yaw + 0.02
+        hist.add(t, x, y, yaw, 0.2, 0.0, 1.0)
+        for chunk in sim.step(t, hist):
+            events, stamp, end = sim.edges_message(chunk)
+            a = fast.feed(events, stamp, until_tick=end)
+            b = slow.feed(events, stamp, until_tick=end)
+            assert len(a) == len(b)
+            for ba, bb in zip(a, b):
+                assert ba.stamp == bb.stamp
+                assert ba.records.dtype == bb.records.dtype
+                for name in ba.records.dtype.names:
+                    np.testing.assert_array_equal(ba.records[name], bb.records[name])
+                n_records += len(ba.records)
+    assert fast.counts == slow.counts and n_records > 20
+    # the stream decoder's ints: Python ints (no check) and numpy ints (checked) decode alike
+    edges = [(int(k), int(v)) for k, v in zip(np.cumsum(rng.integers(5, 200, 400)),
+                                               np.arange(400) % 2 == 0)]
+    as_np = [(np.int64(k), np.uint8(v)) for k, v in edges]
+    assert EdgeStreamDecoder(codes).feed(edges) == EdgeStreamDecoder(codes).feed(as_np)
+    with pytest.raises(ValueError):
+        EdgeStreamDecoder(codes).feed([(10, True)])
