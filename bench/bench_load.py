@@ -12,6 +12,7 @@ steady window that starts ``--warmup`` seconds after the system is up:
 
 - pose rate per robot: ``<ns>/localization/pose`` messages received by this script / window;
   also the DPOA batch rate (expected 1 / (slots per cycle x slot_s)) and the bearings rate;
+- RSS per process at the window's start and end (a leak shows as growth over a long window);
 - CPU per node process: psutil ``cpu_times`` (user + system) of every child of the orchestrator,
   sampled at the start and the end of the window, in % of one core (100 % = one core busy);
   the orchestrator (its monitor node scores every robot) and this script are listed too;
@@ -68,6 +69,17 @@ def _node_label(proc: psutil.Process) -> str:
     if node is None:
         return Path(argv[1] if len(argv) > 1 else argv[0]).name
     return (ns or '/').rstrip('/') + '/' + node
+
+
+def _rss_mb(procs: dict[int, psutil.Process]) -> dict[int, float]:
+    """Resident set size of each process [MB]."""
+    out = {}
+    for pid, p in procs.items():
+        try:
+            out[pid] = p.memory_info().rss / 1e6
+        except psutil.Error:
+            pass
+    return out
 
 
 def _cpu_seconds(procs: dict[int, psutil.Process]) -> dict[int, float]:
@@ -205,11 +217,11 @@ def main() -> int:
     labels = {pid: _node_label(p) for pid, p in procs.items()}
     labels[orch.pid] = 'beams-system (orchestrator + monitor)'
     labels[me.pid] = 'bench_load (this script)'
-    cpu0, wall0 = _cpu_seconds(procs), time.monotonic()
+    cpu0, wall0, rss0 = _cpu_seconds(procs), time.monotonic(), _rss_mb(procs)
     recording.set()
     spin_for(args.duration)
     recording.clear()
-    cpu1, wall1 = _cpu_seconds(procs), time.monotonic()
+    cpu1, wall1, rss1 = _cpu_seconds(procs), time.monotonic(), _rss_mb(procs)
     window = wall1 - wall0
 
     orch.wait(timeout=120)
@@ -226,7 +238,12 @@ def main() -> int:
                      'system_file': str(args.system), 'window_s': window,
                      'orchestrator_exit_code': code, 'processes': len(cpu),
                      'cpu_percent_of_one_core': dict(sorted(cpu.items())),
-                     'cpu_total_percent_of_one_core': sum(cpu.values()), 'robots': {}}
+                     'cpu_total_percent_of_one_core': sum(cpu.values()),
+                     # RSS at the window's start and end: a node that leaks grows here
+                     'rss_mb': {labels[pid]: {'start': rss0[pid], 'end': rss1[pid],
+                                              'growth': rss1[pid] - rss0[pid]}
+                                for pid in rss0 if pid in rss1},
+                     'robots': {}}
     for r in robots:
         st = streams[r]
         src = {k: sorted(s for s, _ in v) for k, v in st.items()}
@@ -289,6 +306,9 @@ def main() -> int:
         print(f'  {pct:6.1f} %  {name}')
     print(f'  {figures["cpu_total_percent_of_one_core"]:6.1f} %  total ({len(cpu)} processes; '
           f'{psutil.cpu_count()} cores = {100 * psutil.cpu_count()} %)')
+    print('\nRSS, MB at the window\'s start -> end (growth):')
+    for name, m in sorted(figures['rss_mb'].items(), key=lambda kv: -kv[1]['end']):
+        print(f'  {m["start"]:7.1f} -> {m["end"]:7.1f} ({m["growth"]:+6.2f})  {name}')
     if args.json:
         print(json.dumps(figures, indent=2))
     if code != 0:
