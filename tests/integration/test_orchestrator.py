@@ -45,14 +45,14 @@ class Orchestrator:
             self.lines.append(None)  # end of output
             self.changed.notify_all()
 
-    def wait_for(self, text, timeout_s):
+    def wait_for(self, text, timeout_s, count=1):
         deadline = time.monotonic() + timeout_s
         with self.changed:
-            while not any(line is not None and text in line for line in self.lines):
+            while sum(line is not None and text in line for line in self.lines) < count:
                 left = deadline - time.monotonic()
                 if left <= 0 or (self.lines and self.lines[-1] is None):
-                    raise AssertionError(f'no line with {text!r} within {timeout_s} s:\n'
-                                         + self.output())
+                    raise AssertionError(f'no {count} line(s) with {text!r} within {timeout_s} '
+                                         f's:\n' + self.output())
                 self.changed.wait(left)
 
     def finish(self, timeout_s=60):
@@ -112,11 +112,18 @@ def test_sigint_stops_every_child_cleanly(tmp_path):
 
 def test_killed_node_is_restarted_and_counted(tmp_path):
     report = tmp_path / 'report.json'
-    orch = Orchestrator(['--duration', '6', '--report', str(report)], tmp_path)
+    # Stopped by SIGINT once the restarted process runs (a clean stop: exit code 0), instead of
+    # idling to the end of a fixed duration; --duration is only a bound.
+    orch = Orchestrator(['--duration', '60', '--report', str(report)], tmp_path)
     orch.wait_for('system up', 30)
     victim = [c for c in _children(orch.pid) if 'robot_sim_node' in ' '.join(c.cmdline())][0]
     victim.send_signal(signal.SIGKILL)
     orch.wait_for('restarting in', 20)
+    orch.wait_for('restarted (pid', 20)
+    # The restarted node logs its scenario from its constructor, after its SIGINT handler is in
+    # place (interfaces_py.runner.run_node): a SIGINT from then on is its clean stop.
+    orch.wait_for("[robot_sim]: scenario ", 20, count=2)
+    orch.proc.send_signal(signal.SIGINT)
     out = orch.finish()
     r = json.loads(report.read_text())
     node = r['nodes']['/robot_sim']
