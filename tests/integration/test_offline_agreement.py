@@ -14,7 +14,7 @@ import pytest
 from scipy.stats import t as student
 
 from beams_system import inprocess
-from beams_system.offline import simulate
+from beams_system.sim_cli import run_jobs
 from beams_system.system_file import load_system
 
 pytestmark = pytest.mark.integration
@@ -49,8 +49,12 @@ def test_live_rmse_falls_inside_the_offline_spread():
     assert not lost, f'the live graph did not keep real time twice: {lost}'
     live_rmse = live['robots']['/']['position_rmse_m']
     duration = LIVE_S + (live['first_pose_s'] or 0.0)     # the live run scores from its start
-    offline = np.array([simulate(spec, duration, seed).fused['position_rmse_m']
-                        for seed in range(N_OFFLINE)])
+    # The offline runs are independent and CPU-bound (~0.4 s each): spread over the machine's
+    # cores (the same runs as inline, tests/unit/test_offline.py checks it), after the live run
+    # so that they never compete with its real time.
+    workers = min(2, len(os.sched_getaffinity(0)))
+    offline = np.array([r['fused']['position_rmse_m'] for r in run_jobs(
+        [(str(SYSTEM), None, duration, seed) for seed in range(N_OFFLINE)], workers=workers)])
     m, s = float(offline.mean()), float(offline.std(ddof=1))
     half = float(student.ppf(0.975, N_OFFLINE - 1)) * s * math.sqrt(1 + 1 / N_OFFLINE)
     print(f'\nlive RMSE {100 * live_rmse:.3f} cm; offline {N_OFFLINE} runs of {duration:.1f} s: '
