@@ -33,6 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from beams_system.fuzz import Fuzzer, targets_from_scenario
 from helpers import Run, spin_until
@@ -65,9 +66,16 @@ class Listener:
         self.poses: list[tuple[float, float, float]] = []      # stamp, x, y
         self.truth: list[tuple[float, float, float]] = []
         self.diag: dict[str, tuple[float, int, dict[str, str]]] = {}
-        node.create_subscription(PoseWithCovarianceStamped, topics.POSE, self._pose,
-                                 qos.RELIABLE)
-        node.create_subscription(Odometry, topics.GROUND_TRUTH, self._truth, qos.RELIABLE)
+        # A deep reader history: this process also builds and publishes the fuzzed messages and
+        # shares two cores with the system's nine processes; with qos.RELIABLE's depth of 10 a
+        # pause of ~0.2 s in this executor let DDS overwrite poses (and truth) it had received
+        # but this test had not taken yet, which showed up here as a pose gap the localization
+        # never had. With every delivered pose kept, a gap in the stamps is the localization's.
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+        node.create_subscription(PoseWithCovarianceStamped, topics.POSE, self._pose, deep)
+        node.create_subscription(Odometry, topics.GROUND_TRUTH, self._truth, deep)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._diag, qos.RELIABLE)
 
     def now(self) -> float:
