@@ -32,6 +32,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -66,6 +67,7 @@ class Listener:
         self.poses: list[tuple[float, float, float]] = []      # stamp, x, y
         self.truth: list[tuple[float, float, float]] = []
         self.diag: dict[str, tuple[float, int, dict[str, str]]] = {}
+        self.diag_stamps: dict[str, list[float]] = {}
         # A deep reader history: this process also builds and publishes the fuzzed messages and
         # shares two cores with the system's nine processes; with qos.RELIABLE's depth of 10 a
         # pause of ~0.2 s in this executor let DDS overwrite poses (and truth) it had received
@@ -96,15 +98,17 @@ class Listener:
 
     def _diag(self, msg) -> None:
         for st in msg.status:
+            self.diag_stamps.setdefault(st.name, []).append(stamp_to_seconds(msg.header.stamp))
             self.diag[st.name] = (stamp_to_seconds(msg.header.stamp), st.level[0],
                                   {kv.key: kv.value for kv in st.values})
 
     def values(self, node: str) -> dict[str, str]:
         return self.diag[DIAG[node]][2]
 
-    def fresh(self, after: float) -> bool:
-        """Every node published diagnostics stamped after ``after``."""
-        return all(name in self.diag and self.diag[name][0] > after for name in DIAG.values())
+    def fresh(self, after: float, times: int = 1) -> bool:
+        """Every node published diagnostics stamped after ``after`` (``times`` times)."""
+        return all(sum(t > after for t in self.diag_stamps.get(name, ())) >= times
+                   for name in DIAG.values())
 
 
 def _drops(values: dict[str, str]) -> dict[str, int]:
@@ -138,8 +142,17 @@ def test_fuzzing_every_input_kills_no_node_and_every_drop_is_counted(tmp_path, r
     spin_until(executor, lambda: ls.now() >= t0 + FUZZ_S, FUZZ_S + 10.0, 'the fuzzing')
     fuzzer.stop()
     t1 = ls.now()
-    # the last fuzzed messages are counted before the next diagnostics of every node
-    spin_until(executor, lambda: ls.fresh(t1 + 0.5), 10.0, 'diagnostics after the fuzzing')
+    # The counts are read once every node has taken every fuzzed message: each reliable reader
+    # acknowledged them all (a best-effort one has a sample or lost it), and each node published
+    # its diagnostics twice since -- the first may come from a timer that ran just before a
+    # queued message's callback in the same executor round, by the second that callback has
+    # run. (A fixed margin of 0.5 s after the fuzzing read a starved node's counts too early.)
+    spin_until(executor, lambda: all(p.wait_for_all_acked(Duration(seconds=0))
+                                     for p in fuzzer.pubs.values()), 10.0,
+               'every fuzzed message acknowledged by the reliable readers')
+    t_acked = ls.now()
+    spin_until(executor, lambda: ls.fresh(t_acked, times=2), 10.0,
+               'diagnostics after the fuzzing')
     after = {n: dict(ls.values(n)) for n in DIAG}
     run.proc.send_signal(signal.SIGINT)
     out = run.finish()
