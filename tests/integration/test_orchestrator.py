@@ -45,14 +45,19 @@ class Orchestrator:
             self.lines.append(None)  # end of output
             self.changed.notify_all()
 
-    def wait_for(self, text, timeout_s, count=1):
+    def wait_for(self, text, timeout_s, after=0):
+        """Wait for a line with ``text`` among the lines from index ``after`` on; its index."""
         deadline = time.monotonic() + timeout_s
         with self.changed:
-            while sum(line is not None and text in line for line in self.lines) < count:
+            while True:
+                found = next((i for i, line in enumerate(self.lines[after:], after)
+                              if line is not None and text in line), None)
+                if found is not None:
+                    return found
                 left = deadline - time.monotonic()
                 if left <= 0 or (self.lines and self.lines[-1] is None):
-                    raise AssertionError(f'no {count} line(s) with {text!r} within {timeout_s} '
-                                         f's:\n' + self.output())
+                    raise AssertionError(f'no line with {text!r} within {timeout_s} s:\n'
+                                         + self.output())
                 self.changed.wait(left)
 
     def finish(self, timeout_s=60):
@@ -119,10 +124,10 @@ def test_killed_node_is_restarted_and_counted(tmp_path):
     victim = [c for c in _children(orch.pid) if 'robot_sim_node' in ' '.join(c.cmdline())][0]
     victim.send_signal(signal.SIGKILL)
     orch.wait_for('restarting in', 20)
-    orch.wait_for('restarted (pid', 20)
+    restarted = orch.wait_for('restarted (pid', 20)
     # The restarted node logs its scenario from its constructor, after its SIGINT handler is in
     # place (interfaces_py.runner.run_node): a SIGINT from then on is its clean stop.
-    orch.wait_for("[robot_sim]: scenario ", 20, count=2)
+    orch.wait_for('[robot_sim]: scenario ', 20, after=restarted)
     orch.proc.send_signal(signal.SIGINT)
     out = orch.finish()
     r = json.loads(report.read_text())
