@@ -37,6 +37,14 @@ def pytest_report_header(config):
             f'BEAMS_TEST_RANDOM_SEED={os.environ["BEAMS_TEST_RANDOM_SEED"]}')
 
 
+@pytest.fixture(autouse=True)
+def _no_orchestrator_outlives_its_test():
+    """Stop the orchestrator subprocesses a test left running (it failed before stopping them)."""
+    yield
+    from helpers import stop_orchestrators
+    stop_orchestrators()
+
+
 @pytest.fixture
 def domain_id() -> int:
     return int(os.environ['ROS_DOMAIN_ID'])

@@ -36,6 +36,26 @@ class Collector:
         return len(self.messages)
 
 
+# Orchestrator subprocesses started by the running test: tests/conftest.py stops any still running
+# when the test ends, so that a test failing mid-run does not leave a system publishing into the
+# next tests (they share ROS_DOMAIN_ID: its nodes would be theirs).
+ORCHESTRATORS: list[subprocess.Popen] = []
+
+
+def stop_orchestrators(timeout_s: float = 30.0) -> None:
+    """SIGINT (the orchestrator's clean stop of every node it started) each registered process
+    still running, SIGKILL if it does not exit within ``timeout_s``; forget them all."""
+    while ORCHESTRATORS:
+        proc = ORCHESTRATORS.pop()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
 class Run:
     """beams-system run as a subprocess whose output lines are events to wait for."""
 
@@ -46,6 +66,7 @@ class Run:
                                       '--system', str(system), '--report', str(self.report),
                                       '--log-dir', str(tmp_path / 'log'), *args], env=env,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        ORCHESTRATORS.append(self.proc)
         self.lines, self.cond = [], threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
 

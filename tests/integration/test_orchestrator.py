@@ -12,6 +12,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from helpers import ORCHESTRATORS
+
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 TINY = REPO / 'tests' / 'data' / 'system_tiny.yaml'
@@ -31,6 +33,7 @@ class Orchestrator:
         self.proc = subprocess.Popen([str(BIN / 'beams-system'), 'run', '--system', str(TINY),
                                       '--log-dir', str(tmp_path / 'log')] + args, env=_env(),
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        ORCHESTRATORS.append(self.proc)
         self.lines = []
         self.changed = threading.Condition()
         self.reader = threading.Thread(target=self._read, daemon=True)
