@@ -76,7 +76,15 @@ class TrackEvaluator:
         span = rt[-1] - rt[0] if rt.size > 1 else 0.0
         out['pose_rate_hz'] = float((rt.size - 1) / span) if span > 0 else 0.0
         gaps = np.diff(np.concatenate([[rt[0]], rt]))
-        out['max_pose_gap_s'] = float(gaps.max()) if gaps.size else 0.0
+        # The pose gaps of the scored window (after the warm-up, as every figure above), and
+        # those of the start-up apart: the first poses wait for DDS to match every reader and
+        # writer of a just-started graph (up to ~1 s seen), which says nothing of the filter.
+        tr0 = min(t for t, *_ in self.truth)
+        first = max(tr0, min(e[0] for e in self.estimates)) + self.warmup_s
+        scored = np.array([e[0] >= first for e in self.estimates])
+        run_gaps = gaps[scored]
+        out['max_pose_gap_s'] = float(run_gaps.max()) if run_gaps.size else 0.0
+        out['max_pose_gap_startup_s'] = float(gaps[~scored].max()) if np.any(~scored) else 0.0
         out['seconds_without_pose'] = float(np.sum(gaps[gaps > 0.5]))
         return out
 

@@ -277,8 +277,18 @@ class Supervisor:
         return any(p.record.gave_up and p.spec.required for p in self.procs)
 
     def _stop_all(self) -> None:
-        for p in reversed(self.procs):
-            code = p.stop(self.sigint_timeout_s, self.sigterm_timeout_s)
+        """Stop every node at once (each takes ~0.2 s to shut down: one after the other that was
+        ~2 s per run), then the recorder, so that it has every message the nodes sent."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        nodes = [p for p in reversed(self.procs) if p is not self.recorder]
+        with ThreadPoolExecutor(max_workers=max(len(nodes), 1)) as pool:
+            codes = list(pool.map(lambda p: p.stop(self.sigint_timeout_s,
+                                                   self.sigterm_timeout_s), nodes))
+        if self.recorder is not None and self.recorder in self.procs:
+            nodes.append(self.recorder)
+            codes.append(self.recorder.stop(self.sigint_timeout_s, self.sigterm_timeout_s))
+        for p, code in zip(nodes, codes):
             if code is not None:
                 self.say(f'stopped {p.spec.fqn}: exit code {code}')
 
