@@ -54,6 +54,7 @@ MAX_GAP_S = 0.5
 MAX_RMSE_M = 0.01
 MIN_DELIVERED = 0.5         # share of the fuzzed best-effort samples that must arrive
 DIAG = {'localization': '/localization: pose', 'turret': 'turret_sensor_node: BeAMS turret',
+        'turret_simulator': 'turret_simulator: BeAMS turret simulator',
         'receivers': 'irlps_receivers: cell', 'robot_sim': 'robot_sim: robot base',
         **{f'beacon_{i}': f'beacon_{i}: beacon' for i in (1, 2, 3, 4)}}
 
@@ -188,14 +189,17 @@ def test_fuzzing_every_input_kills_no_node_and_every_drop_is_counted(tmp_path, r
     assert _delta(L, Lb, 'initialpose.accepted') == 0
     assert _delta(S, Sb, 'dropped_total') == sent['ground_truth/teleport']
     assert _delta(R, Rb, 'dropped_total') == sent[topics.GROUND_TRUTH]
-    turret_gt = sum(v for k, v in _drops(T).items() if k.startswith('dropped.ground_truth_')) - \
-        sum(v for k, v in _drops(Tb).items() if k.startswith('dropped.ground_truth_'))
-    assert turret_gt == sent[topics.GROUND_TRUTH]
-    turret_beacons = sum(v for k, v in _drops(T).items() if k.startswith('dropped.beacon')) - \
-        sum(v for k, v in _drops(Tb).items() if k.startswith('dropped.beacon'))
-    assert turret_beacons >= sent[topics.BEACONS]
+    # the ground truth feeds the turret simulator; the beacon map both turret nodes
+    TS, TSb = after['turret_simulator'], before['turret_simulator']
+
+    def counted(now, then, prefix):
+        return sum(v for k, v in _drops(now).items() if k.startswith(prefix)) - \
+            sum(v for k, v in _drops(then).items() if k.startswith(prefix))
+    assert counted(TS, TSb, 'dropped.ground_truth_') == sent[topics.GROUND_TRUTH]
+    assert counted(T, Tb, 'dropped.beacon') >= sent[topics.BEACONS]
+    assert counted(TS, TSb, 'dropped.beacon') >= sent[topics.BEACONS]
     assert _delta(L, Lb, 'beacons.dropped_total') >= sent[topics.BEACONS]
-    assert L['beacons_known'] == '4' and T['beacons_known'] == '4'
+    assert L['beacons_known'] == '4' and T['beacons_known'] == '4' and TS['beacons_known'] == '4'
     # every message the localization received and did not use was counted (per record for a
     # batch, once for a pose message); most fuzzed ones arrived (best effort may lose a sample
     # under load: the check is not vacuous)

@@ -116,8 +116,9 @@ def _drain(executor, recorder, quiet_s: float = 0.2, max_s: float = 2.0) -> None
 
 def _record(args, ros_args: list[str]) -> int:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from interfaces_py.runner import make_executor
 
     from .recorder import Recorder, system_topics
 
@@ -136,7 +137,7 @@ def _record(args, ros_args: list[str]) -> int:
         expected = None if args.system_topics is None else \
             system_topics(args.system_topics or ['/'])
         node = Recorder(args.dir, args.topics, expected=expected)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         t_end = None if args.duration is None else time.monotonic() + args.duration
         while rclpy.ok() and not stopped() and (t_end is None or time.monotonic() < t_end):
