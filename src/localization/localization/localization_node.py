@@ -42,10 +42,10 @@ from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
                                        pose_with_covariance_msg, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
-from interfaces_py.diagnostics import ERROR, OK, WARN, DropCounter, make_array, make_status
+from interfaces_py.diagnostics import ERROR, OK, WARN, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
-from interfaces_py.pointcloud import nonfinite_fields, unpack
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import NOISE_DEFAULTS, load_scenario_param
 
@@ -72,10 +72,13 @@ _STATUS_TEXT = {
 }
 
 
-def _pose_reason(exc: LayoutError) -> str:
-    """Drop reason of a pose message the conversion refused (the field it names)."""
-    return {'pose.pose.orientation': 'malformed',
-            'pose.pose.position': 'out_of_range'}.get(exc.field, 'nonfinite')
+def _odometry(msg):
+    """Pose2D of an Odometry whose twist is finite too (LayoutError otherwise)."""
+    p = odometry_to_pose2d(msg)
+    tw = msg.twist.twist
+    if not all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.angular.z)):
+        raise LayoutError('odometry: twist is not finite', 'twist')
+    return p
 
 
 class LocalizationNode(ContainedNode):
@@ -188,8 +191,7 @@ class LocalizationNode(ContainedNode):
                                          rx_tolerance)
         # finding key -> (monotonic time it was logged, last time it was active)
         self._findings_logged: dict[str, tuple[float, float]] = {}
-        self.drops = {k: DropCounter() for k in ('odom', 'bearings', 'dpoa', 'beacons',
-                                                 'initialpose')}
+        self.drops = DropLedger(('odom', 'bearings', 'dpoa', 'beacons', 'initialpose'))
         self.received = {k: 0 for k in self.drops}
         # messages that passed every check and reached the filter: received - used were all
         # counted under a drop reason (none vanishes silently; the live fuzz test checks it)
@@ -199,9 +201,24 @@ class LocalizationNode(ContainedNode):
         self.last_arrival = {k: None for k in self.drops}
         self.last_published_t = -math.inf
         self.published = 0
-        # Input bookkeeping of the checks below (see _drop / _on_odom / _seen_before).
         self._drop_loggers: dict[tuple[str, str], object] = {}
-        self._recent = {'bearings': deque(maxlen=256), 'dpoa': deque(maxlen=256)}
+        # The one input gate (interfaces_py.input_gate) of each input: decode, frame, stamp
+        # window, empty batch, NaN/Inf records, duplicates (the last 256 messages). The odometry
+        # order and the content checks (ids, variances, rewind window) are LocalizationInputs'.
+        window = dict(max_future_s=self.max_future, max_age_s=self.max_age)
+        self.gates = {
+            'odom': InputGate('odom', frames=(self.odom_frame,),
+                              child_frames=('', self.base_frame), **window),
+            'bearings': InputGate('bearings', frames=(self.turret_frame,), duplicates=256,
+                                  **window),
+            'dpoa': InputGate('dpoa', frames=(self.map_frame,), duplicates=256, **window),
+            # a latched record is stamped when its beacon started: only the future is refused
+            'beacons': InputGate('beacons', frames=(self.map_frame,),
+                                 max_future_s=self.max_future),
+            # stamp 0 (tools that leave it unset) means "now"
+            'initialpose': InputGate('initialpose', frames=(self.map_frame,),
+                                     zero_stamp_is_now=True, **window),
+        }
         self.beacon_map = BeaconMap()
         # Latency: a sensor message's arrival in its callback to the publication of the pose that
         # fused it (the node's own share; bench/bench_load.py measures from the driver's publish).
@@ -232,10 +249,11 @@ class LocalizationNode(ContainedNode):
                                f'turret at {turret}, emitter at {emitter} on base_link')
 
     # -- input checks --------------------------------------------------------------------------
-    # Order of the checks of every message: structure (layout, NaN/Inf), frame, stamp against the
-    # node clock, then content (empty, ids, duplicates, order). The first failing check names the
-    # reason a message (or a record, for per-record reasons) is counted under in /diagnostics as
-    # '<source>.dropped.<reason>'; the node keeps running on whatever remains.
+    # Every message passes its InputGate first (decode, frame, stamp window, empty, NaN/Inf,
+    # duplicate: interfaces_py.input_gate), then the content checks of LocalizationInputs (ids,
+    # order, rewind window). The first failing check names the reason a message (or a record,
+    # for per-record reasons) is counted under in /diagnostics as '<source>.dropped.<reason>';
+    # the node keeps running on whatever remains.
     def _receiver_layout(self, ids: list, positions: list) -> dict[int, np.ndarray] | None:
         """The receiver_ids / receiver_positions_m parameters as {id: (x, y, z)}, None if unset."""
         where = f'parameter {self.get_fully_qualified_name()}'
@@ -260,7 +278,7 @@ class LocalizationNode(ContainedNode):
     def _drop(self, source: str, reason: str, detail: str = '', n: int = 1) -> None:
         """Count ``n`` dropped messages/records of ``source`` under ``reason`` and log it,
         throttled per (source, reason) so that one fault cannot hide another in the log."""
-        self.drops[source].count(reason, n)
+        self.drops.count(source, reason, n)
         logger = self._drop_loggers.get((source, reason))
         if logger is None:
             # a logger object of its own (same name): rclpy throttles per object and call site
@@ -272,58 +290,11 @@ class LocalizationNode(ContainedNode):
     def _now(self) -> float:
         return stamp_to_seconds(self.get_clock().now().to_msg())
 
-    def _stamp_ok(self, source: str, t: float) -> bool:
-        """robot_localization's rule: an input stamped ahead of the clock (beyond
-        max_future_stamp_s) or older than max_stamp_age_s is not fused."""
-        now = self._now()
-        if t > now + self.max_future:
-            self._drop(source, 'future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
-            return False
-        if t < now - self.max_age:
-            self._drop(source, 'stale_stamp', f'stamp {now - t:.3f} s old')
-            return False
-        return True
-
-    def _frame_ok(self, source: str, frame_id: str, expected: str) -> bool:
-        if frame_id != expected:
-            self._drop(source, 'wrong_frame', f'frame_id {frame_id!r}, expected {expected!r}')
-            return False
-        return True
-
-    def _decode(self, source: str, layout, msg):
-        """The batch of ``msg`` in ``layout``, or None (counted 'malformed': a missing or mistyped
-        field, truncated or oversized data; the LayoutError names the field)."""
-        try:
-            return unpack(layout, msg)
-        except LayoutError as exc:
-            self._drop(source, 'malformed', str(exc))
-            return None
-
-    def _records(self, source: str, batch):
-        """Drop an empty batch ('empty_batch') and the records holding NaN/Inf
-        ('nonfinite_record', one count per record); None when nothing usable remains."""
-        if len(batch) == 0:
-            self._drop(source, 'empty_batch')
-            return None
-        bad = nonfinite_fields(batch)
-        if bad:
-            rows = np.zeros(len(batch), dtype=bool)
-            for name in bad:
-                rows |= ~np.isfinite(batch[name])
-            self._drop(source, 'nonfinite_record', f'NaN/Inf in {", ".join(bad)}',
-                       int(rows.sum()))
-            batch = batch[~rows]
-        return batch if len(batch) else None
-
-    def _seen_before(self, source: str, msg) -> bool:
-        """A message identical to one already received (same stamp and bytes: re-sent by a
-        driver, a bridge or a bag) is counted 'duplicate' and not fused twice."""
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, hash(bytes(msg.data)))
-        if key in self._recent[source]:
-            self._drop(source, 'duplicate', f'stamp {stamp_to_seconds(msg.header.stamp):.6f}')
-            return True
-        self._recent[source].append(key)
-        return False
+    def _gate(self, source: str, result):
+        """Count the drops of an ``InputGate`` result; the result when it passed, else None."""
+        for d in result.drops:
+            self._drop(source, d.reason, d.detail, d.n)
+        return result if result.ok else None
 
     def _drops(self, source: str, outcome) -> None:
         for d in outcome.drops:
@@ -332,22 +303,10 @@ class LocalizationNode(ContainedNode):
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
-        try:
-            p = odometry_to_pose2d(msg)
-            tw = msg.twist.twist
-            if not all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.angular.z)):
-                raise LayoutError('odometry: twist is not finite', 'twist')
-        except LayoutError as exc:
-            self._drop('odom', _pose_reason(exc), str(exc))
+        passed = self._gate('odom', self.gates['odom'].pose(msg, self._now(), _odometry))
+        if passed is None:
             return
-        if not self._frame_ok('odom', p.frame_id, self.odom_frame):
-            return
-        if msg.child_frame_id not in ('', self.base_frame):
-            self._drop('odom', 'wrong_frame', f'child_frame_id {msg.child_frame_id!r}, expected '
-                       f'{self.base_frame!r}')
-            return
-        if not self._stamp_ok('odom', p.t):
-            return
+        p = passed.value
         out = self.inputs.odometry(p.t, p.x, p.y, p.yaw, self._now())
         self._drops('odom', out)
         if not out.fused:
@@ -362,17 +321,11 @@ class LocalizationNode(ContainedNode):
         beacons claiming one id: the one announced first (the earliest stamp) stays, the rule
         every node applies (``interfaces_py.beacon_map``; 'conflicting_beacon_id')."""
         self.received['beacons'] += 1
-        batch = self._decode('beacons', layouts.BEACONS, msg)
-        if batch is None or not self._frame_ok('beacons', msg.header.frame_id, self.map_frame):
+        passed = self._gate('beacons', self.gates['beacons'].cloud(msg, self._now(),
+                                                                   layouts.BEACONS))
+        if passed is None:
             return
-        t = stamp_to_seconds(msg.header.stamp)
-        now = self._now()
-        if t > now + self.max_future:
-            self._drop('beacons', 'future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
-            return
-        batch = self._records('beacons', batch)
-        if batch is None:
-            return
+        batch, t = passed.records, passed.stamp
         update = self.beacon_map.update(batch, t)
         for reason, bid, detail in update.refused:
             if reason == 'invalid':   # e.g. an id > 2^31-1: bearings carry an int32 id
@@ -394,17 +347,11 @@ class LocalizationNode(ContainedNode):
     def _on_bearings(self, msg: PointCloud2) -> None:
         arrived = time.time_ns()
         self.received['bearings'] += 1
-        batch = self._decode('bearings', layouts.BEARINGS, msg)
-        if batch is None or not self._frame_ok('bearings', msg.header.frame_id,
-                                               self.turret_frame):
+        passed = self._gate('bearings', self.gates['bearings'].cloud(msg, self._now(),
+                                                        layouts.BEARINGS))
+        if passed is None:
             return
-        t0 = stamp_to_seconds(msg.header.stamp)
-        if not self._stamp_ok('bearings', t0):
-            return
-        batch = self._records('bearings', batch)
-        if batch is None or self._seen_before('bearings', msg):
-            return
-        out = self.inputs.bearings(t0, batch)
+        out = self.inputs.bearings(passed.stamp, passed.records)
         self._drops('bearings', out)
         if not out.fused:
             return
@@ -417,16 +364,11 @@ class LocalizationNode(ContainedNode):
     def _on_dpoa(self, msg: PointCloud2) -> None:
         arrived = time.time_ns()
         self.received['dpoa'] += 1
-        batch = self._decode('dpoa', layouts.DPOA, msg)
-        if batch is None or not self._frame_ok('dpoa', msg.header.frame_id, self.map_frame):
+        passed = self._gate('dpoa', self.gates['dpoa'].cloud(msg, self._now(),
+                                                        layouts.DPOA))
+        if passed is None:
             return
-        t0 = stamp_to_seconds(msg.header.stamp)
-        if not self._stamp_ok('dpoa', t0):
-            return
-        batch = self._records('dpoa', batch)
-        if batch is None or self._seen_before('dpoa', msg):
-            return
-        out = self.inputs.dpoa(t0, batch)
+        out = self.inputs.dpoa(passed.stamp, passed.records)
         self._drops('dpoa', out)
         if not out.fused:
             return
@@ -443,19 +385,15 @@ class LocalizationNode(ContainedNode):
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self.received['initialpose'] += 1
-        try:
-            p = pose_with_covariance_to_pose2d(msg)
-        except LayoutError as exc:
-            self._drop('initialpose', _pose_reason(exc), str(exc))
-            return
         # AMCL's rule: an initial pose in another frame is refused, not silently re-interpreted.
-        if not self._frame_ok('initialpose', p.frame_id, self.map_frame):
-            return
         # Stamp 0 (tools that leave it unset) means "now"; a set stamp must be plausible: a pose
         # stamped ahead of the clock would move the filter into the future, one older than
         # max_stamp_age_s (or negative) no longer says where the robot is.
-        if p.t != 0 and not self._stamp_ok('initialpose', p.t):
+        passed = self._gate('initialpose', self.gates['initialpose'].pose(
+            msg, self._now(), pose_with_covariance_to_pose2d))
+        if passed is None:
             return
+        p = passed.value
         problem = covariance_problem(p.cov)
         if problem is not None:
             self._drop('initialpose', problem, f'x, y, yaw covariance {p.cov.tolist()}')
@@ -506,7 +444,7 @@ class LocalizationNode(ContainedNode):
         for source, counter in self.drops.items():
             values[f'{source}.received'] = self.received[source]
             values[f'{source}.used'] = self.used[source]
-            values.update(counter.as_values(f'{source}.dropped'))
+            values.update(counter.as_values(f'{source}.dropped'))   # DropLedger's scheme
         values['beacons_known'] = len(self.core.beacon_map)
         for source, lat in self.latency_ms.items():
             if lat:
