@@ -262,8 +262,8 @@ def test_malformed_inputs_are_counted_and_dropped(ros_context, executor, make_no
         return 0
 
     spin_until(executor, lambda: (pub_edges.publish(edges_msg),
-                                  dropped('dropped.edges_malformed') >= 1)[1], 10.0,
+                                  dropped('edges.dropped.malformed') >= 1)[1], 10.0,
                'the malformed edges to be counted')
-    spin_until(executor, lambda: dropped('dropped.beacons_malformed') >= 1, 10.0,
+    spin_until(executor, lambda: dropped('beacons.dropped.malformed') >= 1, 10.0,
                'the malformed beacons message to be counted')
     assert sensor.beacons == {}

@@ -263,10 +263,11 @@ def counters(s: System) -> dict[tuple[str, str], int]:
         for reason, n in c.by_reason.items():
             out[('localization', f'{source}.dropped.{reason}')] = n
     for name in ('turret', 'turret_edges'):
-        for reason, n in s.nodes[name].drops.by_reason.items():
-            out[(name, f'dropped.{reason}')] = n
+        for source, c in s.nodes[name].drops.items():
+            for reason, n in c.by_reason.items():
+                out[(name, f'{source}.dropped.{reason}')] = n
     for reason, n in s.nodes['receivers'].drops.by_reason.items():
-        out[('receivers', f'dropped.{reason}')] = n
+        out[('receivers', f'ground_truth.dropped.{reason}')] = n
     for i in (1, 2, 3, 4):
         for reason, n in s.nodes[f'beacon_{i}'].drops.by_reason.items():
             out[(f'beacon_{i}', f'dropped.{reason}')] = n
@@ -284,7 +285,7 @@ def injected(n: int = 1) -> None:
 def inject(s: System, source: str, case: str, msg, expect: dict[tuple[str, str], int],
            table: str = 'row1') -> dict:
     """Publish one bad message and wait until every expected counter moved by exactly its
-    amount (and nothing else counted a drop, except the natural 'edges_before_zero_reference'
+    amount (and nothing else counted a drop, except the natural 'before_zero_reference'
     of the edges decoder); returns the figure row."""
     pub = s.pub[source]
     s.spin_until(lambda: pub.get_subscription_count() >= 1, 5.0, f'a subscriber of {source}')
@@ -301,7 +302,7 @@ def inject(s: System, source: str, case: str, msg, expect: dict[tuple[str, str],
     s.spin_for_poses(3)      # and the localization still publishes
     after = counters(s)
     moved = {k: after[k] - before[k] for k in after if after[k] != before[k]
-             and k[1] != 'dropped.edges_before_zero_reference'}
+             and k[1] != 'edges.dropped.before_zero_reference'}
     assert moved == expect, f'{source}/{case}: counters moved {moved}, expected {expect}'
     row = {'topic': source, 'case': case, 'counted': {f'{k[0]}: {k[1]}': v for k, v in
                                                       expect.items()},
@@ -596,32 +597,32 @@ def test_row1_beacons_into_localization_turrets_and_beacons(system):
 
     def both(loc_reason, turret_reason, n=1, beacons=False):
         out = {('localization', f'beacons.dropped.{loc_reason}'): n,
-               ('turret', f'dropped.{turret_reason}'): n,
-               ('turret_edges', f'dropped.{turret_reason}'): n}
+               ('turret', f'beacons.dropped.{turret_reason}'): n,
+               ('turret_edges', f'beacons.dropped.{turret_reason}'): n}
         if beacons:    # the beacon nodes watch the map for their own id too
             out.update({(f'beacon_{i}', f'dropped.{loc_reason}'): n for i in (1, 2, 3, 4)})
         return out
 
     for case, msg in malformed_variants(layouts.BEACONS, rec(), _stamp(s.now()), frames.MAP,
                                         retyped='x', missing='code_bits').items():
-        inject(s, 'beacons', case, msg, both('malformed', 'beacons_malformed', beacons=True))
+        inject(s, 'beacons', case, msg, both('malformed', 'malformed', beacons=True))
     nan = rec()
     nan['power'] = math.nan
     conflict = rec(bid=1, x=1.0, y=1.0)         # beacon 1's id and code, somewhere else
     cases = [
         ('nan_inf', pack(layouts.BEACONS, nan, stamp=_stamp(s.now()), frame_id=frames.MAP),
-         both('nonfinite_record', 'beacons_nonfinite', beacons=True)),
+         both('nonfinite_record', 'nonfinite_record', beacons=True)),
         ('empty_batch', pack(layouts.BEACONS, layouts.BEACONS.empty(0), stamp=_stamp(s.now()),
-                             frame_id=frames.MAP), both('empty_batch', 'beacons_empty')),
+                             frame_id=frames.MAP), both('empty_batch', 'empty_batch')),
         ('wrong_frame', pack(layouts.BEACONS, rec(), stamp=_stamp(s.now()),
-                             frame_id=frames.ODOM), both('wrong_frame', 'beacons_wrong_frame',
+                             frame_id=frames.ODOM), both('wrong_frame', 'wrong_frame',
                                                          beacons=True)),
         ('future_stamp', pack(layouts.BEACONS, rec(), stamp=_stamp(s.now() + 60.0),
-                              frame_id=frames.MAP), both('future_stamp', 'beacons_future_stamp',
+                              frame_id=frames.MAP), both('future_stamp', 'future_stamp',
                                                          beacons=True)),
         ('conflicting_beacon_id', pack(layouts.BEACONS, conflict, stamp=_stamp(s.now()),
                                        frame_id=frames.MAP),
-         both('conflicting_beacon_id', 'beacon_id_conflict')),
+         both('conflicting_beacon_id', 'conflicting_beacon_id')),
         # A latched beacon record is stamped when its beacon started: an old stamp is normal.
         ('past_stamp_accepted', pack(layouts.BEACONS, b1, stamp=stamp_b1, frame_id=frames.MAP),
          {}),
@@ -646,7 +647,7 @@ def test_row1_edges_into_the_edges_mode_turret(system):
     ev = unpack(layouts.EDGES, real)
     for case, msg in malformed_variants(layouts.EDGES, ev, real.header.stamp, frames.TURRET,
                                         retyped='tick', missing='level').items():
-        inject(s, 'edges', case, msg, {(E, 'dropped.edges_malformed'): 1})
+        inject(s, 'edges', case, msg, {(E, 'edges.dropped.malformed'): 1})
     nan = ev.copy()
     nan['tick'][1] = math.nan
 
@@ -655,14 +656,14 @@ def test_row1_edges_into_the_edges_mode_turret(system):
 
     ok_before = s.nodes[E].counts['detections_ok']
     cases = [
-        ('nan_tick', edges(nan), {(E, 'dropped.edges_malformed'): 1}),
-        ('empty_batch', edges(layouts.EDGES.empty(0)), {(E, 'dropped.edges_empty'): 1}),
-        ('wrong_frame', edges(ev, frame=frames.BASE_LINK), {(E, 'dropped.edges_wrong_frame'): 1}),
-        ('future_stamp', edges(ev, 60.0), {(E, 'dropped.edges_future_stamp'): 1}),
-        ('past_stamp', edges(ev, -60.0), {(E, 'dropped.edges_stale_stamp'): 1}),
+        ('nan_tick', edges(nan), {(E, 'edges.dropped.malformed'): 1}),
+        ('empty_batch', edges(layouts.EDGES.empty(0)), {(E, 'edges.dropped.empty_batch'): 1}),
+        ('wrong_frame', edges(ev, frame=frames.BASE_LINK), {(E, 'edges.dropped.wrong_frame'): 1}),
+        ('future_stamp', edges(ev, 60.0), {(E, 'edges.dropped.future_stamp'): 1}),
+        ('past_stamp', edges(ev, -60.0), {(E, 'edges.dropped.stale_stamp'): 1}),
         # a message delivered again later: its ticks go back
         ('duplicate_late', edges(ev, stamp=real.header.stamp),
-         {(E, 'dropped.edges_out_of_order'): 1}),
+         {(E, 'edges.dropped.out_of_order'): 1}),
     ]
     for case, msg, expect in cases:
         inject(s, 'edges', case, msg, expect)
@@ -670,7 +671,7 @@ def test_row1_edges_into_the_edges_mode_turret(system):
     # lock the real stream out
     jump = ev.copy()
     jump['tick'] += 625_000 * 3600.0
-    inject(s, 'edges', 'tick_jump', edges(jump, -0.1), {(E, 'dropped.edges_tick_jump'): 1})
+    inject(s, 'edges', 'tick_jump', edges(jump, -0.1), {(E, 'edges.dropped.tick_jump'): 1})
     s.spin_until(lambda: s.nodes[E].counts['detections_ok'] > ok_before + 40, 10.0,
                  'the edges-mode turret still decoding the real stream')
     check_diagnostics(s, [k for k in counters(s) if k[0] == E])
@@ -719,7 +720,7 @@ def test_row1_edge_stream_restart_is_followed(system):
     feed(stream[-16:-10])              # older ticks: the "restarted" driver
     assert node.counts.get('edges_stream_restarts') == 1
     assert node.counts['detections_ok'] > ok_before + 8
-    assert node.drops.total == 0, dict(node.drops.by_reason)
+    assert node.drops.total == 0, node.drops.as_values()
     FIGURES['edges_restart'] = {'restarts': 1, 'detections_ok_after':
                                 node.counts['detections_ok'] - ok_before}
     s.executor.remove_node(node)
@@ -737,17 +738,21 @@ def test_row1_ground_truth_into_the_simulators(system):
     gt.header.stamp = _stamp(t)
     cases = [
         ('nan', odom_copy(gt, x=math.nan, t=s.now()),
-         {(T, 'dropped.ground_truth_malformed'): 1, (R, 'dropped.nonfinite_pose'): 1}),
+         {(T, 'ground_truth.dropped.nonfinite'): 1, (R, 'ground_truth.dropped.nonfinite'): 1}),
         ('bad_quaternion', odom_copy(gt, qw=5.0, t=s.now()),
-         {(T, 'dropped.ground_truth_malformed'): 1, (R, 'dropped.bad_orientation'): 1}),
+         {(T, 'ground_truth.dropped.malformed'): 1, (R, 'ground_truth.dropped.malformed'): 1}),
         ('wrong_frame', odom_copy(gt, frame_id=frames.ODOM, t=s.now()),
-         {(T, 'dropped.ground_truth_wrong_frame'): 1, (R, 'dropped.wrong_frame'): 1}),
+         {(T, 'ground_truth.dropped.wrong_frame'): 1,
+          (R, 'ground_truth.dropped.wrong_frame'): 1}),
         ('out_of_order', odom_copy(gt, t=s.now() - 0.5),
-         {(T, 'dropped.ground_truth_out_of_order'): 1, (R, 'dropped.stamp_backwards'): 1}),
+         {(T, 'ground_truth.dropped.out_of_order'): 1,
+          (R, 'ground_truth.dropped.out_of_order'): 1}),
         ('past_stamp', odom_copy(gt, t=s.now() - 60.0),
-         {(T, 'dropped.ground_truth_stale_stamp'): 1, (R, 'dropped.stamp_backwards'): 1}),
+         {(T, 'ground_truth.dropped.stale_stamp'): 1,
+          (R, 'ground_truth.dropped.out_of_order'): 1}),
         ('future_stamp', odom_copy(gt, t=s.now() + 60.0),
-         {(T, 'dropped.ground_truth_future_stamp'): 1, (R, 'dropped.future_stamp'): 1}),
+         {(T, 'ground_truth.dropped.future_stamp'): 1,
+          (R, 'ground_truth.dropped.future_stamp'): 1}),
     ]
     for case, msg, expect in cases:
         inject(s, 'ground_truth', case, msg, expect)

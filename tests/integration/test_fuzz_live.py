@@ -166,12 +166,12 @@ def test_fuzzing_every_input_kills_no_node_and_every_drop_is_counted(tmp_path, r
     assert _delta(L, Lb, 'initialpose.dropped_total') == sent[topics.INITIAL_POSE]
     assert _delta(L, Lb, 'initialpose.accepted') == 0
     assert _delta(S, Sb, 'dropped_total') == sent['ground_truth/teleport']
-    assert _delta(R, Rb, 'dropped_total') == sent[topics.GROUND_TRUTH]
-    turret_gt = sum(v for k, v in _drops(T).items() if k.startswith('dropped.ground_truth_')) - \
-        sum(v for k, v in _drops(Tb).items() if k.startswith('dropped.ground_truth_'))
+    assert _delta(R, Rb, 'ground_truth.dropped_total') == sent[topics.GROUND_TRUTH]
+    turret_gt = sum(v for k, v in _drops(T).items() if k.startswith('ground_truth.dropped.')) - \
+        sum(v for k, v in _drops(Tb).items() if k.startswith('ground_truth.dropped.'))
     assert turret_gt == sent[topics.GROUND_TRUTH]
-    turret_beacons = sum(v for k, v in _drops(T).items() if k.startswith('dropped.beacon')) - \
-        sum(v for k, v in _drops(Tb).items() if k.startswith('dropped.beacon'))
+    turret_beacons = sum(v for k, v in _drops(T).items() if k.startswith('beacons.dropped.')) - \
+        sum(v for k, v in _drops(Tb).items() if k.startswith('beacons.dropped.'))
     assert turret_beacons >= sent[topics.BEACONS]
     assert _delta(L, Lb, 'beacons.dropped_total') >= sent[topics.BEACONS]
     assert L['beacons_known'] == '4' and T['beacons_known'] == '4'

@@ -48,7 +48,8 @@ def test_turret_survives_a_beacon_whose_code_never_emits(make_node):
     msg = pack(layouts.BEACONS, _beacon(9, 1.0, 1.0, 0, 3), stamp=seconds_to_stamp(_now(turret)),
                frame_id=frames.MAP)
     turret._on_beacons(msg)
-    assert turret.drops.by_reason == {'beacon_invalid': 1} and turret.beacons == {}
+    assert turret.drops['beacons'].by_reason == {'invalid_record': 1} and turret.beacons == {}
+    assert turret.drops.total == 1
     turret._simulate()
 
 

@@ -31,7 +31,7 @@ def _lost_real_time(result: dict) -> dict:
     lost = {}
     for name, (_, _, values) in result['diagnostics'].items():
         for key in ('revolutions_skipped', 'chunks_extrapolated',
-                    'dropped.revolution_ground_truth_stale',
+                    'revolutions.dropped.ground_truth_stale',
                     'bearings.dropped.too_old', 'dpoa.dropped.too_old'):
             if float(values.get(key, 0) or 0) > 0:
                 lost[f'{name}: {key}'] = values[key]

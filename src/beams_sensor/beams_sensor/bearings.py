@@ -140,18 +140,19 @@ class BearingsDecoder:
     def accept(self, ticks: np.ndarray, kinds: np.ndarray, stamp: float,
                now: float) -> str | None:
         """Check one message's ticks (int64, increasing) against the stream so far; None if it
-        is accepted, else the reason it is dropped ('edges_out_of_order', 'edges_tick_jump').
+        is accepted, else the reason it is dropped ('out_of_order', 'tick_jump': drops of the
+        edges input, the node counts them as 'edges.dropped.<reason>').
         ``now``: the receiving clock [s]; a silence longer than RESTART_S is a restart."""
         zeros = ticks[kinds == layouts.EDGE_ZERO_REFERENCE]
         ref_tick = int(zeros[0] if zeros.size else ticks[0])    # the event header.stamp dates
         restarted = self._last_rx is None or now - self._last_rx > self.RESTART_S
         if not restarted:
             if self._last_tick is not None and ticks[0] < self._last_tick:
-                return 'edges_out_of_order'
+                return 'out_of_order'
             t_a, tick_a = self._stream_anchor
             lag = (ref_tick - tick_a) / self.timer_hz - (stamp - t_a)
             if abs(lag) > self.TICK_TOLERANCE_S:
-                return 'edges_tick_jump'
+                return 'tick_jump'
         elif self._last_tick is not None and ticks[0] < self._last_tick:
             self.counts['edges_stream_restarts'] += 1
             self.origin = None
@@ -191,7 +192,7 @@ class BearingsDecoder:
             np.zeros_like(capture)
         lost = int(np.sum(capture & ~keep))
         if lost:
-            self._drop('edges_before_zero_reference', lost)
+            self._drop('before_zero_reference', lost)
         if self.origin is None or self._anchor is None:
             return []
         rel = ticks[keep] - self.origin

@@ -44,9 +44,10 @@ from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.scenario import load_scenario_param
-from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
+from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
 
 from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
@@ -54,6 +55,28 @@ from .motor import SlippingTurretTiming
 from .simulation import TurretFaults, TurretSimulator
 from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
 from .variance import bearing_variance
+
+
+def _ground_truth(msg):
+    """(Pose2D, (vx, vy, wz)) of a ground-truth Odometry (LayoutError on NaN/Inf, a position out
+    of range, a non-unit quaternion, a non-finite twist)."""
+    p = odometry_to_pose2d(msg)
+    tw = msg.twist.twist
+    vals = (tw.linear.x, tw.linear.y, tw.angular.z)
+    if not all(math.isfinite(v) for v in vals):
+        raise LayoutError('ground truth: twist is not finite', 'twist')
+    return p, vals
+
+
+def _edge_values(ev: np.ndarray) -> None:
+    """What the EDGES layout alone does not say (LayoutError, counted 'malformed'): exact integer
+    ticks (below 2^53 in FLOAT64), in increasing order; level 0/1, kind 0, 1 or 2."""
+    if np.any(ev['tick'] >= 2.0 ** 53):
+        raise LayoutError(f'{topics.EDGES}: tick beyond 2^53', 'tick')
+    if np.any(np.diff(ev['tick'].astype(np.int64)) < 0):
+        raise LayoutError(f'{topics.EDGES}: ticks are not in increasing order', 'tick')
+    if np.any(ev['level'] > 1) or np.any(ev['kind'] > layouts.EDGE_END_OF_BATCH):
+        raise LayoutError(f'{topics.EDGES}: level must be 0 or 1 and kind 0, 1 or 2', 'level')
 
 
 class TurretSensorNode(ContainedNode):
@@ -190,7 +213,19 @@ class TurretSensorNode(ContainedNode):
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
         self._in_view: set[int] = set()      # beacons whose window was simulated (simulator)
         self.pose = PoseHistory(max_age_s=2.0)
-        self.drops = diagnostics.DropCounter()
+        # Dropped inputs by input and reason ('<input>.dropped.<reason>' in diagnostics); the
+        # one input gate of each input (interfaces_py.input_gate): decode, frame, stamp window
+        # (a latched beacon record is stamped when its beacon started: only the future is
+        # refused), empty, NaN/Inf records, order.
+        self.drops = DropLedger(('beacons', 'edges', 'ground_truth'))
+        window = dict(max_future_s=self.MAX_FUTURE_STAMP_S, max_age_s=self.MAX_STAMP_AGE_S)
+        self.gates = {
+            'beacons': InputGate('beacons', frames=(frames.MAP,),
+                                 max_future_s=self.MAX_FUTURE_STAMP_S),
+            'edges': InputGate('edges', frames=(frames.TURRET,), **window),
+            'ground_truth': InputGate('ground_truth', frames=('', frames.MAP),
+                                      order='increasing', **window),
+        }
 
         self.create_subscription(PointCloud2, topics.BEACONS, self._on_beacons, qos.LATCHED_SUB)
         self._bearings_pub = self.create_publisher(PointCloud2, topics.BEARINGS, qos.SENSOR_PUB) \
@@ -219,57 +254,36 @@ class TurretSensorNode(ContainedNode):
     # Plausibility limits of the input checks (a message's stamp against this node's clock) [s].
     MAX_FUTURE_STAMP_S = 0.5
     MAX_STAMP_AGE_S = 5.0
-    def _drop(self, reason: str, detail: str, n: int = 1) -> None:
-        """Count ``n`` dropped inputs under ``reason`` (diagnostics 'dropped.<reason>') and log,
-        throttled per reason (a logger object per reason: rclpy throttles per object)."""
-        self.drops.count(reason, n)
+    def _drop(self, source: str, reason: str, detail: str, n: int = 1) -> None:
+        """Count ``n`` dropped inputs of ``source`` under ``reason`` (diagnostics
+        '<source>.dropped.<reason>') and log, throttled per (source, reason) (a logger object
+        each: rclpy throttles per object)."""
+        self.drops.count(source, reason, n)
         loggers = self.__dict__.setdefault('_drop_loggers', {})
-        if reason not in loggers:
-            loggers[reason] = rclpy.logging.get_logger(self.get_logger().name)
-        loggers[reason].warning(f'dropped input ({reason}): {detail}', throttle_duration_sec=5.0)
+        if (source, reason) not in loggers:
+            loggers[(source, reason)] = rclpy.logging.get_logger(self.get_logger().name)
+        loggers[(source, reason)].warning(f'dropped {source} input ({reason}): {detail}',
+                                          throttle_duration_sec=5.0)
+
+    def _gate(self, source: str, result):
+        """Count the drops of an ``InputGate`` result; the result when it passed, else None."""
+        for d in result.drops:
+            self._drop(source, d.reason, d.detail, d.n)
+        return result if result.ok else None
 
     def _clock_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
-
-    def _stamp_ok(self, prefix: str, t: float, *, check_age: bool = True) -> bool:
-        """False (and '<prefix>_future_stamp' / '<prefix>_stale_stamp' counted) for a stamp
-        ahead of the clock by more than MAX_FUTURE_STAMP_S or older than MAX_STAMP_AGE_S."""
-        now = self._clock_s()
-        if t > now + self.MAX_FUTURE_STAMP_S:
-            self._drop(f'{prefix}_future_stamp', f'stamp {t - now:.3f} s ahead of the clock')
-            return False
-        if check_age and t < now - self.MAX_STAMP_AGE_S:
-            self._drop(f'{prefix}_stale_stamp', f'stamp {now - t:.3f} s old')
-            return False
-        return True
 
     def _on_beacons(self, msg: PointCloud2) -> None:
         """Beacon records (latched). Their stamp is the instant the emission phase refers to, so
         an old stamp is normal; a stamp ahead of the clock, another frame, NaN/Inf or an
         impossible code is dropped. Two beacons claiming one id: the one that started first
         stays (beacon_node's rule); the same beacon re-announced later (a restart) replaces it."""
-        try:
-            recs = unpack(layouts.BEACONS, msg)
-        except LayoutError as exc:
-            self._drop('beacons_malformed', str(exc))
+        passed = self._gate('beacons', self.gates['beacons'].cloud(msg, self._clock_s(),
+                                                                   layouts.BEACONS))
+        if passed is None:
             return
-        if msg.header.frame_id != frames.MAP:
-            self._drop('beacons_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
-                                              f'{frames.MAP!r}')
-            return
-        stamp = stamp_to_seconds(msg.header.stamp)
-        if not self._stamp_ok('beacons', stamp, check_age=False):
-            return
-        if recs.size == 0:
-            self._drop('beacons_empty', 'no record')
-            return
-        finite = np.ones(recs.size, dtype=bool)
-        for name in nonfinite_fields(recs):
-            finite &= np.isfinite(recs[name])
-        if not np.all(finite):
-            self._drop('beacons_nonfinite', f'{int(np.sum(~finite))} record(s) with NaN/Inf',
-                       int(np.sum(~finite)))
-            recs = recs[finite]
+        recs, stamp = passed.records, passed.stamp
 
         def emitter(b) -> BeaconEmitter:
             return BeaconEmitter(b.beacon_id, b.x, b.y, b.z,
@@ -289,8 +303,8 @@ class TurretSensorNode(ContainedNode):
 
         update = self.beacon_map.update(recs, stamp, accept)
         for reason, bid, detail in update.refused:
-            self._drop('beacon_invalid' if reason == 'invalid' else 'beacon_id_conflict',
-                       f'beacon {bid}: {detail}')
+            self._drop('beacons', 'invalid_record' if reason == 'invalid'
+                       else 'conflicting_beacon_id', f'beacon {bid}: {detail}')
         for bid in update.changed:
             e = emitter(self.beacon_map.beacons[bid])
             if abs(e.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
@@ -309,64 +323,35 @@ class TurretSensorNode(ContainedNode):
         """The simulated robot's true pose and twist (map). NaN/Inf, a non-unit quaternion,
         another frame, a stamp off the clock or older than the last sample: dropped and counted,
         so that one bad message cannot freeze or teleport the simulated world."""
-        try:
-            p = odometry_to_pose2d(msg)
-            tw = msg.twist.twist
-            vals = (tw.linear.x, tw.linear.y, tw.angular.z)
-            if not all(math.isfinite(v) for v in vals):
-                raise LayoutError('ground truth: twist is not finite', 'twist')
-        except LayoutError as exc:
-            self._drop('ground_truth_malformed', str(exc))
+        passed = self._gate('ground_truth', self.gates['ground_truth'].pose(
+            msg, self._clock_s(), _ground_truth))
+        if passed is None:
             return
-        if msg.header.frame_id not in ('', frames.MAP):
-            self._drop('ground_truth_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
-                                                   f'{frames.MAP!r}')
-            return
-        if not self._stamp_ok('ground_truth', p.t):
-            return
-        last = self.pose.last_time
-        if last is not None and p.t <= last:
-            self._drop('ground_truth_out_of_order', f'stamp {last - p.t:.3f} s before the last')
-            return
+        p, vals = passed.value
         try:
             self.pose.add(p.t, p.x, p.y, p.yaw, *vals)
         except ValueError as exc:
-            self._drop('ground_truth_malformed', str(exc))
+            self._drop('ground_truth', 'malformed', str(exc))
             return
         self._simulate()
 
     def _accept_edges(self, msg: PointCloud2) -> tuple[np.ndarray, np.ndarray] | None:
-        """Checks of one beams/edges message: (events, ticks as int64) or None (counted). Layout,
-        order and values ('edges_malformed': a NaN/Inf or fractional tick fails the codec's
-        integer check), frame, stamp, empty, ticks going back ('edges_out_of_order': a duplicated
-        or late message) and ticks that do not follow the stamps ('edges_tick_jump')."""
-        try:
-            ev = unpack(layouts.EDGES, msg)
-            if np.any(ev['tick'] >= 2.0 ** 53):    # beyond exact integers in FLOAT64
-                raise LayoutError(f'{topics.EDGES}: tick beyond 2^53', 'tick')
-            ticks = ev['tick'].astype(np.int64)
-            if np.any(np.diff(ticks) < 0):
-                raise LayoutError(f'{topics.EDGES}: ticks are not in increasing order', 'tick')
-            if np.any(ev['level'] > 1) or np.any(ev['kind'] > layouts.EDGE_END_OF_BATCH):
-                raise LayoutError(f'{topics.EDGES}: level must be 0 or 1 and kind 0, 1 or 2',
-                                  'level')
-        except LayoutError as exc:
-            self._drop('edges_malformed', str(exc))
+        """Checks of one beams/edges message: (events, ticks as int64) or None (counted under
+        'edges.dropped.<reason>'). The input gate: layout, order and values ('malformed': a
+        NaN/Inf or fractional tick fails the codec's integer check), frame, stamp, empty; then
+        the decoder's stream gate: ticks going back ('out_of_order': a duplicated or late
+        message) and ticks that do not follow the stamps ('tick_jump')."""
+        passed = self._gate('edges', self.gates['edges'].cloud(msg, self._clock_s(),
+                                                               layouts.EDGES,
+                                                               validate=_edge_values))
+        if passed is None:
             return None
-        if msg.header.frame_id != frames.TURRET:
-            self._drop('edges_wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
-                                            f'{frames.TURRET!r}')
-            return None
-        stamp = stamp_to_seconds(msg.header.stamp)
-        if not self._stamp_ok('edges', stamp):
-            return None
-        if ev.size == 0:
-            self._drop('edges_empty', 'no event')
-            return None
+        ev, stamp = passed.records, passed.stamp
+        ticks = ev['tick'].astype(np.int64)
         restarts = self.bearings.counts['edges_stream_restarts']
         reason = self.bearings.accept(ticks, ev['kind'], stamp, self._clock_s())
         if reason is not None:
-            self._drop(reason, f'ticks from {ticks[0]} do not follow the stream')
+            self._drop('edges', reason, f'ticks from {ticks[0]} do not follow the stream')
             return None
         if self.bearings.counts['edges_stream_restarts'] > restarts:
             self.get_logger().warning(f'{topics.EDGES}: stream restarted (ticks went back to '
@@ -472,17 +457,21 @@ class TurretSensorNode(ContainedNode):
         return self.bearings.decoder
 
     def _drop_values(self) -> dict:
-        """Dropped inputs by reason: the node's checks, the decoder's stream gate, and the
-        simulated revolutions lost for want of ground truth."""
-        drops = diagnostics.DropCounter()
-        drops.by_reason.update(self.drops.by_reason)
+        """Dropped inputs by input and reason ('<input>.dropped.<reason>'): the input gates,
+        the decoder's stream gate (edges), and the simulated revolutions lost for want of
+        ground truth ('revolutions.dropped.without_ground_truth' / '.ground_truth_stale')."""
+        drops = DropLedger()
+        for source, counter in self.drops.items():
+            drops.setdefault(source, diagnostics.DropCounter()).by_reason.update(
+                counter.by_reason)
         if self.bearings is not None:
-            drops.by_reason.update(self.bearings.drops)
+            for reason, n in self.bearings.drops.items():
+                drops.count('edges', reason, n)
         if self.simulator is not None:
             c = self.simulator.counts
-            for reason in ('revolution_without_ground_truth', 'revolution_ground_truth_stale'):
-                if c[reason]:
-                    drops.by_reason[reason] = c[reason]
+            for reason in ('without_ground_truth', 'ground_truth_stale'):
+                if c[f'revolution_{reason}']:
+                    drops.count('revolutions', reason, c[f'revolution_{reason}'])
         return drops.as_values()
 
     def _publish(self, batch: BearingBatch) -> None:
