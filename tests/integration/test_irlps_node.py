@@ -209,16 +209,16 @@ def test_diagnostics_report_ci_and_dropped_malformed_poses(make_node, executor, 
     def ready():
         source.publish()
         v = values()
-        return v is not None and int(v.get('dropped_total', 0)) >= 3
+        return v is not None and int(v.get('ground_truth.dropped_total', 0)) >= 3
     spin_until(executor, ready, 15.0, 'diagnostics with the CI and 3 drops')
     v = values()
     state = ReceiverCell(default_hardware(), square_cell((1.5, 1.0), 3.0, 3.0)).evaluate(
         [0.3, 0.0, 0.5])
     assert int(v['ci_at_robot']) == int(state.coverage_index[0])
     assert int(v['main_receiver_id']) == int(state.main_index[0]) + 1
-    assert int(v['dropped.nonfinite_pose']) == 1
-    assert int(v['dropped.bad_orientation']) == 1
-    assert int(v['dropped.wrong_frame']) == 1
+    assert int(v['ground_truth.dropped.nonfinite']) == 1
+    assert int(v['ground_truth.dropped.malformed']) == 1
+    assert int(v['ground_truth.dropped.wrong_frame']) == 1
     assert 0.0 < float(v['publish_rate_hz']) <= 20.0 * 1.2    # at most the 20 Hz timer
     assert v['pairs'] == str(int(state.pair_mask[0].sum()))
 

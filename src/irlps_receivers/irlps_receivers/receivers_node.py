@@ -52,6 +52,7 @@ from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d
 from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.input_gate import InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
@@ -59,14 +60,31 @@ from interfaces_py.scenario import load_scenario_param
 
 from .cell import ReceiverCell, square_cell
 from .coverage import coverage_map
-from .measurement import SingleEmitterCell, dpoa_records, emitter_position
+from .measurement import MEASURED, MISSED, NO_PAIR, SingleEmitterCell, SlottedCell, \
+    emitter_position
 from .hardware import default_hardware_path, load_hardware
-from .slots import PoseTrack, SharedF4, SlotPlan, SlotScheduler, settle_residual
+from .slots import PoseTrack, SlotPlan, settle_residual
 
 NODE_NAME = 'irlps_receivers'
 _NS_RE = re.compile(r'^(/[A-Za-z][A-Za-z0-9_]*)+$')
 # Largest share of the previous robot's DPOA jump allowed at the readout (F4 not settled).
 MAX_SETTLE_RESIDUAL = 1e-3
+# A true pose stamped further ahead of the clock is dropped: accepted, it would make every later
+# one 'out_of_order' [s].
+MAX_FUTURE_STAMP_S = 0.5
+
+
+def _ground_truth(msg):
+    """(Pose2D, z) of a ground-truth Odometry; LayoutError as ``odometry_to_pose2d``, and on a
+    non-finite or out-of-range height (the emitter height is squared in every range)."""
+    pose = odometry_to_pose2d(msg)
+    z = msg.pose.pose.position.z
+    if not math.isfinite(z):
+        raise LayoutError(f'ground truth: z is not finite ({z})', 'z')
+    if abs(z) > MAX_COORDINATE_M:
+        raise LayoutError(f'ground truth: z {z:g} beyond ±{MAX_COORDINATE_M:g} m',
+                          'pose.pose.position.z')
+    return pose, z
 
 
 def _topic(ns: str, name: str) -> str:
@@ -80,7 +98,8 @@ class _Robot:
     def __init__(self, namespace: str, offset: np.ndarray, history_s: float) -> None:
         self.namespace = namespace                 # '' in single-robot mode (relative topics)
         self.offset = offset                       # emitter on base_link x, y, z [m]
-        self.drops = DropCounter()
+        self.drops = DropCounter()                 # of the ground_truth input, by reason
+        self.gate: InputGate | None = None
         self.track = PoseTrack(max_age_s=history_s)
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
         self.arrival: float | None = None          # node-clock time of the last accepted pose
@@ -232,9 +251,7 @@ class ReceiversNode(ContainedNode):
         self.drops = DropCounter()       # single mode: the robot's counter (kept for callers)
         self.batches = 0
         self.pub_dpoa = None
-        self.f4: SharedF4 | None = None
-        self.scheduler: SlotScheduler | None = None
-        self.slots_measured = 0
+        self.slotted: SlottedCell | None = None
 
         self.pub_cov = self.create_publisher(OccupancyGrid, topics.COVERAGE, qos.LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
@@ -242,6 +259,10 @@ class ReceiversNode(ContainedNode):
         for rb in self.robots.values():
             rb.pub = self.create_publisher(PointCloud2, _topic(rb.namespace, topics.DPOA),
                                            qos.SENSOR_PUB)
+            # the one input gate (interfaces_py.input_gate): no age limit (a true pose is not
+            # fused, only interpolated), an equal stamp passes
+            rb.gate = InputGate('ground_truth', frames=('', self.frame_id),
+                                max_future_s=MAX_FUTURE_STAMP_S, order='non_decreasing')
             self.create_subscription(Odometry, _topic(rb.namespace, topics.GROUND_TRUTH),
                                      lambda m, rb=rb: self._on_pose(rb, m), qos.RELIABLE)
         self.single: SingleEmitterCell | None = None
@@ -253,10 +274,12 @@ class ReceiversNode(ContainedNode):
             self.pub_dpoa = only.pub
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         else:
-            self.f4 = SharedF4(self.hw.f4_cutoff_hz)
-            # The backlog kept covers the pose wait: a slot waiting for its pose is not dropped.
-            self.scheduler = SlotScheduler(self.plan, self.plan.n_slots + 1 + math.ceil(
-                self.pose_wait_s / self.plan.slot_s))
+            self.slotted = SlottedCell(self.cell, self.receiver_ids, self.rng, self.plan,
+                                       pose_timeout_s=self.pose_timeout_s,
+                                       pose_wait_s=self.pose_wait_s, history_s=history_s,
+                                       f4_lag=self.apply_lag)
+            for ns, rb in self.robots.items():
+                rb.track = self.slotted.tracks[ns]
             # The readouts are driven by the poses (a slot is measured as soon as a pose after
             # its readout instant arrived); this timer only gives up slots whose pose is late.
             self.create_timer(min(self.plan.slot_s, 0.05), self._on_slot_timer)
@@ -349,40 +372,27 @@ class ReceiversNode(ContainedNode):
                 self.get_logger().info(f'fault injection: blackout = {p.value}')
                 # With no light the I and Q outputs decay to zero: on reacquisition the filtered
                 # phasor has the new emitter's phase, i.e. the F4 restarts settled.
-                if self.f4 is not None:
-                    self.f4.reset()
+                if self.slotted is not None:
+                    self.slotted.f4.reset()
                 if self.single is not None:
                     self.single.reset_lag()
         return SetParametersResult(successful=True)
 
     # ---- input ----
+    @property
+    def slots_measured(self) -> int:
+        return self.slotted.slots_measured if self.slotted is not None else 0
+
     def _on_pose(self, rb: _Robot, msg: Odometry) -> None:
-        if msg.header.frame_id not in ('', self.frame_id):
-            rb.drops.count('wrong_frame')
+        result = rb.gate.pose(msg, self._now_s(), _ground_truth)
+        for d in result.drops:
+            rb.drops.count(d.reason, d.n)
+            if d.reason == 'future_stamp':
+                self.get_logger().warning(f'ground truth {d.detail}: dropped',
+                                          throttle_duration_sec=5.0)
+        if not result.ok:
             return
-        try:
-            pose = odometry_to_pose2d(msg)
-        except LayoutError as exc:
-            rb.drops.count({'pose.pose.orientation': 'bad_orientation',
-                            'pose.pose.position': 'out_of_range_pose'}.get(exc.field,
-                                                                           'nonfinite_pose'))
-            return
-        z = msg.pose.pose.position.z
-        if not math.isfinite(z):
-            rb.drops.count('nonfinite_pose')
-            return
-        if abs(z) > MAX_COORDINATE_M:      # the emitter height is squared in every range
-            rb.drops.count('out_of_range_pose')
-            return
-        if rb.latest is not None and pose.t < rb.latest[1]:
-            rb.drops.count('stamp_backwards')
-            return
-        ahead = pose.t - self.get_clock().now().nanoseconds * 1e-9
-        if ahead > 0.5:   # s; accepted, it would make every later true pose 'stamp_backwards'
-            rb.drops.count('future_stamp')
-            self.get_logger().warning(f'ground truth stamped {ahead:.3f} s ahead of the clock: '
-                                      f'dropped', throttle_duration_sec=5.0)
-            return
+        pose, z = result.value
         emitter = emitter_position(pose.x, pose.y, pose.yaw, z, rb.offset)
         rb.latest = (msg.header.stamp, pose.t, emitter)
         rb.arrival = self._now_s()            # node clock: follows /clock under use_sim_time
@@ -416,75 +426,21 @@ class ReceiversNode(ContainedNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _process_slots(self) -> None:
-        """Measure every slot whose readout instant has passed, in order (the F4 chain carries
-        state from slot to slot). A slot waits for its robot's first pose after the readout
-        instant (to interpolate the pose there), at most pose_wait_s."""
-        plan, sched = self.plan, self.scheduler
-        now = self._now_s()
-        for k in sched.pending(now):
-            rb = self.robots[plan.robot_of(k)]
-            t_m = plan.measure_time(k)
-            latest = rb.track.latest_time
-            if latest < t_m:
-                stale = latest < t_m - self.pose_timeout_s
-                if not stale and now - t_m < self.pose_wait_s:
-                    return                       # its pose is on the way: wait
-                rb.missed.count('no_pose' if stale else 'pose_late')
-                self.f4.reset()                  # this emitter's input is unknown
-                sched.done(k)
-                continue
-            if not self._measure_slot(k, rb):
-                rb.missed.count('no_pose_before_readout')
-                self.f4.reset()
-            sched.done(k)
-
-    def _measure_slot(self, k: int, rb: _Robot) -> bool:
-        t_start, _ = self.plan.bounds(k)
-        t_m = self.plan.measure_time(k)
-        p_m = rb.track.at(t_m)
-        if p_m is None:                          # no pose before the readout instant
-            return False
-        p_s = rb.track.at(t_start)
-        ts, ps = rb.track.between(t_start, t_m)
-        if p_s is None:
-            # The robot's first poses fall inside this slot: its input before them is unknown,
-            # so the F4 starts settled on its first sample.
-            self.f4.reset()
-            if ts.size == 0:
-                ts, ps = np.array([t_m]), p_m[None, :]
-            t_start, p_s = float(ts[0]), ps[0]
-            ts, ps = ts[1:], ps[1:]
-        times = np.concatenate([[t_start], ts, [t_m]])
-        positions = np.vstack([p_s[None, :], ps, p_m[None, :]])
-        if times[-1] <= times[-2]:               # readout on the first sample itself
-            times, positions = times[:-1], positions[:-1]
-        state = self.cell.evaluate(p_m)
-        rb.last_state = state
-        truth = None
-        if self.apply_lag:
-            ranges = np.linalg.norm(positions[:, None, :] - self.cell.receivers[None, :, :],
-                                    axis=2)
-            lagged = self.f4.measure(t_start, times, ranges)
-            main = state.main_index[0]
-            if main >= 0:
-                truth = (lagged - lagged[main])[None, :]
-        start_ns = self.plan.start_ns(k)
-        stamp = Time(sec=start_ns // 1_000_000_000, nanosec=start_ns % 1_000_000_000)
-        self._publish_batch(rb, state, truth, stamp, self.plan.settle_s)
-        self.slots_measured += 1
-        return True
-
-    def _publish_batch(self, rb: _Robot, state, truth, stamp, time_s: float) -> None:
-        """One DPOA batch of ``rb`` (a time slot): the pairs above threshold, eq. (14) noise."""
-        if self.blackout:                        # fault injection: no receiver gets the signal
-            self.blacked_out += 1
-            return
-        if not state.pair_mask[0].any():         # CI < 2 at the robot: nothing to measure
-            rb.no_pair += 1
-            return
-        est = self.cell.draw_dpoa(state, self.rng, truth)[0]
-        self._publish_records(rb, dpoa_records(self.cell, state, est, self.receiver_ids,
-                                               time_s), stamp)
+        """Publish what every slot due now gave (``SlottedCell.process``: the slot order, the
+        pose wait, the shared F4 and the readout are the core's)."""
+        for r in self.slotted.process(self._now_s(), blackout=self.blackout):
+            rb = self.robots[r.robot]
+            if r.state is not None:
+                rb.last_state = r.state
+            if r.outcome in MISSED:
+                rb.missed.count(r.outcome)
+            elif r.outcome == NO_PAIR:
+                rb.no_pair += 1
+            elif r.outcome == MEASURED:
+                stamp = Time(sec=r.stamp_ns // 1_000_000_000, nanosec=r.stamp_ns % 1_000_000_000)
+                self._publish_records(rb, r.records, stamp)
+            else:                                # fault injection: no receiver gets the signal
+                self.blacked_out += 1
 
     def _publish_records(self, rb: _Robot, records: np.ndarray, stamp) -> None:
         rb.pub.publish(pack(layouts.DPOA, records, stamp=stamp, frame_id=self.frame_id))
@@ -568,7 +524,7 @@ class ReceiversNode(ContainedNode):
             values['pose_age_s'] = age
             if age > self.pose_timeout_s:
                 level, message = WARN, f'no pose for {age:.1f} s (stale)'
-        values.update(rb.drops.as_values())
+        values.update(rb.drops.as_values('ground_truth.dropped'))
         values['blackout'] = self.blackout
         values['batches_blacked_out'] = self.blacked_out
         if self.blackout:
@@ -591,7 +547,7 @@ class ReceiversNode(ContainedNode):
                       'slot_guard_s': p.guard_s,
                       'f4_settle_residual': settle_residual(p.settle_s, self.hw.f4_cutoff_hz),
                       'slots_measured': self.slots_measured,
-                      'slots_skipped_late': self.scheduler.skipped,
+                      'slots_skipped_late': self.slotted.scheduler.skipped,
                       'slots_missed': sum(rb.missed.total for rb in self.robots.values()),
                       'batches_published': self.batches}
             for ns in p.robots:
