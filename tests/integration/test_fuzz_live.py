@@ -188,16 +188,16 @@ def test_fuzzing_every_input_kills_no_node_and_every_drop_is_counted(tmp_path, r
     assert _delta(L, Lb, 'initialpose.dropped_total') == sent[topics.INITIAL_POSE]
     assert _delta(L, Lb, 'initialpose.accepted') == 0
     assert _delta(S, Sb, 'dropped_total') == sent['ground_truth/teleport']
-    assert _delta(R, Rb, 'dropped_total') == sent[topics.GROUND_TRUTH]
+    assert _delta(R, Rb, 'ground_truth.dropped_total') == sent[topics.GROUND_TRUTH]
     # the ground truth feeds the turret simulator; the beacon map both turret nodes
     TS, TSb = after['turret_simulator'], before['turret_simulator']
 
-    def counted(now, then, prefix):
+    def drops_since(now, then, prefix):
         return sum(v for k, v in _drops(now).items() if k.startswith(prefix)) - \
             sum(v for k, v in _drops(then).items() if k.startswith(prefix))
-    assert counted(TS, TSb, 'dropped.ground_truth_') == sent[topics.GROUND_TRUTH]
-    assert counted(T, Tb, 'dropped.beacon') >= sent[topics.BEACONS]
-    assert counted(TS, TSb, 'dropped.beacon') >= sent[topics.BEACONS]
+    assert drops_since(TS, TSb, 'ground_truth.dropped.') == sent[topics.GROUND_TRUTH]
+    assert drops_since(T, Tb, 'beacons.dropped.') >= sent[topics.BEACONS]
+    assert drops_since(TS, TSb, 'beacons.dropped.') >= sent[topics.BEACONS]
     assert _delta(L, Lb, 'beacons.dropped_total') >= sent[topics.BEACONS]
     assert L['beacons_known'] == '4' and T['beacons_known'] == '4' and TS['beacons_known'] == '4'
     # every message the localization received and did not use was counted (per record for a
