@@ -379,7 +379,7 @@ def test_dead_reckoning_status_and_growing_covariance():
     assert traces[-1] > 3 * traces[0]
     d = core.diagnostics()
     assert d['status'] == 'dead_reckoning' and d['last_absolute_age_s'] > 2.5
-    assert len(core._odom_t) < 800  # odometry history stays bounded while dead reckoning
+    assert len(core.odometry_history()) < 800  # odometry history stays bounded while dead reckoning
 
 
 def test_set_pose_reinitialises():
@@ -419,7 +419,7 @@ def test_fix_helpers_and_frames():
     # map→odom composed with the odometry pose gives the map pose
     t, x, _ = core.pose()
     m2o = core.map_to_odom()
-    od = core._odom_at(t)[0]
+    od = core.odometry_pose(t)
     np.testing.assert_allclose(compose(m2o, od), x, atol=1e-12)
     v = core.velocity()
     assert v[0] == pytest.approx(0.5, abs=0.05) and v[2] == pytest.approx(1.0, abs=0.1)

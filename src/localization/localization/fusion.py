@@ -59,12 +59,12 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
-from interfaces_py.planar import (compose, compose_jacobians, interpolate_pose, inverse, relative,
-                                  wrap_angle)
+from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
 
 from . import bearing_ls, tdoa
 from .ekf import PoseEKF, chi2_threshold
 from .motion import OdometryNoise
+from .odometry_buffer import OdometryBuffer, OdometrySample
 from .triangulation import UndeterminedPoseError
 
 __all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'FusionCore',
@@ -244,8 +244,7 @@ class FusionCore:
         c = self.config
         self._ekf = PoseEKF(c.noise, c.gate_probability)
         self._beacons: dict[int, tuple[float, float]] = {}
-        self._odom_t: list[float] = []
-        self._odom_p: list[np.ndarray] = []
+        self._odom = OdometryBuffer(c.max_extrapolation_s)
         self._log: list[_Entry] = []
         self._seq = 0
         self._initialised = False
@@ -304,15 +303,14 @@ class FusionCore:
         if not (_in_domain(x, y) and math.isfinite(yaw) and abs(t) <= MAX_TIME_S):
             self._count('odometry', 'invalid')
             return False
-        if self._odom_t and t <= self._odom_t[-1]:
-            if t < self._odom_t[-1] - 1.0:
+        if self._odom and t <= self._odom.last_t:
+            if t < self._odom.last_t - 1.0:
                 self._events['time_jumps'] = self._events.get('time_jumps', 0) + 1
                 self.reset()
                 return self.add_odometry(t, x, y, yaw)
             self._count('odometry', 'out_of_order')
             return False
-        self._odom_t.append(t)
-        self._odom_p.append(np.array([x, y, wrap_angle(yaw)]))
+        self._odom.append(t, np.array([x, y, wrap_angle(yaw)]))
         self._count('odometry', 'accepted')
         self._latest_t = max(self._latest_t, t)
         # provisional entries now (partly) covered by odometry: redo them with the real motion
@@ -551,7 +549,7 @@ class FusionCore:
             return None
         t_state, x, P = self._state_before(math.inf)
         if t is None:
-            t = max(t_state, self._odom_t[-1] if self._odom_t else t_state)
+            t = max(t_state, self._odom.last_t if self._odom else t_state)
         t = float(t)
         if t < self._base_t:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
@@ -565,24 +563,31 @@ class FusionCore:
     def map_to_odom(self, t: float | None = None) -> np.ndarray | None:
         """The map→odom transform (x, y, yaw) at t (for TF): pose_map ⊕ ⊖pose_odom."""
         p = self.pose(t)
-        if p is None or not self._odom_t:
+        if p is None or not self._odom:
             return None
-        od, _ = self._odom_at(p[0])
+        od, _ = self._odom.at(p[0])
         return compose(p[1], inverse(od))
 
     def velocity(self, window_s: float = 0.1) -> np.ndarray:
         """Body-frame velocity (vx [m/s], vy [m/s], ω [rad/s]) at the latest odometry, from the
         odometry motion over the last window_s [s] (expressed at the mid-heading of the chord)."""
-        if len(self._odom_t) < 2:
-            return np.zeros(3)
-        t1 = self._odom_t[-1]
-        i = max(0, min(bisect.bisect_right(self._odom_t, t1 - window_s) - 1,
-                       len(self._odom_t) - 2))
-        dt = t1 - self._odom_t[i]
-        rel = relative(self._odom_p[i], self._odom_p[-1])
-        h = -0.5 * float(rel[2])
-        c, s = math.cos(h), math.sin(h)
-        return np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) / dt
+        return self._odom.velocity(window_s)
+
+    def odometry_pose(self, t: float) -> np.ndarray:
+        """The odometry pose (x, y, θ) of base_link in `odom` at t [s], as the filter uses it:
+        interpolated between samples, extrapolated past the newest one at constant velocity
+        (at most max_extrapolation_s); zeros before any odometry."""
+        return self._odom.at(float(t))[0]
+
+    @property
+    def odometry_span(self) -> tuple[float, float] | None:
+        """(oldest, newest) time [s] of the stored odometry, or None before any."""
+        return (self._odom.first_t, self._odom.last_t) if self._odom else None
+
+    def odometry_history(self) -> tuple[OdometrySample, ...]:
+        """The stored odometry samples (t, pose in `odom`), oldest first, as frozen copies; the
+        history is pruned to the rewind window plus odom_history_s."""
+        return self._odom.samples()
 
     def drain_innovations(self) -> list[tuple[str, float, float, int]]:
         """The innovations since the last call: (sensor 'bearing' | 'range_difference', t [s],
@@ -604,7 +609,7 @@ class FusionCore:
         """Flat key → value dict for a DiagnosticStatus: status, counters, history size, age of
         the last accepted absolute measurement [s], position / heading standard deviation."""
         d: dict[str, object] = {'status': self.status, 'history_entries': len(self._log),
-                                'odometry_samples': len(self._odom_t)}
+                                'odometry_samples': len(self._odom)}
         for sensor, counts in self.counters().items():
             for reason, k in counts.items():
                 d[f'{sensor}.{reason}'] = k
@@ -648,41 +653,16 @@ class FusionCore:
         return self._tdoa_fix_output(fix) if fix is not None else None
 
     # ================================================================ internals: odometry
-    def _odom_at(self, t: float) -> tuple[np.ndarray, bool]:
-        """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
-        at constant velocity for at most max_extrapolation_s (exact=False)."""
-        ts = self._odom_t
-        if not ts:
-            return np.zeros(3), False
-        if t <= ts[0]:
-            return self._odom_p[0].copy(), True
-        if t <= ts[-1]:
-            i = bisect.bisect_left(ts, t)
-            if ts[i] == t:
-                return self._odom_p[i].copy(), True
-            return interpolate_pose(t, ts[i - 1], self._odom_p[i - 1], ts[i],
-                                    self._odom_p[i]), True
-        last = self._odom_p[-1]
-        if len(ts) < 2:
-            return last.copy(), False
-        dt_ext = min(t - ts[-1], self.config.max_extrapolation_s)
-        vel = relative(self._odom_p[-2], last) / (ts[-1] - ts[-2])
-        return compose(last, vel * dt_ext), False
-
     def _prune_odometry(self) -> None:
-        ts = self._odom_t
         keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
         if math.isfinite(self._base_t):
             keep_from = min(keep_from, self._base_t)
-        i = bisect.bisect_left(ts, keep_from) - 1  # keep one sample before keep_from
-        if i > 0:
-            del ts[:i]
-            del self._odom_p[:i]
+        self._odom.prune(keep_from)
 
     def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
         """Prediction without touching the filter (for pose())."""
-        a, _ = self._odom_at(t_from)
-        b, _ = self._odom_at(t_to)
+        a, _ = self._odom.at(t_from)
+        b, _ = self._odom.at(t_to)
         inc = relative(a, b)
         F, G = compose_jacobians(x, inc)
         Pn = F @ P @ F.T + G @ self.config.noise.increment_covariance(inc, t_to - t_from) @ G.T
@@ -774,8 +754,8 @@ class FusionCore:
         extrapolated (entry provisional)."""
         if t_to <= t_from:
             return False
-        a, ea = self._odom_at(t_from)
-        b, eb = self._odom_at(t_to)
+        a, ea = self._odom.at(t_from)
+        b, eb = self._odom.at(t_to)
         self._ekf.predict(relative(a, b), t_to - t_from)
         return not (ea and eb)
 
@@ -799,8 +779,8 @@ class FusionCore:
                 if e.outcome == 'accepted':
                     self._finalised_last_accept = max(self._finalised_last_accept, e.t)
             del self._log[:k]
-        if not self._log and self._base_t < horizon and self._odom_t \
-                and horizon <= self._odom_t[-1]:
+        if not self._log and self._base_t < horizon and self._odom \
+                and horizon <= self._odom.last_t:
             # dead reckoning (no entries): move the base forward so history stays bounded
             self._base_x, self._base_P = self._propagate(self._base_t, horizon, self._base_x,
                                                          self._base_P)
@@ -876,12 +856,10 @@ class FusionCore:
         # Motion compensation needs odometry over the whole revolution: a bearing measured before
         # the first odometry sample (a node just (re)started) would be compensated as if the
         # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
-        covered = float(np.ptp(t_abs)) == 0.0 or (
-            bool(self._odom_t) and float(np.min(t_abs)) >= self._odom_t[0]
-            and t_ref <= self._odom_t[-1] + self.config.max_extrapolation_s)
-        if self._odom_t:
-            od_ref, _ = self._odom_at(t_ref)
-            od = np.array([self._odom_at(float(t))[0] for t in t_abs])
+        covered = float(np.ptp(t_abs)) == 0.0 or self._odom.covers(float(np.min(t_abs)), t_ref)
+        if self._odom:
+            od_ref, _ = self._odom.at(t_ref)
+            od = np.array([self._odom.at(float(t))[0] for t in t_abs])
             offsets = bearing_ls.sensor_offsets(od, od_ref, self.config.turret_offset)
         else:
             offsets = np.broadcast_to(np.asarray(self.config.turret_offset, dtype=float),
@@ -939,7 +917,7 @@ class FusionCore:
                   n=m, chi2=sol.chi2, dof=sol.dof, verified=bool(verified),
                   used_ids=tuple(int(i) - 1 for i in sol.used), emitter_xy=sol.xy.copy())
         if fix.good and (not self._initialised or self._lost):  # kept for _tdoa_init only
-            od, _ = self._odom_at(t)
+            od, _ = self._odom.at(t)
             ox, oy, _ = self.config.emitter_offset
             em_odom = compose(od, np.array([ox, oy, 0.0]))[:2]  # emitter in odom at t
             self._tdoa_fixes.append((t, fix.emitter_xy, sol.cov, od, em_odom))
@@ -968,7 +946,7 @@ class FusionCore:
     def _tdoa_init(self, fix: Fix) -> tuple[np.ndarray, np.ndarray] | None:
         """Pose from the newest TDOA fix and an older one the robot drove away from: the rotation
         map←odom is the angle between the emitter's displacement in map and in odom."""
-        if not self._odom_t or len(self._tdoa_fixes) < 2:
+        if not self._odom or len(self._tdoa_fixes) < 2:
             return None
         c = self.config
         t2, e2, C2, od2, em_odom2 = self._tdoa_fixes[-1]
