@@ -301,7 +301,7 @@ def run(tmp: str) -> dict:
           f'per batch')
     fig['fusion_dpoa_with_fix_ms'] = (dt / r - t_odo) * 1e3
     c = core.counters()
-    print(f'FusionCore history entries at the end: {len(core._log)}; bearings accepted '
+    print(f'FusionCore history entries at the end: {len(core.history())}; bearings accepted '
           f'{c["bearing"].get("accepted", 0)}, gated {c["bearing"].get("gated", 0)}; range-'
           f'difference batches accepted {c["range_difference"].get("accepted", 0)}, gated '
           f'{c["range_difference"].get("gated", 0)}; kidnaps {c["events"]["kidnaps"]}')

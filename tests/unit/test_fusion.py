@@ -258,7 +258,7 @@ def test_too_old_measurements_are_rejected_and_counted():
     r = feed(core, held[0])  # 2 s late, the window is 0.5 s
     assert set(r.outcomes) == {'too_old'}
     assert core.counters()['bearing']['too_old'] == 4
-    assert len(core._log) <= 0.6 * (10 * 4 + 20) + 5  # bounded: ~0.5 s of entries
+    assert len(core.history()) <= 0.6 * (10 * 4 + 20) + 5  # bounded: ~0.5 s of entries
 
 
 def test_measurement_ahead_of_odometry_is_replayed_when_odometry_arrives():

@@ -167,7 +167,7 @@ def _finite_state(core: FusionCore) -> None:
         t, x, P = core.pose()
         assert np.all(np.isfinite(x)) and np.all(np.isfinite(P)), (x, P)
         assert np.all(np.diag(P) >= 0.0), P
-        for e in core._log:
+        for e in core.history():
             assert np.all(np.isfinite(e.x)) and np.all(np.isfinite(e.P))
 
 

@@ -49,7 +49,6 @@ Filter mechanics
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
 from collections import deque
@@ -63,6 +62,7 @@ from interfaces_py.planar import compose, compose_jacobians, inverse, relative, 
 
 from . import bearing_ls, tdoa
 from .ekf import PoseEKF, chi2_threshold
+from .measurement_log import BEARING, RANGE_DIFFERENCE, Entry, HistoryEntry, MeasurementLog
 from .motion import OdometryNoise
 from .odometry_buffer import OdometryBuffer, OdometrySample
 from .triangulation import UndeterminedPoseError
@@ -72,8 +72,8 @@ __all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'F
 
 STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckoning')
 
-_BEARING = 'bearing'
-_RD = 'range_difference'
+_BEARING = BEARING
+_RD = RANGE_DIFFERENCE
 # Numeric domain of the inputs (the contract's, interfaces_py.checks): beyond it a value is no
 # measurement, and the squares and products the filter takes of it could overflow. Times are
 # message stamps (int32 seconds); measurements outside these bounds are counted 'invalid'.
@@ -211,23 +211,6 @@ class RangeDifferencesResult:
     fix: Fix | None
 
 
-@dataclass
-class _Entry:
-    t: float
-    seq: int
-    kind: str
-    data: tuple
-    outcome: str | None = None
-    d2: float = math.nan
-    x: np.ndarray | None = None
-    P: np.ndarray | None = None
-    provisional: bool = False
-
-    @property
-    def key(self) -> tuple[float, int]:
-        return (self.t, self.seq)
-
-
 class FusionCore:
     """EKF fusion of wheel odometry, BeAMS bearings and IR-LPS range differences (see module doc).
 
@@ -245,17 +228,12 @@ class FusionCore:
         self._ekf = PoseEKF(c.noise, c.gate_probability)
         self._beacons: dict[int, tuple[float, float]] = {}
         self._odom = OdometryBuffer(c.max_extrapolation_s)
-        self._log: list[_Entry] = []
-        self._seq = 0
+        self._log = MeasurementLog(c.max_history)
         self._initialised = False
         self._lost = False
-        self._base_t = -math.inf
-        self._base_x: np.ndarray | None = None
-        self._base_P: np.ndarray | None = None
         self._latest_t = -math.inf
         self._reset_t = -math.inf
         self._reinitialised = False  # a re-initialisation (not the first one) happened
-        self._finalised_last_accept = -math.inf
         self._counts: dict[str, dict[str, int]] = {}
         self._tdoa_fixes: deque = deque()
         self._last_bearing_fix: Fix | None = None
@@ -314,7 +292,7 @@ class FusionCore:
         self._count('odometry', 'accepted')
         self._latest_t = max(self._latest_t, t)
         # provisional entries now (partly) covered by odometry: redo them with the real motion
-        first = next((i for i, e in enumerate(self._log) if e.provisional), None)
+        first = self._log.first_provisional()
         if first is not None and self._initialised:
             self._events['odometry_replays'] += 1
             self._replay_from(first)
@@ -429,7 +407,7 @@ class FusionCore:
         entries = []
         for i in usable:
             b = self._beacons[int(ids[i])]
-            entries.append(self._new_entry(t0 + float(tm[i]), _BEARING,
+            entries.append(self._log.new_entry(t0 + float(tm[i]), _BEARING,
                                            (np.array(b), float(z[i]), float(v[i]))))
         self._insert(entries)
         for i, e in zip(usable, entries):
@@ -508,7 +486,7 @@ class FusionCore:
                 self._count(_RD, 'uninitialised')
                 return RangeDifferencesResult('uninitialised', math.nan,
                                               self._tdoa_fix_output(fix) if fix else None)
-        e = self._new_entry(t, _RD, (ri, r0, d, Q))
+        e = self._log.new_entry(t, _RD, (ri, r0, d, Q))
         self._insert([e])
         self._after_measurements()
         return RangeDifferencesResult(e.outcome or 'too_old', e.d2,
@@ -547,15 +525,15 @@ class FusionCore:
         otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
         if not self._initialised:
             return None
-        t_state, x, P = self._state_before(math.inf)
+        t_state, x, P = self._log.state_before(math.inf)
         if t is None:
             t = max(t_state, self._odom.last_t if self._odom else t_state)
         t = float(t)
-        if t < self._base_t:
+        if t < self._log.base_t:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
-                             f'(from {self._base_t:.6f} s)')
+                             f'(from {self._log.base_t:.6f} s)')
         if t < t_state:
-            t_state, x, P = self._state_before(t)
+            t_state, x, P = self._log.state_before(t)
         if t > t_state:
             x, P = self._propagate(t_state, t, x, P)
         return t, x, P
@@ -572,6 +550,12 @@ class FusionCore:
         """Body-frame velocity (vx [m/s], vy [m/s], ω [rad/s]) at the latest odometry, from the
         odometry motion over the last window_s [s] (expressed at the mid-heading of the chord)."""
         return self._odom.velocity(window_s)
+
+    def history(self) -> tuple[HistoryEntry, ...]:
+        """The measurements still in the rewind window, oldest first, as frozen copies
+        (measurement_log.HistoryEntry: t, kind, outcome, d2, the state (x, P) after it,
+        provisional); older ones are finalised and gone."""
+        return self._log.history()
 
     def odometry_pose(self, t: float) -> np.ndarray:
         """The odometry pose (x, y, θ) of base_link in `odom` at t [s], as the filter uses it:
@@ -655,8 +639,8 @@ class FusionCore:
     # ================================================================ internals: odometry
     def _prune_odometry(self) -> None:
         keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
-        if math.isfinite(self._base_t):
-            keep_from = min(keep_from, self._base_t)
+        if math.isfinite(self._log.base_t):
+            keep_from = min(keep_from, self._log.base_t)
         self._odom.prune(keep_from)
 
     def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
@@ -673,48 +657,15 @@ class FusionCore:
         d = self._counts.setdefault(sensor, {})
         d[reason] = d.get(reason, 0) + k
 
-    def _new_entry(self, t: float, kind: str, data: tuple) -> _Entry:
-        self._seq += 1
-        return _Entry(t=t, seq=self._seq, kind=kind, data=data)
-
-    def _state_before(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """Stored (t, x, P) of the last entry with time ≤ t (or the base state)."""
-        if not self._log:
-            i = 0
-        elif t >= self._log[-1].t:
-            i = len(self._log)  # the common case: the newest state
-        else:
-            i = bisect.bisect_right([e.t for e in self._log], t)
-        if i == 0:
-            return self._base_t, self._base_x.copy(), self._base_P.copy()
-        e = self._log[i - 1]
-        return e.t, e.x.copy(), e.P.copy()
-
-    def _insert(self, entries: list[_Entry]) -> None:
+    def _insert(self, entries: list[Entry]) -> None:
         """Insert new entries in time order and (re)process from the earliest one."""
-        first = None
-        n_old = len(self._log)
-        keys = None
-        for e in sorted(entries, key=lambda e: e.key):
-            if e.t < self._base_t:
-                e.outcome = 'too_old'
+        first, rewind = self._log.insert(entries)
+        for e in entries:
+            if e.outcome == 'too_old':
                 self._count(self._sensor(e), 'too_old')
-                continue
-            if not self._log or e.key >= self._log[-1].key:
-                i = len(self._log)  # in order: append
-                if keys is not None:
-                    keys.append(e.key)
-                self._log.append(e)
-            else:
-                if keys is None:
-                    keys = [x.key for x in self._log]
-                i = bisect.bisect_right(keys, e.key)
-                keys.insert(i, e.key)
-                self._log.insert(i, e)
-            first = i if first is None else min(first, i)
         if first is None:
             return
-        if first < n_old:  # inserted before already-fused entries: rewind and replay
+        if rewind:  # inserted before already-fused entries: rewind and replay
             self._events['rewinds'] += 1
         self._replay_from(first)
         for e in entries:      # their innovation when first fused (replays refine it little)
@@ -724,30 +675,24 @@ class FusionCore:
         self._prune_log()
 
     @staticmethod
-    def _sensor(e: _Entry) -> str:
+    def _sensor(e: Entry) -> str:
         return _BEARING if e.kind == _BEARING else _RD
 
     def _replay_from(self, i: int) -> None:
         """Restore the state stored before entry i and re-process entries i, i+1, ..."""
-        if i == 0:
-            t, x, P = self._base_t, self._base_x, self._base_P
-        else:
-            prev = self._log[i - 1]
-            t, x, P = prev.t, prev.x, prev.P
-        self._ekf.set_state(x, P)
-        t_state = t
-        for e in self._log[i:]:
-            provisional = self._predict(t_state, e.t)
-            t_state = e.t
-            if e.outcome in ('accepted', 'gated'):
-                self._count(self._sensor(e), e.outcome, -1)
-            res = self._update(e)
-            e.outcome = 'accepted' if res.accepted else 'gated'
-            e.d2 = res.d2
-            self._count(self._sensor(e), e.outcome)
-            e.x = self._ekf.kf.x.reshape(3).copy()
-            e.P = self._ekf.kf.P.copy()
-            e.provisional = provisional
+        self._log.replay_from(i, self._ekf.set_state, self._fuse)
+
+    def _fuse(self, t_from: float, e: Entry) -> tuple:
+        """Predict from t_from to the entry's instant, update with it: (outcome, d2, x, P,
+        provisional) for the log (the counts follow the entry's new outcome)."""
+        provisional = self._predict(t_from, e.t)
+        if e.outcome in ('accepted', 'gated'):
+            self._count(self._sensor(e), e.outcome, -1)
+        res = self._update(e)
+        outcome = 'accepted' if res.accepted else 'gated'
+        self._count(self._sensor(e), outcome)
+        return outcome, res.d2, self._ekf.kf.x.reshape(3).copy(), self._ekf.kf.P.copy(), \
+            provisional
 
     def _predict(self, t_from: float, t_to: float) -> bool:
         """Predict the filter from t_from to t_to with odometry; True if odometry was
@@ -759,7 +704,7 @@ class FusionCore:
         self._ekf.predict(relative(a, b), t_to - t_from)
         return not (ea and eb)
 
-    def _update(self, e: _Entry):
+    def _update(self, e: Entry):
         if e.kind == _BEARING:
             b, z, var = e.data
             return self._ekf.update_bearing(b, z, var, self.config.turret_offset)
@@ -768,40 +713,21 @@ class FusionCore:
 
     def _prune_log(self) -> None:
         horizon = self._latest_t - self.config.history_s
-        k = 0
-        n = len(self._log)
-        while k < n and (self._log[k].t < horizon or n - k > self.config.max_history):
-            k += 1
-        if k:
-            last = self._log[k - 1]
-            self._base_t, self._base_x, self._base_P = last.t, last.x, last.P
-            for e in self._log[:k]:
-                if e.outcome == 'accepted':
-                    self._finalised_last_accept = max(self._finalised_last_accept, e.t)
-            del self._log[:k]
-        if not self._log and self._base_t < horizon and self._odom \
-                and horizon <= self._odom.last_t:
+        log = self._log
+        log.prune(horizon)
+        if not log and log.base_t < horizon and self._odom and horizon <= self._odom.last_t:
             # dead reckoning (no entries): move the base forward so history stays bounded
-            self._base_x, self._base_P = self._propagate(self._base_t, horizon, self._base_x,
-                                                         self._base_P)
-            self._base_t = horizon
+            log.set_base(horizon, *self._propagate(log.base_t, horizon, log.base_x, log.base_P))
 
     def _last_absolute_t(self) -> float:
-        for e in reversed(self._log):
-            if e.outcome == 'accepted':
-                return e.t
-        return max(self._finalised_last_accept, self._reset_t)
+        t = self._log.last_accepted_t()
+        return t if t is not None else max(self._log.finalised_accept_t, self._reset_t)
 
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
         was_initialised = self._initialised
-        k = bisect.bisect_right([e.t for e in self._log], t)
-        for e in self._log[:k]:
-            if e.outcome == 'accepted':
-                self._finalised_last_accept = max(self._finalised_last_accept, e.t)
-        del self._log[:k]
-        self._base_t, self._base_x, self._base_P = t, self._ekf.x, self._ekf.P
+        self._log.restart(t, self._ekf.x, self._ekf.P)
         self._initialised = True
         self._lost = False
         self._reset_t = t
@@ -821,14 +747,7 @@ class FusionCore:
             return
         c = self.config
         t_end = self._latest_t
-        n_acc = n_gated = 0
-        for e in reversed(self._log):
-            if e.t < t_end - c.kidnap_window_s:
-                break
-            if e.outcome == 'accepted':
-                n_acc += 1
-            elif e.outcome == 'gated':
-                n_gated += 1
+        n_acc, n_gated = self._log.outcomes_since(t_end - c.kidnap_window_s)
         if n_gated >= c.kidnap_min_rejections and \
                 n_gated >= c.kidnap_reject_fraction * (n_gated + n_acc):
             self._events['kidnaps'] += 1
@@ -928,7 +847,7 @@ class FusionCore:
 
     def _tdoa_fix_output(self, fix: Fix) -> Fix:
         """Move an emitter fix to base_link using the filter's heading, when there is one."""
-        if not self._initialised or fix.t < self._base_t:
+        if not self._initialised or fix.t < self._log.base_t:
             return fix
         p = self.pose(fix.t)
         if p is None:
