@@ -52,7 +52,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable, Mapping
 
 import numpy as np
@@ -60,20 +60,18 @@ import numpy as np
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
 from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
 
-from . import bearing_ls, tdoa
-from .ekf import PoseEKF, chi2_threshold
+from .ekf import PoseEKF
+from .fixes import Fix, revolution_fix, tdoa_fix, tdoa_fix_at_base
+from .fusion_config import FusionConfig
+from .initialisation import Initialisation
 from .measurement_log import BEARING, RANGE_DIFFERENCE, Entry, HistoryEntry, MeasurementLog
-from .motion import OdometryNoise
 from .odometry_buffer import OdometryBuffer, OdometrySample
-from .triangulation import UndeterminedPoseError
 
 __all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'FusionCore',
-           'STATUSES']
+           'HistoryEntry', 'OdometrySample', 'STATUSES']
 
 STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckoning')
 
-_BEARING = BEARING
-_RD = RANGE_DIFFERENCE
 # Numeric domain of the inputs (the contract's, interfaces_py.checks): beyond it a value is no
 # measurement, and the squares and products the filter takes of it could overflow. Times are
 # message stamps (int32 seconds); measurements outside these bounds are counted 'invalid'.
@@ -82,109 +80,6 @@ MAX_TIME_S = 2.0 ** 32
 
 def _in_domain(*values) -> bool:
     return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in values)
-
-
-@dataclass(frozen=True)
-class FusionConfig:
-    """Parameters of FusionCore (units in the names / comments).
-
-    turret_offset: BeAMS turret pose on base_link (x [m], y [m], yaw [rad]);
-    emitter_offset: IR-LPS emitter position on base_link (x, y, z) [m] (z = emitter height above
-    the floor; base_link is on the floor, z = 0 in map);
-    noise: odometry increment noise model (motion.OdometryNoise);
-    gate_probability: χ² gate probability of the Mahalanobis test (per measurement dimension);
-    history_s / max_history: rewind window [s] / maximum number of stored entries;
-    odom_history_s: odometry kept beyond the rewind window [s];
-    max_extrapolation_s: constant-velocity odometry extrapolation limit [s];
-    dead_reckoning_timeout_s: no accepted absolute measurement for longer -> 'dead_reckoning';
-    kidnap_window_s, kidnap_min_rejections, kidnap_reject_fraction: kidnap detection (see doc);
-    fix_probability: χ² probability for the residual test of a revolution / TDOA fix;
-    fix_max_position_std [m], fix_max_heading_std [rad]: a fix worse than this does not
-    initialise the filter; init_cov_inflation: the fix covariance is multiplied by this when
-    (re)initialising; fix_max_age_s: how old a fix may be to re-initialise after a kidnap;
-    tdoa_init_min_travel [m], tdoa_init_max_age_s [s]: TDOA-only initialisation (two fixes);
-    bearing_variance_floor [rad²]: lower bound applied to every bearing variance;
-    reinitialised_status_s [s]: how long status says 'reinitialised' after a re-initialisation."""
-
-    turret_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    emitter_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    noise: OdometryNoise = field(default_factory=OdometryNoise)
-    gate_probability: float = 0.999
-    history_s: float = 2.0
-    max_history: int = 4000
-    odom_history_s: float = 3.0
-    max_extrapolation_s: float = 0.1
-    dead_reckoning_timeout_s: float = 1.0
-    kidnap_window_s: float = 0.5
-    kidnap_min_rejections: int = 10
-    kidnap_reject_fraction: float = 0.8
-    fix_probability: float = 0.999
-    fix_max_position_std: float = 0.10
-    fix_max_heading_std: float = 0.10
-    init_cov_inflation: float = 1.0
-    fix_max_age_s: float = 0.5
-    tdoa_init_min_travel: float = 0.3
-    tdoa_init_max_age_s: float = 10.0
-    bearing_variance_floor: float = 0.0
-    reinitialised_status_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        if len(self.turret_offset) != 3 or not all(math.isfinite(v) for v in self.turret_offset):
-            raise ValueError('turret_offset must be 3 finite numbers (x [m], y [m], yaw [rad])')
-        if len(self.emitter_offset) != 3 or not all(math.isfinite(v)
-                                                    for v in self.emitter_offset):
-            raise ValueError('emitter_offset must be 3 finite numbers (x, y, z) [m]')
-        positive = ('history_s', 'odom_history_s', 'dead_reckoning_timeout_s', 'kidnap_window_s',
-                    'fix_max_position_std', 'fix_max_heading_std', 'init_cov_inflation',
-                    'fix_max_age_s', 'tdoa_init_min_travel', 'tdoa_init_max_age_s',
-                    'reinitialised_status_s')
-        for name in positive:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be finite and > 0, got {v!r}')
-        for name in ('gate_probability', 'fix_probability'):
-            v = getattr(self, name)
-            if not 0.0 < v < 1.0:
-                raise ValueError(f'{name} must be in (0, 1), got {v!r}')
-        if not 0.0 < self.kidnap_reject_fraction <= 1.0:
-            raise ValueError('kidnap_reject_fraction must be in (0, 1]')
-        if self.kidnap_min_rejections < 1 or self.max_history < 1:
-            raise ValueError('kidnap_min_rejections and max_history must be >= 1')
-        if not (math.isfinite(self.max_extrapolation_s) and self.max_extrapolation_s >= 0):
-            raise ValueError('max_extrapolation_s must be finite and >= 0')
-        if not (math.isfinite(self.bearing_variance_floor) and self.bearing_variance_floor >= 0):
-            raise ValueError('bearing_variance_floor must be finite and >= 0 [rad²]')
-
-
-@dataclass(frozen=True)
-class Fix:
-    """A stand-alone fix from one sensor batch.
-
-    kind: 'bearings' (revolution: ToTal / bearing LS) or 'tdoa'; t [s]: instant the fix refers to;
-    pose: (x, y, θ) of base_link in map — for 'tdoa' θ is the filter's heading at t (NaN when
-    uninitialised) and the position is the emitter position moved to base_link with that heading;
-    cov: (3, 3) [m², rad²] (θ variance inf when θ is NaN); n: measurements used; chi2, dof:
-    residual test (verified = dof > 0 and chi2 within fix_probability; good = verified or
-    dof == 0: publish / use only good fixes); used_ids: beacon ids (bearings) or used receiver
-    indices (tdoa); emitter_xy: the TDOA emitter position (None for bearings)."""
-
-    kind: str
-    t: float
-    pose: np.ndarray
-    cov: np.ndarray
-    n: int
-    chi2: float
-    dof: int
-    verified: bool
-    used_ids: tuple
-    emitter_xy: np.ndarray | None = None
-    motion_covered: bool = True
-
-    @property
-    def good(self) -> bool:
-        """True when the motion compensation had odometry over every bearing instant and dof == 0
-        or the residual test passed (set by FusionCore)."""
-        return self.motion_covered and (self.dof == 0 or self.verified)
 
 
 @dataclass(frozen=True)
@@ -229,14 +124,9 @@ class FusionCore:
         self._beacons: dict[int, tuple[float, float]] = {}
         self._odom = OdometryBuffer(c.max_extrapolation_s)
         self._log = MeasurementLog(c.max_history)
-        self._initialised = False
-        self._lost = False
+        self._init = Initialisation(c)
         self._latest_t = -math.inf
-        self._reset_t = -math.inf
-        self._reinitialised = False  # a re-initialisation (not the first one) happened
         self._counts: dict[str, dict[str, int]] = {}
-        self._tdoa_fixes: deque = deque()
-        self._last_bearing_fix: Fix | None = None
         # the revolution being collected for its fix: (t0, [(t, id, bearing, variance), ...])
         self._revolution: tuple[float, list] | None = None
         self._events: dict[str, int] = {'rewinds': 0, 'odometry_replays': 0, 'kidnaps': 0,
@@ -293,10 +183,10 @@ class FusionCore:
         self._latest_t = max(self._latest_t, t)
         # provisional entries now (partly) covered by odometry: redo them with the real motion
         first = self._log.first_provisional()
-        if first is not None and self._initialised:
+        if first is not None and self._init.initialised:
             self._events['odometry_replays'] += 1
             self._replay_from(first)
-        if self._initialised:
+        if self._init.initialised:
             self._prune_log()
         self._prune_odometry()
         return True
@@ -377,7 +267,7 @@ class FusionCore:
                 usable.append(i)
         for i, o in enumerate(outcomes):
             if o is not None:
-                self._count(_BEARING, o)
+                self._count(BEARING, o)
         if usable:
             self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
         fix = None
@@ -390,24 +280,24 @@ class FusionCore:
                 self._revolution = (t0, [])
             self._revolution[1].extend((t0 + float(tm[i]), int(ids[i]), float(z[i]), float(v[i]))
                                        for i in usable)
-        if revolution_complete and (not self._initialised or self._lost) \
+        if revolution_complete and self._init.needs_fix \
                 and self._revolution is not None:
             inits = self._events['initialisations'] + self._events['reinitialisations']
             fix = self._close_revolution(compute_fix)
             if self._events['initialisations'] + self._events['reinitialisations'] > inits:
                 for i in usable:                  # this revolution (re)initialised the filter
                     outcomes[i] = 'used_for_init'
-                    self._count(_BEARING, 'used_for_init')
+                    self._count(BEARING, 'used_for_init')
                 return BearingsResult(tuple(outcomes), fix)
-        if not self._initialised:
+        if not self._init.initialised:
             for i in usable:
                 outcomes[i] = 'uninitialised'
-                self._count(_BEARING, 'uninitialised')
+                self._count(BEARING, 'uninitialised')
             return BearingsResult(tuple(outcomes), fix)
         entries = []
         for i in usable:
             b = self._beacons[int(ids[i])]
-            entries.append(self._log.new_entry(t0 + float(tm[i]), _BEARING,
+            entries.append(self._log.new_entry(t0 + float(tm[i]), BEARING,
                                            (np.array(b), float(z[i]), float(v[i]))))
         self._insert(entries)
         for i, e in zip(usable, entries):
@@ -423,16 +313,16 @@ class FusionCore:
         _, rows = self._revolution
         self._revolution = None
         rows = [r for r in rows if r[1] in self._beacons]
-        if len(rows) < 3 or not (compute_fix or not self._initialised or self._lost):
+        if len(rows) < 3 or not (compute_fix or self._init.needs_fix):
             return None
         t_abs, ids, z, v = (np.array(col) for col in zip(*rows))
-        fix = self._triangulate(t_abs, ids, z, v)
+        fix = self._revolution_fix(t_abs, ids, z, v)
         if fix is None:
             self._count('bearing_fix', 'failed')
             return None
-        self._last_bearing_fix = fix
-        self._count('bearing_fix', 'good' if self._fix_ok(fix) else 'poor')
-        if (not self._initialised or self._lost) and self._fix_ok(fix):
+        self._init.last_bearing_fix = fix
+        self._count('bearing_fix', 'good' if self._init.fix_ok(fix) else 'poor')
+        if self._init.needs_fix and self._init.fix_ok(fix):
             self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation, 'bearings')
         return fix
 
@@ -462,31 +352,30 @@ class FusionCore:
                 & np.all(np.abs(ri) <= MAX_COORDINATE_M, axis=1)
         if (not abs(t) <= MAX_TIME_S or not _in_domain(*r0) or not 0 <= rv <= MAX_VARIANCE
                 or not keep.any()):
-            self._count(_RD, 'invalid')
+            self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         ri, d, v = ri[keep], d[keep], v[keep]
         Q = np.diag(v) + rv
         if not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:   # its inverse weighs the update
-            self._count(_RD, 'invalid')
+            self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         self._latest_t = max(self._latest_t, t)
-        fix = self._solve_tdoa_core(t, ri, r0, d, Q) if compute_fix or not self._initialised \
-            or self._lost else None
+        fix = self._tdoa_fix(t, ri, r0, d, Q) if compute_fix or self._init.needs_fix else None
         if fix is not None:
             self._count('tdoa_fix', 'good' if fix.good else 'poor')
-        if not self._initialised or self._lost:
+        if self._init.needs_fix:
             if fix is not None and fix.good:
-                init = self._tdoa_init(fix)
+                init = self._init.tdoa_pose() if self._odom else None
                 if init is not None:
                     self._reset(t, init[0], init[1], 'tdoa')
-                    self._count(_RD, 'used_for_init')
+                    self._count(RANGE_DIFFERENCE, 'used_for_init')
                     return RangeDifferencesResult('used_for_init', math.nan,
                                                   self._tdoa_fix_output(fix))
-            if not self._initialised:
-                self._count(_RD, 'uninitialised')
+            if not self._init.initialised:
+                self._count(RANGE_DIFFERENCE, 'uninitialised')
                 return RangeDifferencesResult('uninitialised', math.nan,
                                               self._tdoa_fix_output(fix) if fix else None)
-        e = self._log.new_entry(t, _RD, (ri, r0, d, Q))
+        e = self._log.new_entry(t, RANGE_DIFFERENCE, (ri, r0, d, Q))
         self._insert([e])
         self._after_measurements()
         return RangeDifferencesResult(e.outcome or 'too_old', e.d2,
@@ -496,20 +385,21 @@ class FusionCore:
     @property
     def initialised(self) -> bool:
         """True once the filter has a pose (fix, TDOA pair or set_pose)."""
-        return self._initialised
+        return self._init.initialised
 
     @property
     def status(self) -> str:
         """One of STATUSES (see module doc), evaluated at the newest data time."""
-        if not self._initialised:
+        if not self._init.initialised:
             return 'uninitialised'
-        if self._lost:
+        if self._init.lost:
             return 'lost'
         now = self._latest_t
         last = self._last_absolute_t()
         if now - last > self.config.dead_reckoning_timeout_s:
             return 'dead_reckoning'
-        if self._reinitialised and now - self._reset_t <= self.config.reinitialised_status_s:
+        if self._init.reinitialised and \
+                now - self._init.reset_t <= self.config.reinitialised_status_s:
             return 'reinitialised'
         return 'tracking'
 
@@ -523,7 +413,7 @@ class FusionCore:
 
         t None: at the latest odometry time (or the newest fused measurement if later);
         otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
-        if not self._initialised:
+        if not self._init.initialised:
             return None
         t_state, x, P = self._log.state_before(math.inf)
         if t is None:
@@ -597,7 +487,7 @@ class FusionCore:
         for sensor, counts in self.counters().items():
             for reason, k in counts.items():
                 d[f'{sensor}.{reason}'] = k
-        if self._initialised:
+        if self._init.initialised:
             d['last_absolute_age_s'] = self._latest_t - self._last_absolute_t()
             p = self.pose()
             if p is not None:
@@ -620,7 +510,7 @@ class FusionCore:
         ok &= np.isfinite(tm) & np.isfinite(z) & (v >= MIN_VARIANCE) & (v <= MAX_VARIANCE)
         if ok.sum() < 3:
             return None
-        return self._triangulate(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
+        return self._revolution_fix(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
 
     def solve_tdoa(self, t: float, receivers_xyz, ref_xyz, rd, variances,
                    reference_variance: float) -> Fix | None:
@@ -632,7 +522,7 @@ class FusionCore:
         v = np.asarray(variances, dtype=float).reshape(-1)
         keep = np.isfinite(d) & np.isfinite(v)
         Q = np.diag(v[keep]) + float(reference_variance)
-        fix = self._solve_tdoa_core(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep],
+        fix = self._tdoa_fix(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep],
                                     Q)
         return self._tdoa_fix_output(fix) if fix is not None else None
 
@@ -670,13 +560,13 @@ class FusionCore:
         self._replay_from(first)
         for e in entries:      # their innovation when first fused (replays refine it little)
             if e.outcome in ('accepted', 'gated'):
-                dof = 1 if e.kind == _BEARING else int(e.data[2].shape[0])
+                dof = 1 if e.kind == BEARING else int(e.data[2].shape[0])
                 self._innovations.append((self._sensor(e), e.t, e.d2, dof))
         self._prune_log()
 
     @staticmethod
     def _sensor(e: Entry) -> str:
-        return _BEARING if e.kind == _BEARING else _RD
+        return BEARING if e.kind == BEARING else RANGE_DIFFERENCE
 
     def _replay_from(self, i: int) -> None:
         """Restore the state stored before entry i and re-process entries i, i+1, ..."""
@@ -705,7 +595,7 @@ class FusionCore:
         return not (ea and eb)
 
     def _update(self, e: Entry):
-        if e.kind == _BEARING:
+        if e.kind == BEARING:
             b, z, var = e.data
             return self._ekf.update_bearing(b, z, var, self.config.turret_offset)
         ri, r0, d, Q = e.data
@@ -721,174 +611,52 @@ class FusionCore:
 
     def _last_absolute_t(self) -> float:
         t = self._log.last_accepted_t()
-        return t if t is not None else max(self._log.finalised_accept_t, self._reset_t)
+        return t if t is not None else max(self._log.finalised_accept_t, self._init.reset_t)
 
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
-        was_initialised = self._initialised
         self._log.restart(t, self._ekf.x, self._ekf.P)
-        self._initialised = True
-        self._lost = False
-        self._reset_t = t
         self._latest_t = max(self._latest_t, t)
-        if was_initialised or reason == 'initialpose':
-            self._reinitialised = True
-            self._events['reinitialisations'] += 1
-        else:
-            self._events['initialisations'] += 1
-        self._tdoa_fixes.clear()
+        self._events[self._init.reset(t, reason)] += 1
         if self._log:
             self._replay_from(0)
 
     def _after_measurements(self) -> None:
         """Kidnap detection over the recent window, and recovery when a fix is available."""
-        if not self._initialised or self._lost:
+        if self._init.needs_fix:
             return
         c = self.config
         t_end = self._latest_t
-        n_acc, n_gated = self._log.outcomes_since(t_end - c.kidnap_window_s)
-        if n_gated >= c.kidnap_min_rejections and \
-                n_gated >= c.kidnap_reject_fraction * (n_gated + n_acc):
+        if self._init.kidnapped(*self._log.outcomes_since(t_end - c.kidnap_window_s)):
             self._events['kidnaps'] += 1
-            self._lost = True
-            self._tdoa_fixes.clear()
-            fix = self._last_bearing_fix
-            if fix is not None and self._fix_ok(fix) and fix.t >= t_end - c.fix_max_age_s:
+            self._init.lose()
+            fix = self._init.recovery_fix(t_end)
+            if fix is not None:
                 self._reset(fix.t, fix.pose, fix.cov * c.init_cov_inflation, 'kidnap')
 
     # ================================================================ internals: fixes
-    def _fix_ok(self, fix: Fix) -> bool:
+    def _revolution_fix(self, t_abs, ids, z, v) -> Fix | None:
+        """Motion-compensated revolution fix at the last bearing's instant (fixes.revolution_fix
+        over the odometry)."""
         c = self.config
-        if not fix.good:
-            return False
-        if fix.kind == 'bearings':
-            return (math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
-                    and math.sqrt(max(fix.cov[2, 2], 0.0)) <= c.fix_max_heading_std)
-        return math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
+        return revolution_fix(t_abs, ids, z, v, self._beacons, self._odom, c.turret_offset,
+                              c.fix_probability)
 
-    def _triangulate(self, t_abs, ids, z, v) -> Fix | None:
-        """Motion-compensated revolution fix at the last bearing's instant (see fit/passes)."""
-        t_abs = np.asarray(t_abs, dtype=float)
-        t_ref = float(np.max(t_abs))
-        b = np.array([self._beacons[int(i)] for i in ids], dtype=float)
-        # Motion compensation needs odometry over the whole revolution: a bearing measured before
-        # the first odometry sample (a node just (re)started) would be compensated as if the
-        # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
-        covered = float(np.ptp(t_abs)) == 0.0 or self._odom.covers(float(np.min(t_abs)), t_ref)
-        if self._odom:
-            od_ref, _ = self._odom.at(t_ref)
-            od = np.array([self._odom.at(float(t))[0] for t in t_abs])
-            offsets = bearing_ls.sensor_offsets(od, od_ref, self.config.turret_offset)
-        else:
-            offsets = np.broadcast_to(np.asarray(self.config.turret_offset, dtype=float),
-                                      (len(z), 3))
-        def fit(sel):
-            try:
-                return bearing_ls.solve(b[sel], z[sel], v[sel], offsets[sel])
-            except (UndeterminedPoseError, ValueError, np.linalg.LinAlgError):
-                return None
-
-        def passes(sol):
-            return sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
-                                                              sol.dof)
-
-        idx = np.arange(len(z))
-        sol = fit(idx)
-        if sol is None:
-            return None
-        # Outliers (reflections, wrong identities): while the residual test fails and a subset
-        # could still be verified (≥ 4 bearings left), drop the bearing whose removal gives the
-        # smallest χ² (leave-one-out). With 4 bearings a failing fix is only detected.
-        while sol.dof > 0 and not passes(sol) and len(idx) - 1 >= 4:
-            best = None
-            for k in range(len(idx)):
-                sub = np.delete(idx, k)
-                cand = fit(sub)
-                if cand is not None and (best is None or cand.chi2 < best[1].chi2):
-                    best = (sub, cand)
-            if best is None:
-                break
-            idx, sol = best
-        return Fix(kind='bearings', t=t_ref, pose=sol.pose, cov=sol.cov, n=len(idx),
-                   chi2=sol.chi2, dof=sol.dof, verified=passes(sol),
-                   used_ids=tuple(int(ids[i]) for i in idx), motion_covered=covered)
-
-    def _solve_tdoa_core(self, t, ri, r0, d, Q) -> Fix | None:
-        """Emitter TDOA fix (xy only, stored in pose[:2]; heading NaN)."""
-        if d.shape[0] < 3:
-            return None
-        rec = np.vstack([r0[None, :], ri])
-        rdf = np.concatenate([[np.nan], d])
-        m = d.shape[0]
-        cov = np.zeros((m + 1, m + 1))
-        cov[1:, 1:] = Q
-        try:
-            sol = tdoa.solve_full(rec, 0, rdf, self.config.emitter_offset[2], cov=cov)
-        except ValueError:
-            return None
-        verified = sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
-                                                              sol.dof)
-        C = np.full((3, 3), 0.0)
-        C[:2, :2] = sol.cov
-        C[2, 2] = math.inf
-        fix = Fix(kind='tdoa', t=t, pose=np.array([sol.xy[0], sol.xy[1], math.nan]), cov=C,
-                  n=m, chi2=sol.chi2, dof=sol.dof, verified=bool(verified),
-                  used_ids=tuple(int(i) - 1 for i in sol.used), emitter_xy=sol.xy.copy())
-        if fix.good and (not self._initialised or self._lost):  # kept for _tdoa_init only
-            od, _ = self._odom.at(t)
-            ox, oy, _ = self.config.emitter_offset
-            em_odom = compose(od, np.array([ox, oy, 0.0]))[:2]  # emitter in odom at t
-            self._tdoa_fixes.append((t, fix.emitter_xy, sol.cov, od, em_odom))
-            oldest = t - self.config.tdoa_init_max_age_s
-            while self._tdoa_fixes and self._tdoa_fixes[0][0] < oldest:
-                self._tdoa_fixes.popleft()
+    def _tdoa_fix(self, t, ri, r0, d, Q) -> Fix | None:
+        """Emitter TDOA fix (fixes.tdoa_fix), kept for the TDOA-pair initialisation while the
+        filter needs a pose."""
+        c = self.config
+        fix = tdoa_fix(t, ri, r0, d, Q, c.emitter_offset[2], c.fix_probability)
+        if fix is not None and fix.good and self._init.needs_fix:
+            self._init.add_tdoa_fix(fix, self._odom.at(t)[0])
         return fix
 
     def _tdoa_fix_output(self, fix: Fix) -> Fix:
         """Move an emitter fix to base_link using the filter's heading, when there is one."""
-        if not self._initialised or fix.t < self._log.base_t:
+        if not self._init.initialised or fix.t < self._log.base_t:
             return fix
         p = self.pose(fix.t)
         if p is None:
             return fix
-        th = float(p[1][2])
-        ox, oy, _ = self.config.emitter_offset
-        c, s = math.cos(th), math.sin(th)
-        xy = fix.emitter_xy - np.array([c * ox - s * oy, s * ox + c * oy])
-        C = fix.cov.copy()
-        C[2, 2] = p[2][2, 2]
-        return Fix(kind='tdoa', t=fix.t, pose=np.array([xy[0], xy[1], th]), cov=C, n=fix.n,
-                   chi2=fix.chi2, dof=fix.dof, verified=fix.verified, used_ids=fix.used_ids,
-                   emitter_xy=fix.emitter_xy)
-
-    def _tdoa_init(self, fix: Fix) -> tuple[np.ndarray, np.ndarray] | None:
-        """Pose from the newest TDOA fix and an older one the robot drove away from: the rotation
-        map←odom is the angle between the emitter's displacement in map and in odom."""
-        if not self._odom or len(self._tdoa_fixes) < 2:
-            return None
-        c = self.config
-        t2, e2, C2, od2, em_odom2 = self._tdoa_fixes[-1]
-        ox, oy, _ = c.emitter_offset
-        older = list(self._tdoa_fixes)[:-1]
-        travel = np.hypot(*(em_odom2[None, :] - np.array([f[4] for f in older])).T)
-        far = np.flatnonzero(travel >= c.tdoa_init_min_travel)
-        if far.size:
-            t1, e1, C1, od1, em_odom1 = older[int(far[-1])]  # the newest one far enough away
-            do = em_odom2 - em_odom1
-            dm = e2 - e1
-            dist = float(np.hypot(*do))
-            sig = math.sqrt(float(np.trace(C1 + C2)))
-            if abs(float(np.hypot(*dm)) - dist) > 3.0 * sig + 0.05 * dist:
-                return None  # map and odom displacements disagree: wait for better fixes
-            phi = math.atan2(dm[1], dm[0]) - math.atan2(do[1], do[0])
-            th = wrap_angle(float(od2[2]) + phi)
-            cth, sth = math.cos(th), math.sin(th)
-            xy = e2 - np.array([cth * ox - sth * oy, sth * ox + cth * oy])
-            u_perp = np.array([-dm[1], dm[0]]) / max(float(np.hypot(*dm)), 1e-12)
-            var_th = float(u_perp @ (C1 + C2) @ u_perp) / dist ** 2
-            P = np.zeros((3, 3))
-            P[:2, :2] = C2
-            P[2, 2] = var_th
-            return np.array([xy[0], xy[1], th]), P * c.init_cov_inflation
-        return None
+        return tdoa_fix_at_base(fix, float(p[1][2]), p[2][2, 2], self.config.emitter_offset)
