@@ -789,7 +789,7 @@ def test_row2_late_bearings_batch_is_fused_by_replay(system):
     assert times.size >= 3
 
     def late_entries():
-        return [e for e in core._log if e.kind == 'bearing'
+        return [e for e in core.history() if e.kind == 'bearing'
                 and np.min(np.abs(times - e.t)) < 1e-9]
 
     s.spin_until(lambda: len(late_entries()) == times.size, 3.0,

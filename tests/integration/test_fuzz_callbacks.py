@@ -239,7 +239,8 @@ def loc_snapshot(loc) -> tuple:
     pose = core.pose()
     return (core.initialised, core.status,
             None if pose is None else (pose[0], tuple(pose[1]), tuple(pose[2].ravel())),
-            tuple(sorted(core.beacon_map.items())), tuple(core._odom_t[-3:]), len(core._log))
+            tuple(sorted(core.beacon_map.items())),
+            tuple(o.t for o in core.odometry_history()[-3:]), len(core.history()))
 
 
 # ------------------------------------------------------------------------------ finiteness
@@ -250,9 +251,9 @@ def assert_state_finite(n: Nodes) -> None:
             t, x, P = core.pose()
             assert np.all(np.isfinite(x)) and np.all(np.isfinite(P)), (loc.get_name(), x, P)
             assert np.all(np.diag(P) >= 0), P
-            for e in core._log:
+            for e in core.history():
                 assert np.all(np.isfinite(e.x)) and np.all(np.isfinite(e.P)), e
-        assert all(np.all(np.isfinite(p)) for p in core._odom_p)
+        assert all(np.all(np.isfinite(p)) for p in (o.pose for o in core.odometry_history()))
         assert all(math.isfinite(v) for xy in core.beacon_map.values() for v in xy)
     for t in (n.turret, n.turret_edges):
         for _, e in t.beacons.values():
