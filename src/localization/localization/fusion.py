@@ -1,7 +1,19 @@
-"""FusionCore: the whole localization filter logic, without ROS.
+"""FusionCore: the whole localization filter logic, without ROS — the facade over its parts.
 
 The localization node is a thin adapter around one FusionCore: it converts messages to the plain
 arguments below (seconds, metres, radians, numpy arrays) and publishes what FusionCore returns.
+
+FusionCore composes, and is the only user of, one module per concept:
+- odometry_buffer.OdometryBuffer: the odometry pose history (interpolation, extrapolation, pruning);
+- measurement_log.MeasurementLog: the time-ordered log of absolute measurements, rewind/replay,
+  finalisation of what leaves the rewind window;
+- initialisation.Initialisation: initialised / lost, which fix may (re)initialise, the kidnap rule;
+- fixes: the stand-alone revolution and TDOA fixes (Fix);
+- ekf.PoseEKF: predict / update / gate (Thrun et al., Probabilistic Robotics, Table 3.3);
+- fusion_config.FusionConfig: the parameters.
+What stays here: the input checks, the collection of a revolution's bearings for its fix, the
+filter step that the log replays (predict with odometry, update, counts), the status and the
+outputs.
 
 Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
 - add_odometry(t, x, y, yaw): wheel-odometry poses in `odom` (nav_msgs/Odometry). Kept in a
@@ -19,10 +31,11 @@ Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
 - set_pose(t, x, y, yaw, cov): /initialpose.
 
 Outputs: pose(t=None) -> (t, state, cov) or None; map_to_odom(); velocity(); status;
-counters()/diagnostics(); the per-sensor fixes returned by add_bearings (.fix, ToTal / bearing LS
-on the revolution, motion-compensated, for /beams/triangulated_pose) and add_range_differences
-(.fix, TDOA Gauss–Newton, for /irlps/position); also callable alone as triangulate_revolution()
-and solve_tdoa().
+counters()/diagnostics(); read-only views of the internals for checks and tests: history() (the
+logged measurements with their state), odometry_pose(t), odometry_span, odometry_history(); the
+per-sensor fixes returned by add_bearings (.fix, ToTal / bearing LS on the revolution, motion-
+compensated, for /beams/triangulated_pose) and add_range_differences (.fix, TDOA Gauss–Newton, for
+/irlps/position); also callable alone as triangulate_revolution() and solve_tdoa().
 
 Filter mechanics
 - Every absolute measurement becomes an entry in a time-ordered log that stores the filter state
@@ -522,8 +535,7 @@ class FusionCore:
         v = np.asarray(variances, dtype=float).reshape(-1)
         keep = np.isfinite(d) & np.isfinite(v)
         Q = np.diag(v[keep]) + float(reference_variance)
-        fix = self._tdoa_fix(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep],
-                                    Q)
+        fix = self._tdoa_fix(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep], Q)
         return self._tdoa_fix_output(fix) if fix is not None else None
 
     # ================================================================ internals: odometry
@@ -613,6 +625,7 @@ class FusionCore:
         t = self._log.last_accepted_t()
         return t if t is not None else max(self._log.finalised_accept_t, self._init.reset_t)
 
+    # ==================================================== internals: (re)initialisation, kidnap
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
