@@ -184,7 +184,7 @@ class FusionCore:
         if not (_in_domain(x, y) and math.isfinite(yaw) and abs(t) <= MAX_TIME_S):
             self._count('odometry', 'invalid')
             return False
-        if self._odom and t <= self._odom.last_t:
+        if t <= self._odom.last_t:  # (−inf before any odometry)
             if t < self._odom.last_t - 1.0:
                 self._events['time_jumps'] = self._events.get('time_jumps', 0) + 1
                 self.reset()

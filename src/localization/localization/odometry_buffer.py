@@ -45,6 +45,8 @@ class OdometryBuffer:
         self.max_extrapolation_s = max_extrapolation_s
         self._t: list[float] = []
         self._p: list[np.ndarray] = []
+        self.last_t = -math.inf
+        """Time of the newest sample [s] (−inf when empty); read it, do not set it."""
 
     def __len__(self) -> int:
         return len(self._t)
@@ -54,15 +56,11 @@ class OdometryBuffer:
         """Time of the oldest sample [s] (IndexError when empty)."""
         return self._t[0]
 
-    @property
-    def last_t(self) -> float:
-        """Time of the newest sample [s] (IndexError when empty)."""
-        return self._t[-1]
-
     def append(self, t: float, pose: np.ndarray) -> None:
         """Store a sample; t must be later than last_t (the caller checks)."""
         self._t.append(t)
         self._p.append(pose)
+        self.last_t = t
 
     def at(self, t: float) -> tuple[np.ndarray, bool]:
         """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
