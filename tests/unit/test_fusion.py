@@ -420,6 +420,9 @@ def test_fix_helpers_and_frames():
     t, x, _ = core.pose()
     m2o = core.map_to_odom()
     od = core.odometry_pose(t)
+    samples = core.odometry_history()           # read-only views of the odometry history
+    assert core.odometry_span == (samples[0].t, samples[-1].t)
+    np.testing.assert_array_equal(core.odometry_pose(samples[-1].t), samples[-1].pose)
     np.testing.assert_allclose(compose(m2o, od), x, atol=1e-12)
     v = core.velocity()
     assert v[0] == pytest.approx(0.5, abs=0.05) and v[2] == pytest.approx(1.0, abs=0.1)
