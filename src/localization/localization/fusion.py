@@ -1,7 +1,19 @@
-"""FusionCore: the whole localization filter logic, without ROS.
+"""FusionCore: the whole localization filter logic, without ROS — the facade over its parts.
 
 The localization node is a thin adapter around one FusionCore: it converts messages to the plain
 arguments below (seconds, metres, radians, numpy arrays) and publishes what FusionCore returns.
+
+FusionCore composes, and is the only user of, one module per concept:
+- odometry_buffer.OdometryBuffer: the odometry pose history (interpolation, extrapolation, pruning);
+- measurement_log.MeasurementLog: the time-ordered log of absolute measurements, rewind/replay,
+  finalisation of what leaves the rewind window;
+- initialisation.Initialisation: initialised / lost, which fix may (re)initialise, the kidnap rule;
+- fixes: the stand-alone revolution and TDOA fixes (Fix);
+- ekf.PoseEKF: predict / update / gate (Thrun et al., Probabilistic Robotics, Table 3.3);
+- fusion_config.FusionConfig: the parameters.
+What stays here: the input checks, the collection of a revolution's bearings for its fix, the
+filter step that the log replays (predict with odometry, update, counts), the status and the
+outputs.
 
 Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
 - add_odometry(t, x, y, yaw): wheel-odometry poses in `odom` (nav_msgs/Odometry). Kept in a
@@ -19,10 +31,11 @@ Inputs (all times in seconds on one clock, e.g. header.stamp of the messages):
 - set_pose(t, x, y, yaw, cov): /initialpose.
 
 Outputs: pose(t=None) -> (t, state, cov) or None; map_to_odom(); velocity(); status;
-counters()/diagnostics(); the per-sensor fixes returned by add_bearings (.fix, ToTal / bearing LS
-on the revolution, motion-compensated, for /beams/triangulated_pose) and add_range_differences
-(.fix, TDOA Gauss–Newton, for /irlps/position); also callable alone as triangulate_revolution()
-and solve_tdoa().
+counters()/diagnostics(); read-only views of the internals for checks and tests: history() (the
+logged measurements with their state), odometry_pose(t), odometry_span, odometry_history(); the
+per-sensor fixes returned by add_bearings (.fix, ToTal / bearing LS on the revolution, motion-
+compensated, for /beams/triangulated_pose) and add_range_differences (.fix, TDOA Gauss–Newton, for
+/irlps/position); also callable alone as triangulate_revolution() and solve_tdoa().
 
 Filter mechanics
 - Every absolute measurement becomes an entry in a time-ordered log that stores the filter state
@@ -49,31 +62,29 @@ Filter mechanics
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable, Mapping
 
 import numpy as np
 
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
-from interfaces_py.planar import (compose, compose_jacobians, interpolate_pose, inverse, relative,
-                                  wrap_angle)
+from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
 
-from . import bearing_ls, tdoa
-from .ekf import PoseEKF, chi2_threshold
-from .motion import OdometryNoise
-from .triangulation import UndeterminedPoseError
+from .ekf import PoseEKF
+from .fixes import Fix, revolution_fix, tdoa_fix, tdoa_fix_at_base
+from .fusion_config import FusionConfig
+from .initialisation import Initialisation
+from .measurement_log import BEARING, RANGE_DIFFERENCE, Entry, HistoryEntry, MeasurementLog
+from .odometry_buffer import OdometryBuffer, OdometrySample
 
 __all__ = ['FusionConfig', 'Fix', 'BearingsResult', 'RangeDifferencesResult', 'FusionCore',
-           'STATUSES']
+           'HistoryEntry', 'OdometrySample', 'STATUSES']
 
 STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckoning')
 
-_BEARING = 'bearing'
-_RD = 'range_difference'
 # Numeric domain of the inputs (the contract's, interfaces_py.checks): beyond it a value is no
 # measurement, and the squares and products the filter takes of it could overflow. Times are
 # message stamps (int32 seconds); measurements outside these bounds are counted 'invalid'.
@@ -82,109 +93,6 @@ MAX_TIME_S = 2.0 ** 32
 
 def _in_domain(*values) -> bool:
     return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in values)
-
-
-@dataclass(frozen=True)
-class FusionConfig:
-    """Parameters of FusionCore (units in the names / comments).
-
-    turret_offset: BeAMS turret pose on base_link (x [m], y [m], yaw [rad]);
-    emitter_offset: IR-LPS emitter position on base_link (x, y, z) [m] (z = emitter height above
-    the floor; base_link is on the floor, z = 0 in map);
-    noise: odometry increment noise model (motion.OdometryNoise);
-    gate_probability: χ² gate probability of the Mahalanobis test (per measurement dimension);
-    history_s / max_history: rewind window [s] / maximum number of stored entries;
-    odom_history_s: odometry kept beyond the rewind window [s];
-    max_extrapolation_s: constant-velocity odometry extrapolation limit [s];
-    dead_reckoning_timeout_s: no accepted absolute measurement for longer -> 'dead_reckoning';
-    kidnap_window_s, kidnap_min_rejections, kidnap_reject_fraction: kidnap detection (see doc);
-    fix_probability: χ² probability for the residual test of a revolution / TDOA fix;
-    fix_max_position_std [m], fix_max_heading_std [rad]: a fix worse than this does not
-    initialise the filter; init_cov_inflation: the fix covariance is multiplied by this when
-    (re)initialising; fix_max_age_s: how old a fix may be to re-initialise after a kidnap;
-    tdoa_init_min_travel [m], tdoa_init_max_age_s [s]: TDOA-only initialisation (two fixes);
-    bearing_variance_floor [rad²]: lower bound applied to every bearing variance;
-    reinitialised_status_s [s]: how long status says 'reinitialised' after a re-initialisation."""
-
-    turret_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    emitter_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    noise: OdometryNoise = field(default_factory=OdometryNoise)
-    gate_probability: float = 0.999
-    history_s: float = 2.0
-    max_history: int = 4000
-    odom_history_s: float = 3.0
-    max_extrapolation_s: float = 0.1
-    dead_reckoning_timeout_s: float = 1.0
-    kidnap_window_s: float = 0.5
-    kidnap_min_rejections: int = 10
-    kidnap_reject_fraction: float = 0.8
-    fix_probability: float = 0.999
-    fix_max_position_std: float = 0.10
-    fix_max_heading_std: float = 0.10
-    init_cov_inflation: float = 1.0
-    fix_max_age_s: float = 0.5
-    tdoa_init_min_travel: float = 0.3
-    tdoa_init_max_age_s: float = 10.0
-    bearing_variance_floor: float = 0.0
-    reinitialised_status_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        if len(self.turret_offset) != 3 or not all(math.isfinite(v) for v in self.turret_offset):
-            raise ValueError('turret_offset must be 3 finite numbers (x [m], y [m], yaw [rad])')
-        if len(self.emitter_offset) != 3 or not all(math.isfinite(v)
-                                                    for v in self.emitter_offset):
-            raise ValueError('emitter_offset must be 3 finite numbers (x, y, z) [m]')
-        positive = ('history_s', 'odom_history_s', 'dead_reckoning_timeout_s', 'kidnap_window_s',
-                    'fix_max_position_std', 'fix_max_heading_std', 'init_cov_inflation',
-                    'fix_max_age_s', 'tdoa_init_min_travel', 'tdoa_init_max_age_s',
-                    'reinitialised_status_s')
-        for name in positive:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be finite and > 0, got {v!r}')
-        for name in ('gate_probability', 'fix_probability'):
-            v = getattr(self, name)
-            if not 0.0 < v < 1.0:
-                raise ValueError(f'{name} must be in (0, 1), got {v!r}')
-        if not 0.0 < self.kidnap_reject_fraction <= 1.0:
-            raise ValueError('kidnap_reject_fraction must be in (0, 1]')
-        if self.kidnap_min_rejections < 1 or self.max_history < 1:
-            raise ValueError('kidnap_min_rejections and max_history must be >= 1')
-        if not (math.isfinite(self.max_extrapolation_s) and self.max_extrapolation_s >= 0):
-            raise ValueError('max_extrapolation_s must be finite and >= 0')
-        if not (math.isfinite(self.bearing_variance_floor) and self.bearing_variance_floor >= 0):
-            raise ValueError('bearing_variance_floor must be finite and >= 0 [rad²]')
-
-
-@dataclass(frozen=True)
-class Fix:
-    """A stand-alone fix from one sensor batch.
-
-    kind: 'bearings' (revolution: ToTal / bearing LS) or 'tdoa'; t [s]: instant the fix refers to;
-    pose: (x, y, θ) of base_link in map — for 'tdoa' θ is the filter's heading at t (NaN when
-    uninitialised) and the position is the emitter position moved to base_link with that heading;
-    cov: (3, 3) [m², rad²] (θ variance inf when θ is NaN); n: measurements used; chi2, dof:
-    residual test (verified = dof > 0 and chi2 within fix_probability; good = verified or
-    dof == 0: publish / use only good fixes); used_ids: beacon ids (bearings) or used receiver
-    indices (tdoa); emitter_xy: the TDOA emitter position (None for bearings)."""
-
-    kind: str
-    t: float
-    pose: np.ndarray
-    cov: np.ndarray
-    n: int
-    chi2: float
-    dof: int
-    verified: bool
-    used_ids: tuple
-    emitter_xy: np.ndarray | None = None
-    motion_covered: bool = True
-
-    @property
-    def good(self) -> bool:
-        """True when the motion compensation had odometry over every bearing instant and dof == 0
-        or the residual test passed (set by FusionCore)."""
-        return self.motion_covered and (self.dof == 0 or self.verified)
 
 
 @dataclass(frozen=True)
@@ -211,23 +119,6 @@ class RangeDifferencesResult:
     fix: Fix | None
 
 
-@dataclass
-class _Entry:
-    t: float
-    seq: int
-    kind: str
-    data: tuple
-    outcome: str | None = None
-    d2: float = math.nan
-    x: np.ndarray | None = None
-    P: np.ndarray | None = None
-    provisional: bool = False
-
-    @property
-    def key(self) -> tuple[float, int]:
-        return (self.t, self.seq)
-
-
 class FusionCore:
     """EKF fusion of wheel odometry, BeAMS bearings and IR-LPS range differences (see module doc).
 
@@ -244,22 +135,11 @@ class FusionCore:
         c = self.config
         self._ekf = PoseEKF(c.noise, c.gate_probability)
         self._beacons: dict[int, tuple[float, float]] = {}
-        self._odom_t: list[float] = []
-        self._odom_p: list[np.ndarray] = []
-        self._log: list[_Entry] = []
-        self._seq = 0
-        self._initialised = False
-        self._lost = False
-        self._base_t = -math.inf
-        self._base_x: np.ndarray | None = None
-        self._base_P: np.ndarray | None = None
+        self._odom = OdometryBuffer(c.max_extrapolation_s)
+        self._log = MeasurementLog(c.max_history)
+        self._init = Initialisation(c)
         self._latest_t = -math.inf
-        self._reset_t = -math.inf
-        self._reinitialised = False  # a re-initialisation (not the first one) happened
-        self._finalised_last_accept = -math.inf
         self._counts: dict[str, dict[str, int]] = {}
-        self._tdoa_fixes: deque = deque()
-        self._last_bearing_fix: Fix | None = None
         # the revolution being collected for its fix: (t0, [(t, id, bearing, variance), ...])
         self._revolution: tuple[float, list] | None = None
         self._events: dict[str, int] = {'rewinds': 0, 'odometry_replays': 0, 'kidnaps': 0,
@@ -304,23 +184,22 @@ class FusionCore:
         if not (_in_domain(x, y) and math.isfinite(yaw) and abs(t) <= MAX_TIME_S):
             self._count('odometry', 'invalid')
             return False
-        if self._odom_t and t <= self._odom_t[-1]:
-            if t < self._odom_t[-1] - 1.0:
+        if t <= self._odom.last_t:  # (−inf before any odometry)
+            if t < self._odom.last_t - 1.0:
                 self._events['time_jumps'] = self._events.get('time_jumps', 0) + 1
                 self.reset()
                 return self.add_odometry(t, x, y, yaw)
             self._count('odometry', 'out_of_order')
             return False
-        self._odom_t.append(t)
-        self._odom_p.append(np.array([x, y, wrap_angle(yaw)]))
+        self._odom.append(t, np.array([x, y, wrap_angle(yaw)]))
         self._count('odometry', 'accepted')
         self._latest_t = max(self._latest_t, t)
         # provisional entries now (partly) covered by odometry: redo them with the real motion
-        first = next((i for i, e in enumerate(self._log) if e.provisional), None)
-        if first is not None and self._initialised:
+        first = self._log.first_provisional()
+        if first is not None and self._init.initialised:
             self._events['odometry_replays'] += 1
             self._replay_from(first)
-        if self._initialised:
+        if self._init.initialised:
             self._prune_log()
         self._prune_odometry()
         return True
@@ -401,7 +280,7 @@ class FusionCore:
                 usable.append(i)
         for i, o in enumerate(outcomes):
             if o is not None:
-                self._count(_BEARING, o)
+                self._count(BEARING, o)
         if usable:
             self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
         fix = None
@@ -414,24 +293,24 @@ class FusionCore:
                 self._revolution = (t0, [])
             self._revolution[1].extend((t0 + float(tm[i]), int(ids[i]), float(z[i]), float(v[i]))
                                        for i in usable)
-        if revolution_complete and (not self._initialised or self._lost) \
+        if revolution_complete and self._init.needs_fix \
                 and self._revolution is not None:
             inits = self._events['initialisations'] + self._events['reinitialisations']
             fix = self._close_revolution(compute_fix)
             if self._events['initialisations'] + self._events['reinitialisations'] > inits:
                 for i in usable:                  # this revolution (re)initialised the filter
                     outcomes[i] = 'used_for_init'
-                    self._count(_BEARING, 'used_for_init')
+                    self._count(BEARING, 'used_for_init')
                 return BearingsResult(tuple(outcomes), fix)
-        if not self._initialised:
+        if not self._init.initialised:
             for i in usable:
                 outcomes[i] = 'uninitialised'
-                self._count(_BEARING, 'uninitialised')
+                self._count(BEARING, 'uninitialised')
             return BearingsResult(tuple(outcomes), fix)
         entries = []
         for i in usable:
             b = self._beacons[int(ids[i])]
-            entries.append(self._new_entry(t0 + float(tm[i]), _BEARING,
+            entries.append(self._log.new_entry(t0 + float(tm[i]), BEARING,
                                            (np.array(b), float(z[i]), float(v[i]))))
         self._insert(entries)
         for i, e in zip(usable, entries):
@@ -447,16 +326,16 @@ class FusionCore:
         _, rows = self._revolution
         self._revolution = None
         rows = [r for r in rows if r[1] in self._beacons]
-        if len(rows) < 3 or not (compute_fix or not self._initialised or self._lost):
+        if len(rows) < 3 or not (compute_fix or self._init.needs_fix):
             return None
         t_abs, ids, z, v = (np.array(col) for col in zip(*rows))
-        fix = self._triangulate(t_abs, ids, z, v)
+        fix = self._revolution_fix(t_abs, ids, z, v)
         if fix is None:
             self._count('bearing_fix', 'failed')
             return None
-        self._last_bearing_fix = fix
-        self._count('bearing_fix', 'good' if self._fix_ok(fix) else 'poor')
-        if (not self._initialised or self._lost) and self._fix_ok(fix):
+        self._init.last_bearing_fix = fix
+        self._count('bearing_fix', 'good' if self._init.fix_ok(fix) else 'poor')
+        if self._init.needs_fix and self._init.fix_ok(fix):
             self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation, 'bearings')
         return fix
 
@@ -486,31 +365,30 @@ class FusionCore:
                 & np.all(np.abs(ri) <= MAX_COORDINATE_M, axis=1)
         if (not abs(t) <= MAX_TIME_S or not _in_domain(*r0) or not 0 <= rv <= MAX_VARIANCE
                 or not keep.any()):
-            self._count(_RD, 'invalid')
+            self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         ri, d, v = ri[keep], d[keep], v[keep]
         Q = np.diag(v) + rv
         if not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:   # its inverse weighs the update
-            self._count(_RD, 'invalid')
+            self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         self._latest_t = max(self._latest_t, t)
-        fix = self._solve_tdoa_core(t, ri, r0, d, Q) if compute_fix or not self._initialised \
-            or self._lost else None
+        fix = self._tdoa_fix(t, ri, r0, d, Q) if compute_fix or self._init.needs_fix else None
         if fix is not None:
             self._count('tdoa_fix', 'good' if fix.good else 'poor')
-        if not self._initialised or self._lost:
+        if self._init.needs_fix:
             if fix is not None and fix.good:
-                init = self._tdoa_init(fix)
+                init = self._init.tdoa_pose() if self._odom else None
                 if init is not None:
                     self._reset(t, init[0], init[1], 'tdoa')
-                    self._count(_RD, 'used_for_init')
+                    self._count(RANGE_DIFFERENCE, 'used_for_init')
                     return RangeDifferencesResult('used_for_init', math.nan,
                                                   self._tdoa_fix_output(fix))
-            if not self._initialised:
-                self._count(_RD, 'uninitialised')
+            if not self._init.initialised:
+                self._count(RANGE_DIFFERENCE, 'uninitialised')
                 return RangeDifferencesResult('uninitialised', math.nan,
                                               self._tdoa_fix_output(fix) if fix else None)
-        e = self._new_entry(t, _RD, (ri, r0, d, Q))
+        e = self._log.new_entry(t, RANGE_DIFFERENCE, (ri, r0, d, Q))
         self._insert([e])
         self._after_measurements()
         return RangeDifferencesResult(e.outcome or 'too_old', e.d2,
@@ -520,20 +398,21 @@ class FusionCore:
     @property
     def initialised(self) -> bool:
         """True once the filter has a pose (fix, TDOA pair or set_pose)."""
-        return self._initialised
+        return self._init.initialised
 
     @property
     def status(self) -> str:
         """One of STATUSES (see module doc), evaluated at the newest data time."""
-        if not self._initialised:
+        if not self._init.initialised:
             return 'uninitialised'
-        if self._lost:
+        if self._init.lost:
             return 'lost'
         now = self._latest_t
         last = self._last_absolute_t()
         if now - last > self.config.dead_reckoning_timeout_s:
             return 'dead_reckoning'
-        if self._reinitialised and now - self._reset_t <= self.config.reinitialised_status_s:
+        if self._init.reinitialised and \
+                now - self._init.reset_t <= self.config.reinitialised_status_s:
             return 'reinitialised'
         return 'tracking'
 
@@ -547,17 +426,17 @@ class FusionCore:
 
         t None: at the latest odometry time (or the newest fused measurement if later);
         otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
-        if not self._initialised:
+        if not self._init.initialised:
             return None
-        t_state, x, P = self._state_before(math.inf)
+        t_state, x, P = self._log.state_before(math.inf)
         if t is None:
-            t = max(t_state, self._odom_t[-1] if self._odom_t else t_state)
+            t = max(t_state, self._odom.last_t if self._odom else t_state)
         t = float(t)
-        if t < self._base_t:
+        if t < self._log.base_t:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
-                             f'(from {self._base_t:.6f} s)')
+                             f'(from {self._log.base_t:.6f} s)')
         if t < t_state:
-            t_state, x, P = self._state_before(t)
+            t_state, x, P = self._log.state_before(t)
         if t > t_state:
             x, P = self._propagate(t_state, t, x, P)
         return t, x, P
@@ -565,24 +444,37 @@ class FusionCore:
     def map_to_odom(self, t: float | None = None) -> np.ndarray | None:
         """The map→odom transform (x, y, yaw) at t (for TF): pose_map ⊕ ⊖pose_odom."""
         p = self.pose(t)
-        if p is None or not self._odom_t:
+        if p is None or not self._odom:
             return None
-        od, _ = self._odom_at(p[0])
+        od, _ = self._odom.at(p[0])
         return compose(p[1], inverse(od))
 
     def velocity(self, window_s: float = 0.1) -> np.ndarray:
         """Body-frame velocity (vx [m/s], vy [m/s], ω [rad/s]) at the latest odometry, from the
         odometry motion over the last window_s [s] (expressed at the mid-heading of the chord)."""
-        if len(self._odom_t) < 2:
-            return np.zeros(3)
-        t1 = self._odom_t[-1]
-        i = max(0, min(bisect.bisect_right(self._odom_t, t1 - window_s) - 1,
-                       len(self._odom_t) - 2))
-        dt = t1 - self._odom_t[i]
-        rel = relative(self._odom_p[i], self._odom_p[-1])
-        h = -0.5 * float(rel[2])
-        c, s = math.cos(h), math.sin(h)
-        return np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) / dt
+        return self._odom.velocity(window_s)
+
+    def history(self) -> tuple[HistoryEntry, ...]:
+        """The measurements still in the rewind window, oldest first, as frozen copies
+        (measurement_log.HistoryEntry: t, kind, outcome, d2, the state (x, P) after it,
+        provisional); older ones are finalised and gone."""
+        return self._log.history()
+
+    def odometry_pose(self, t: float) -> np.ndarray:
+        """The odometry pose (x, y, θ) of base_link in `odom` at t [s], as the filter uses it:
+        interpolated between samples, extrapolated past the newest one at constant velocity
+        (at most max_extrapolation_s); zeros before any odometry."""
+        return self._odom.at(float(t))[0]
+
+    @property
+    def odometry_span(self) -> tuple[float, float] | None:
+        """(oldest, newest) time [s] of the stored odometry, or None before any."""
+        return (self._odom.first_t, self._odom.last_t) if self._odom else None
+
+    def odometry_history(self) -> tuple[OdometrySample, ...]:
+        """The stored odometry samples (t, pose in `odom`), oldest first, as frozen copies; the
+        history is pruned to the rewind window plus odom_history_s."""
+        return self._odom.samples()
 
     def drain_innovations(self) -> list[tuple[str, float, float, int]]:
         """The innovations since the last call: (sensor 'bearing' | 'range_difference', t [s],
@@ -604,11 +496,11 @@ class FusionCore:
         """Flat key → value dict for a DiagnosticStatus: status, counters, history size, age of
         the last accepted absolute measurement [s], position / heading standard deviation."""
         d: dict[str, object] = {'status': self.status, 'history_entries': len(self._log),
-                                'odometry_samples': len(self._odom_t)}
+                                'odometry_samples': len(self._odom)}
         for sensor, counts in self.counters().items():
             for reason, k in counts.items():
                 d[f'{sensor}.{reason}'] = k
-        if self._initialised:
+        if self._init.initialised:
             d['last_absolute_age_s'] = self._latest_t - self._last_absolute_t()
             p = self.pose()
             if p is not None:
@@ -631,7 +523,7 @@ class FusionCore:
         ok &= np.isfinite(tm) & np.isfinite(z) & (v >= MIN_VARIANCE) & (v <= MAX_VARIANCE)
         if ok.sum() < 3:
             return None
-        return self._triangulate(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
+        return self._revolution_fix(float(t0) + tm[ok], ids[ok], z[ok], v[ok])
 
     def solve_tdoa(self, t: float, receivers_xyz, ref_xyz, rd, variances,
                    reference_variance: float) -> Fix | None:
@@ -643,46 +535,20 @@ class FusionCore:
         v = np.asarray(variances, dtype=float).reshape(-1)
         keep = np.isfinite(d) & np.isfinite(v)
         Q = np.diag(v[keep]) + float(reference_variance)
-        fix = self._solve_tdoa_core(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep],
-                                    Q)
+        fix = self._tdoa_fix(float(t), ri[keep], np.asarray(ref_xyz, dtype=float), d[keep], Q)
         return self._tdoa_fix_output(fix) if fix is not None else None
 
     # ================================================================ internals: odometry
-    def _odom_at(self, t: float) -> tuple[np.ndarray, bool]:
-        """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
-        at constant velocity for at most max_extrapolation_s (exact=False)."""
-        ts = self._odom_t
-        if not ts:
-            return np.zeros(3), False
-        if t <= ts[0]:
-            return self._odom_p[0].copy(), True
-        if t <= ts[-1]:
-            i = bisect.bisect_left(ts, t)
-            if ts[i] == t:
-                return self._odom_p[i].copy(), True
-            return interpolate_pose(t, ts[i - 1], self._odom_p[i - 1], ts[i],
-                                    self._odom_p[i]), True
-        last = self._odom_p[-1]
-        if len(ts) < 2:
-            return last.copy(), False
-        dt_ext = min(t - ts[-1], self.config.max_extrapolation_s)
-        vel = relative(self._odom_p[-2], last) / (ts[-1] - ts[-2])
-        return compose(last, vel * dt_ext), False
-
     def _prune_odometry(self) -> None:
-        ts = self._odom_t
         keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
-        if math.isfinite(self._base_t):
-            keep_from = min(keep_from, self._base_t)
-        i = bisect.bisect_left(ts, keep_from) - 1  # keep one sample before keep_from
-        if i > 0:
-            del ts[:i]
-            del self._odom_p[:i]
+        if math.isfinite(self._log.base_t):
+            keep_from = min(keep_from, self._log.base_t)
+        self._odom.prune(keep_from)
 
     def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
         """Prediction without touching the filter (for pose())."""
-        a, _ = self._odom_at(t_from)
-        b, _ = self._odom_at(t_to)
+        a, _ = self._odom.at(t_from)
+        b, _ = self._odom.at(t_to)
         inc = relative(a, b)
         F, G = compose_jacobians(x, inc)
         Pn = F @ P @ F.T + G @ self.config.noise.increment_covariance(inc, t_to - t_from) @ G.T
@@ -693,94 +559,55 @@ class FusionCore:
         d = self._counts.setdefault(sensor, {})
         d[reason] = d.get(reason, 0) + k
 
-    def _new_entry(self, t: float, kind: str, data: tuple) -> _Entry:
-        self._seq += 1
-        return _Entry(t=t, seq=self._seq, kind=kind, data=data)
-
-    def _state_before(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """Stored (t, x, P) of the last entry with time ≤ t (or the base state)."""
-        if not self._log:
-            i = 0
-        elif t >= self._log[-1].t:
-            i = len(self._log)  # the common case: the newest state
-        else:
-            i = bisect.bisect_right([e.t for e in self._log], t)
-        if i == 0:
-            return self._base_t, self._base_x.copy(), self._base_P.copy()
-        e = self._log[i - 1]
-        return e.t, e.x.copy(), e.P.copy()
-
-    def _insert(self, entries: list[_Entry]) -> None:
+    def _insert(self, entries: list[Entry]) -> None:
         """Insert new entries in time order and (re)process from the earliest one."""
-        first = None
-        n_old = len(self._log)
-        keys = None
-        for e in sorted(entries, key=lambda e: e.key):
-            if e.t < self._base_t:
-                e.outcome = 'too_old'
+        first, rewind = self._log.insert(entries)
+        for e in entries:
+            if e.outcome == 'too_old':
                 self._count(self._sensor(e), 'too_old')
-                continue
-            if not self._log or e.key >= self._log[-1].key:
-                i = len(self._log)  # in order: append
-                if keys is not None:
-                    keys.append(e.key)
-                self._log.append(e)
-            else:
-                if keys is None:
-                    keys = [x.key for x in self._log]
-                i = bisect.bisect_right(keys, e.key)
-                keys.insert(i, e.key)
-                self._log.insert(i, e)
-            first = i if first is None else min(first, i)
         if first is None:
             return
-        if first < n_old:  # inserted before already-fused entries: rewind and replay
+        if rewind:  # inserted before already-fused entries: rewind and replay
             self._events['rewinds'] += 1
         self._replay_from(first)
         for e in entries:      # their innovation when first fused (replays refine it little)
             if e.outcome in ('accepted', 'gated'):
-                dof = 1 if e.kind == _BEARING else int(e.data[2].shape[0])
+                dof = 1 if e.kind == BEARING else int(e.data[2].shape[0])
                 self._innovations.append((self._sensor(e), e.t, e.d2, dof))
         self._prune_log()
 
     @staticmethod
-    def _sensor(e: _Entry) -> str:
-        return _BEARING if e.kind == _BEARING else _RD
+    def _sensor(e: Entry) -> str:
+        return BEARING if e.kind == BEARING else RANGE_DIFFERENCE
 
     def _replay_from(self, i: int) -> None:
         """Restore the state stored before entry i and re-process entries i, i+1, ..."""
-        if i == 0:
-            t, x, P = self._base_t, self._base_x, self._base_P
-        else:
-            prev = self._log[i - 1]
-            t, x, P = prev.t, prev.x, prev.P
-        self._ekf.set_state(x, P)
-        t_state = t
-        for e in self._log[i:]:
-            provisional = self._predict(t_state, e.t)
-            t_state = e.t
-            if e.outcome in ('accepted', 'gated'):
-                self._count(self._sensor(e), e.outcome, -1)
-            res = self._update(e)
-            e.outcome = 'accepted' if res.accepted else 'gated'
-            e.d2 = res.d2
-            self._count(self._sensor(e), e.outcome)
-            e.x = self._ekf.kf.x.reshape(3).copy()
-            e.P = self._ekf.kf.P.copy()
-            e.provisional = provisional
+        self._log.replay_from(i, self._ekf.set_state, self._fuse)
+
+    def _fuse(self, t_from: float, e: Entry) -> tuple:
+        """Predict from t_from to the entry's instant, update with it: (outcome, d2, x, P,
+        provisional) for the log (the counts follow the entry's new outcome)."""
+        provisional = self._predict(t_from, e.t)
+        if e.outcome in ('accepted', 'gated'):
+            self._count(self._sensor(e), e.outcome, -1)
+        res = self._update(e)
+        outcome = 'accepted' if res.accepted else 'gated'
+        self._count(self._sensor(e), outcome)
+        return outcome, res.d2, self._ekf.kf.x.reshape(3).copy(), self._ekf.kf.P.copy(), \
+            provisional
 
     def _predict(self, t_from: float, t_to: float) -> bool:
         """Predict the filter from t_from to t_to with odometry; True if odometry was
         extrapolated (entry provisional)."""
         if t_to <= t_from:
             return False
-        a, ea = self._odom_at(t_from)
-        b, eb = self._odom_at(t_to)
+        a, ea = self._odom.at(t_from)
+        b, eb = self._odom.at(t_to)
         self._ekf.predict(relative(a, b), t_to - t_from)
         return not (ea and eb)
 
-    def _update(self, e: _Entry):
-        if e.kind == _BEARING:
+    def _update(self, e: Entry):
+        if e.kind == BEARING:
             b, z, var = e.data
             return self._ekf.update_bearing(b, z, var, self.config.turret_offset)
         ri, r0, d, Q = e.data
@@ -788,210 +615,61 @@ class FusionCore:
 
     def _prune_log(self) -> None:
         horizon = self._latest_t - self.config.history_s
-        k = 0
-        n = len(self._log)
-        while k < n and (self._log[k].t < horizon or n - k > self.config.max_history):
-            k += 1
-        if k:
-            last = self._log[k - 1]
-            self._base_t, self._base_x, self._base_P = last.t, last.x, last.P
-            for e in self._log[:k]:
-                if e.outcome == 'accepted':
-                    self._finalised_last_accept = max(self._finalised_last_accept, e.t)
-            del self._log[:k]
-        if not self._log and self._base_t < horizon and self._odom_t \
-                and horizon <= self._odom_t[-1]:
+        log = self._log
+        log.prune(horizon)
+        if not log and log.base_t < horizon and self._odom and horizon <= self._odom.last_t:
             # dead reckoning (no entries): move the base forward so history stays bounded
-            self._base_x, self._base_P = self._propagate(self._base_t, horizon, self._base_x,
-                                                         self._base_P)
-            self._base_t = horizon
+            log.set_base(horizon, *self._propagate(log.base_t, horizon, log.base_x, log.base_P))
 
     def _last_absolute_t(self) -> float:
-        for e in reversed(self._log):
-            if e.outcome == 'accepted':
-                return e.t
-        return max(self._finalised_last_accept, self._reset_t)
+        t = self._log.last_accepted_t()
+        return t if t is not None else max(self._log.finalised_accept_t, self._init.reset_t)
 
+    # ==================================================== internals: (re)initialisation, kidnap
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
-        was_initialised = self._initialised
-        k = bisect.bisect_right([e.t for e in self._log], t)
-        for e in self._log[:k]:
-            if e.outcome == 'accepted':
-                self._finalised_last_accept = max(self._finalised_last_accept, e.t)
-        del self._log[:k]
-        self._base_t, self._base_x, self._base_P = t, self._ekf.x, self._ekf.P
-        self._initialised = True
-        self._lost = False
-        self._reset_t = t
+        self._log.restart(t, self._ekf.x, self._ekf.P)
         self._latest_t = max(self._latest_t, t)
-        if was_initialised or reason == 'initialpose':
-            self._reinitialised = True
-            self._events['reinitialisations'] += 1
-        else:
-            self._events['initialisations'] += 1
-        self._tdoa_fixes.clear()
+        self._events[self._init.reset(t, reason)] += 1
         if self._log:
             self._replay_from(0)
 
     def _after_measurements(self) -> None:
         """Kidnap detection over the recent window, and recovery when a fix is available."""
-        if not self._initialised or self._lost:
+        if self._init.needs_fix:
             return
         c = self.config
         t_end = self._latest_t
-        n_acc = n_gated = 0
-        for e in reversed(self._log):
-            if e.t < t_end - c.kidnap_window_s:
-                break
-            if e.outcome == 'accepted':
-                n_acc += 1
-            elif e.outcome == 'gated':
-                n_gated += 1
-        if n_gated >= c.kidnap_min_rejections and \
-                n_gated >= c.kidnap_reject_fraction * (n_gated + n_acc):
+        if self._init.kidnapped(*self._log.outcomes_since(t_end - c.kidnap_window_s)):
             self._events['kidnaps'] += 1
-            self._lost = True
-            self._tdoa_fixes.clear()
-            fix = self._last_bearing_fix
-            if fix is not None and self._fix_ok(fix) and fix.t >= t_end - c.fix_max_age_s:
+            self._init.lose()
+            fix = self._init.recovery_fix(t_end)
+            if fix is not None:
                 self._reset(fix.t, fix.pose, fix.cov * c.init_cov_inflation, 'kidnap')
 
     # ================================================================ internals: fixes
-    def _fix_ok(self, fix: Fix) -> bool:
+    def _revolution_fix(self, t_abs, ids, z, v) -> Fix | None:
+        """Motion-compensated revolution fix at the last bearing's instant (fixes.revolution_fix
+        over the odometry)."""
         c = self.config
-        if not fix.good:
-            return False
-        if fix.kind == 'bearings':
-            return (math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
-                    and math.sqrt(max(fix.cov[2, 2], 0.0)) <= c.fix_max_heading_std)
-        return math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
+        return revolution_fix(t_abs, ids, z, v, self._beacons, self._odom, c.turret_offset,
+                              c.fix_probability)
 
-    def _triangulate(self, t_abs, ids, z, v) -> Fix | None:
-        """Motion-compensated revolution fix at the last bearing's instant (see fit/passes)."""
-        t_abs = np.asarray(t_abs, dtype=float)
-        t_ref = float(np.max(t_abs))
-        b = np.array([self._beacons[int(i)] for i in ids], dtype=float)
-        # Motion compensation needs odometry over the whole revolution: a bearing measured before
-        # the first odometry sample (a node just (re)started) would be compensated as if the
-        # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
-        covered = float(np.ptp(t_abs)) == 0.0 or (
-            bool(self._odom_t) and float(np.min(t_abs)) >= self._odom_t[0]
-            and t_ref <= self._odom_t[-1] + self.config.max_extrapolation_s)
-        if self._odom_t:
-            od_ref, _ = self._odom_at(t_ref)
-            od = np.array([self._odom_at(float(t))[0] for t in t_abs])
-            offsets = bearing_ls.sensor_offsets(od, od_ref, self.config.turret_offset)
-        else:
-            offsets = np.broadcast_to(np.asarray(self.config.turret_offset, dtype=float),
-                                      (len(z), 3))
-        def fit(sel):
-            try:
-                return bearing_ls.solve(b[sel], z[sel], v[sel], offsets[sel])
-            except (UndeterminedPoseError, ValueError, np.linalg.LinAlgError):
-                return None
-
-        def passes(sol):
-            return sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
-                                                              sol.dof)
-
-        idx = np.arange(len(z))
-        sol = fit(idx)
-        if sol is None:
-            return None
-        # Outliers (reflections, wrong identities): while the residual test fails and a subset
-        # could still be verified (≥ 4 bearings left), drop the bearing whose removal gives the
-        # smallest χ² (leave-one-out). With 4 bearings a failing fix is only detected.
-        while sol.dof > 0 and not passes(sol) and len(idx) - 1 >= 4:
-            best = None
-            for k in range(len(idx)):
-                sub = np.delete(idx, k)
-                cand = fit(sub)
-                if cand is not None and (best is None or cand.chi2 < best[1].chi2):
-                    best = (sub, cand)
-            if best is None:
-                break
-            idx, sol = best
-        return Fix(kind='bearings', t=t_ref, pose=sol.pose, cov=sol.cov, n=len(idx),
-                   chi2=sol.chi2, dof=sol.dof, verified=passes(sol),
-                   used_ids=tuple(int(ids[i]) for i in idx), motion_covered=covered)
-
-    def _solve_tdoa_core(self, t, ri, r0, d, Q) -> Fix | None:
-        """Emitter TDOA fix (xy only, stored in pose[:2]; heading NaN)."""
-        if d.shape[0] < 3:
-            return None
-        rec = np.vstack([r0[None, :], ri])
-        rdf = np.concatenate([[np.nan], d])
-        m = d.shape[0]
-        cov = np.zeros((m + 1, m + 1))
-        cov[1:, 1:] = Q
-        try:
-            sol = tdoa.solve_full(rec, 0, rdf, self.config.emitter_offset[2], cov=cov)
-        except ValueError:
-            return None
-        verified = sol.dof > 0 and sol.chi2 <= chi2_threshold(self.config.fix_probability,
-                                                              sol.dof)
-        C = np.full((3, 3), 0.0)
-        C[:2, :2] = sol.cov
-        C[2, 2] = math.inf
-        fix = Fix(kind='tdoa', t=t, pose=np.array([sol.xy[0], sol.xy[1], math.nan]), cov=C,
-                  n=m, chi2=sol.chi2, dof=sol.dof, verified=bool(verified),
-                  used_ids=tuple(int(i) - 1 for i in sol.used), emitter_xy=sol.xy.copy())
-        if fix.good and (not self._initialised or self._lost):  # kept for _tdoa_init only
-            od, _ = self._odom_at(t)
-            ox, oy, _ = self.config.emitter_offset
-            em_odom = compose(od, np.array([ox, oy, 0.0]))[:2]  # emitter in odom at t
-            self._tdoa_fixes.append((t, fix.emitter_xy, sol.cov, od, em_odom))
-            oldest = t - self.config.tdoa_init_max_age_s
-            while self._tdoa_fixes and self._tdoa_fixes[0][0] < oldest:
-                self._tdoa_fixes.popleft()
+    def _tdoa_fix(self, t, ri, r0, d, Q) -> Fix | None:
+        """Emitter TDOA fix (fixes.tdoa_fix), kept for the TDOA-pair initialisation while the
+        filter needs a pose."""
+        c = self.config
+        fix = tdoa_fix(t, ri, r0, d, Q, c.emitter_offset[2], c.fix_probability)
+        if fix is not None and fix.good and self._init.needs_fix:
+            self._init.add_tdoa_fix(fix, self._odom.at(t)[0])
         return fix
 
     def _tdoa_fix_output(self, fix: Fix) -> Fix:
         """Move an emitter fix to base_link using the filter's heading, when there is one."""
-        if not self._initialised or fix.t < self._base_t:
+        if not self._init.initialised or fix.t < self._log.base_t:
             return fix
         p = self.pose(fix.t)
         if p is None:
             return fix
-        th = float(p[1][2])
-        ox, oy, _ = self.config.emitter_offset
-        c, s = math.cos(th), math.sin(th)
-        xy = fix.emitter_xy - np.array([c * ox - s * oy, s * ox + c * oy])
-        C = fix.cov.copy()
-        C[2, 2] = p[2][2, 2]
-        return Fix(kind='tdoa', t=fix.t, pose=np.array([xy[0], xy[1], th]), cov=C, n=fix.n,
-                   chi2=fix.chi2, dof=fix.dof, verified=fix.verified, used_ids=fix.used_ids,
-                   emitter_xy=fix.emitter_xy)
-
-    def _tdoa_init(self, fix: Fix) -> tuple[np.ndarray, np.ndarray] | None:
-        """Pose from the newest TDOA fix and an older one the robot drove away from: the rotation
-        map←odom is the angle between the emitter's displacement in map and in odom."""
-        if not self._odom_t or len(self._tdoa_fixes) < 2:
-            return None
-        c = self.config
-        t2, e2, C2, od2, em_odom2 = self._tdoa_fixes[-1]
-        ox, oy, _ = c.emitter_offset
-        older = list(self._tdoa_fixes)[:-1]
-        travel = np.hypot(*(em_odom2[None, :] - np.array([f[4] for f in older])).T)
-        far = np.flatnonzero(travel >= c.tdoa_init_min_travel)
-        if far.size:
-            t1, e1, C1, od1, em_odom1 = older[int(far[-1])]  # the newest one far enough away
-            do = em_odom2 - em_odom1
-            dm = e2 - e1
-            dist = float(np.hypot(*do))
-            sig = math.sqrt(float(np.trace(C1 + C2)))
-            if abs(float(np.hypot(*dm)) - dist) > 3.0 * sig + 0.05 * dist:
-                return None  # map and odom displacements disagree: wait for better fixes
-            phi = math.atan2(dm[1], dm[0]) - math.atan2(do[1], do[0])
-            th = wrap_angle(float(od2[2]) + phi)
-            cth, sth = math.cos(th), math.sin(th)
-            xy = e2 - np.array([cth * ox - sth * oy, sth * ox + cth * oy])
-            u_perp = np.array([-dm[1], dm[0]]) / max(float(np.hypot(*dm)), 1e-12)
-            var_th = float(u_perp @ (C1 + C2) @ u_perp) / dist ** 2
-            P = np.zeros((3, 3))
-            P[:2, :2] = C2
-            P[2, 2] = var_th
-            return np.array([xy[0], xy[1], th]), P * c.init_cov_inflation
-        return None
+        return tdoa_fix_at_base(fix, float(p[1][2]), p[2][2, 2], self.config.emitter_offset)
