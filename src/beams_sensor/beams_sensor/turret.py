@@ -351,6 +351,16 @@ def _interp1(t: float, ts: list, v: list, j: int) -> float:
     return (v[j + 1] - v[j]) / (ts[j + 1] - ts[j]) * (t - ts[j]) + v[j]
 
 
+def _twist_arc(th1: float, wz: float, dt, m):
+    """Heading and the arc factors (sx, cx) of a constant body twist after ``dt`` [s] from heading
+    ``th1``: the exact integration (an arc; a straight line when wz ~ 0). ``m``: ``math`` for one
+    time, ``numpy`` for an array of them (the same arithmetic)."""
+    th = th1 + wz * dt
+    if abs(wz) > 1e-9:
+        return th, (m.sin(th) - math.sin(th1)) / wz, (math.cos(th1) - m.cos(th)) / wz
+    return th, dt * math.cos(th1), dt * math.sin(th1)
+
+
 class PoseHistory:
     """Pose function built from timestamped odometry (ground truth) as it arrives.
 
@@ -406,15 +416,7 @@ class PoseHistory:
         t1, x1, y1, th1, vx, vy, wz = self._rows[-1]
         late = t > t1
         if late.any():
-            dt = t[late] - t1
-            th = th1 + wz * dt
-            # exact integration of a constant body twist (arc), straight line when wz ~ 0
-            if abs(wz) > 1e-9:
-                sx = (np.sin(th) - math.sin(th1)) / wz
-                cx = (np.cos(th1) - np.cos(th)) / wz
-            else:
-                sx = dt * math.cos(th1)
-                cx = dt * math.sin(th1)
+            th, sx, cx = _twist_arc(th1, wz, t[late] - t1, np)
             # body (vx, vy) rotated by the heading along the arc
             x[late] = x1 + vx * sx - vy * cx
             y[late] = y1 + vx * cx + vy * sx
@@ -430,14 +432,7 @@ class PoseHistory:
             raise ValueError('pose history is empty')
         t1, x1, y1, th1, vx, vy, wz = rows[-1]
         if t > t1:
-            dt = t - t1
-            th = th1 + wz * dt
-            if abs(wz) > 1e-9:
-                sx = (math.sin(th) - math.sin(th1)) / wz
-                cx = (math.cos(th1) - math.cos(th)) / wz
-            else:
-                sx = dt * math.cos(th1)
-                cx = dt * math.sin(th1)
+            th, sx, cx = _twist_arc(th1, wz, t - t1, math)
             c, s = math.cos(th), math.sin(th)
             return (x1 + vx * sx - vy * cx, y1 + vx * cx + vy * sx, th,
                     vx * c - vy * s, vx * s + vy * c, wz)
