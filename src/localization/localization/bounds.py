@@ -42,7 +42,7 @@ __all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_
            'position_std', 'heading_std', 'position_std_known_heading', 'position_std_batch',
            'heading_std_batch', 'true_odometry_noise',
            'PosteriorBound', 'BearingRecord', 'RangeDifferenceRecord', 'bound_along_run',
-           'WEAK_REVOLUTION_STD_M']
+           'WEAK_REVOLUTION_STD_M', 'cycle_motion', 'SteadyState', 'steady_state_bound']
 
 # A single revolution whose position bound exceeds this [m] is "weak geometry": the robot is near
 # the circle through the beacons it sees (or sees them nearly aligned). The site analysis and the
@@ -395,3 +395,104 @@ def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
             bound.add_range_differences(bound.pose, item.receivers_xyz, item.ref_xyz,
                                         item.variances, item.reference_variance, emitter_offset)
     return pos, head
+
+
+# ---- the steady state of the running bound ---------------------------------------------------
+
+def cycle_motion(noise: OdometryNoise, heading: float, distance: float, rotation: float = 0.0,
+                 dt: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) (3, 3) of one motion step of the posterior bound: the robot at ``heading`` [rad]
+    drives ``distance`` [m] straight ahead (and turns ``rotation`` [rad]) in ``dt`` [s]; F the
+    Jacobian of ``motion.compose`` w.r.t. the pose, Q = G Σ Gᵀ the increment noise in map
+    (what :meth:`PosteriorBound.predict` adds for that increment)."""
+    inc = np.array([float(distance), 0.0, float(rotation)])
+    F, G = compose_jacobians((0.0, 0.0, float(heading)), inc)
+    return F, G @ noise.increment_covariance(inc, dt) @ G.T
+
+
+@dataclasses.dataclass(frozen=True)
+class SteadyState:
+    """The periodic steady state of the posterior bound (stacks (M, 3, 3), NaN where there is
+    none: the measurements do not determine the pose even with the motion): ``prior`` just
+    before a cycle's information is added, ``posterior`` just after, ``converged`` (M,)."""
+
+    prior: np.ndarray
+    posterior: np.ndarray
+    converged: np.ndarray
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(prior + posterior) / 2: the bound averaged over the cycle (to first order in the
+        cycle's process noise, the steady state of the same information spread over it)."""
+        return 0.5 * (self.prior + self.posterior)
+
+    def position_std(self, which: str = 'mean') -> np.ndarray:
+        """sqrt(trace of the position block) [m] of ``which`` (mean | prior | posterior)."""
+        P = getattr(self, which)
+        return np.sqrt(np.maximum(P[:, 0, 0] + P[:, 1, 1], 0.0))
+
+    def heading_std(self, which: str = 'mean') -> np.ndarray:
+        P = getattr(self, which)
+        return np.sqrt(np.maximum(P[:, 2, 2], 0.0))
+
+
+def _inv3_batch(W: np.ndarray) -> np.ndarray:
+    """Inverses of a stack (M, 3, 3) of general 3x3 matrices (the adjugate over the
+    determinant; a batched np.linalg.solve costs 10x more at this size); inf/NaN where singular."""
+    a, b, c = W[:, 0, 0], W[:, 0, 1], W[:, 0, 2]
+    d, e, f = W[:, 1, 0], W[:, 1, 1], W[:, 1, 2]
+    g, h, i = W[:, 2, 0], W[:, 2, 1], W[:, 2, 2]
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    out = np.empty_like(W)
+    out[:, 0, 0], out[:, 1, 0], out[:, 2, 0] = A, B, C
+    out[:, 0, 1], out[:, 1, 1], out[:, 2, 1] = c * h - b * i, a * i - c * g, b * g - a * h
+    out[:, 0, 2], out[:, 1, 2], out[:, 2, 2] = b * f - c * e, c * d - a * f, a * e - b * d
+    return out / (a * A + b * B + c * C)[:, None, None]
+
+
+def steady_state_bound(F, Q, information, tol: float = 1e-9,
+                       max_iterations: int = 60) -> SteadyState:
+    """The fixed point of the posterior bound's recursion J ← (F J⁻¹ Fᵀ + Q)⁻¹ + I for M
+    cycles at once: F, Q (3, 3) or (M, 3, 3) the motion of one cycle (:func:`cycle_motion`),
+    information (M, 3, 3) the Fisher information the measurements of one cycle add. The
+    robot repeating the same cycle forever: what the recursion of :class:`PosteriorBound`
+    tends to where the layout and the motion change slowly along the path.
+
+    In covariance form the prior P of a cycle solves the discrete algebraic Riccati equation
+    P = F P (I + J P)⁻¹ Fᵀ + Q; it is solved by the structure-preserving doubling algorithm
+    (Chu, Fan, Lin & Wang, "Structure-preserving algorithms for periodic discrete-time
+    algebraic Riccati equations", Int. J. Control 77(8), 2004), which converges quadratically:
+    A₀ = Fᵀ, G₀ = J, H₀ = Q; W = I + G H; A ← A W⁻¹ A; G ← G + A W⁻¹ G Aᵀ; H ← H + Aᵀ H W⁻¹ A;
+    H → P (10-20 doublings: 2^k cycles). A point whose pose stays undetermined (no information
+    on some direction the motion does not observe either) has no fixed point: NaN, converged
+    False."""
+    Jm = np.asarray(information, dtype=float).reshape(-1, 3, 3)
+    m = Jm.shape[0]
+    A = np.broadcast_to(np.swapaxes(np.asarray(F, dtype=float), -1, -2), (m, 3, 3)).copy()
+    H = np.broadcast_to(np.asarray(Q, dtype=float), (m, 3, 3)).copy()
+    G = Jm.copy()
+    eye = np.eye(3)
+    done = np.zeros(m, dtype=bool)
+    bad = ~np.all(np.isfinite(Jm), axis=(1, 2))
+    with np.errstate(all='ignore'):
+        for _ in range(max_iterations):
+            Wi = _inv3_batch(eye + G @ H)
+            WA = Wi @ A
+            At = np.swapaxes(A, -1, -2)
+            H_new = H + At @ H @ WA
+            H_new = 0.5 * (H_new + np.swapaxes(H_new, -1, -2))
+            G = G + A @ (Wi @ G) @ At
+            A = A @ WA
+            step = np.abs(H_new - H).max(axis=(1, 2))
+            scale = np.abs(H_new).max(axis=(1, 2))
+            H = H_new
+            bad |= ~(scale < 1e12)           # NaN or a pose the cycle never determines
+            done = ~bad & (step <= tol * scale)
+            if np.all(done | bad):
+                break
+        ok = done & ~bad
+        prior = np.where(ok[:, None, None], H, np.nan)
+        # posterior (P⁻¹ + J)⁻¹ = (I + P J)⁻¹ P
+        post = _inv3_batch(eye + prior @ Jm) @ prior
+        post = 0.5 * (post + np.swapaxes(post, -1, -2))
+    return SteadyState(prior, np.where(ok[:, None, None], post, np.nan), ok)
