@@ -52,20 +52,29 @@ from beams_sensor.turret import (BIT_PERIOD_S, SEPARATION_BITS, TICKS_PER_TURN, 
 from interfaces_py.scenario import Scenario, load_scenario
 from irlps_receivers.cell import ReceiverCell
 from irlps_receivers.hardware import HardwareParams, default_hardware
-from localization.bounds import (bearing_information_grid, heading_std_batch,
-                                 position_std_batch, range_difference_information_grid)
+from localization.bounds import (bearing_information_grid, cycle_motion, heading_std_batch,
+                                 position_std_batch, range_difference_information_grid,
+                                 steady_state_bound, true_odometry_noise)
+from localization.motion import OdometryNoise
 
 from .sites import _max_codes, beacon_range, beacon_ranges, write_site
 
 __all__ = ['PointBounds', 'point_bounds', 'beacons_seen', 'beams_information',
            'irlps_information', 'AccuracyMap', 'accuracy_map', 'map_json', 'statistics',
-           'scenario_cell', 'Room', 'Layout',
+           'scenario_cell', 'RunningMotion', 'running_bounds', 'scenario_running_bounds',
+           'Room', 'Layout',
            'PlanConfig', 'Planner', 'Plan', 'plan_layout', 'main']
 
 MIN_BEACONS = 3              # a revolution determines the pose from three beacons in range
 CAP_M = 0.1                  # an undetermined point counts as this [m] in the objective
 PENALTY_M = 1.0              # objective cost of the share of usable points violating a constraint
 MIN_BEACON_GAP_M = 0.3       # beacons closer than this are one post (and collide in the decoder)
+REVOLUTION_HZ = TIMER_HZ / TICKS_PER_TURN     # turret revolutions per second (10.016)
+DPOA_HZ = 10.0               # IR-LPS batches per second (receivers node rate_hz)
+# Driving directions the running bound is scored for (RMS): along x and along y. With the turret
+# and the emitter centred, driving the other way (θ + π) gives the same bound to 1e-5.
+RUNNING_HEADINGS = (0.0, 0.5 * math.pi)
+OBJECTIVES = ('mean', 'p95', 'max', 'running-mean', 'running-p95')
 
 
 # ---- bounds at points ------------------------------------------------------------------------
@@ -208,6 +217,87 @@ def combine(parts, use_beams: bool = True, use_irlps: bool = True) -> PointBound
 
 
 @dataclass(frozen=True)
+class RunningMotion:
+    """How the robot moves for the running bound: ``speed_mps`` straight ahead, the true
+    odometry noise of a scenario's ``noise.odometry`` (``bounds.true_odometry_noise``), one
+    BeAMS revolution per 1/``revolution_hz`` and ``dpoa_hz`` IR-LPS batches per second."""
+
+    speed_mps: float = 0.5
+    noise: OdometryNoise = field(default_factory=lambda: true_odometry_noise(
+        **_default_odometry()))
+    revolution_hz: float = REVOLUTION_HZ
+    dpoa_hz: float = DPOA_HZ
+
+    @classmethod
+    def of_scenario(cls, sc: Scenario) -> 'RunningMotion':
+        rb = sc.robot(sc.robots[0].namespace if sc.robots else '/')
+        return cls(rb.trajectory.speed_mps, true_odometry_noise(**sc.noise['odometry']))
+
+
+def _default_odometry() -> dict:
+    from interfaces_py.scenario import NOISE_DEFAULTS
+    return dict(NOISE_DEFAULTS['odometry'])
+
+
+def running_bounds(parts, motion: RunningMotion = RunningMotion(), headings=None,
+                   use_beams: bool = True, use_irlps: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The steady-state running bound at M points: (position std (M,) [m], heading std (M,)
+    [rad]), the RMS over the driving directions ``headings`` (default: the headings of
+    ``parts``) of the fixed point of the posterior bound's recursion for a robot repeating one
+    revolution's cycle there (``localization.bounds.steady_state_bound``): the odometry noise of
+    one revolution's travel at ``motion.speed_mps`` (F, Q of ``bounds.cycle_motion``), then the
+    information of one revolution's bearings and of the DPOA batches of a revolution's period
+    (``dpoa_hz / revolution_hz`` of one batch), averaged over the cycle (``SteadyState.mean``).
+    ``parts``: (J_beams, J_irlps, beacons seen, CI) per heading, as :func:`combine` takes them
+    (one entry: the same information for every heading, a centred turret and emitter). inf
+    where the recursion has no fixed point (the pose stays undetermined)."""
+    if headings is None:
+        headings = RUNNING_HEADINGS
+    if len(parts) not in (1, len(headings)):
+        raise ValueError(f'{len(parts)} information stacks for {len(headings)} headings')
+    d = motion.speed_mps / motion.revolution_hz
+    k_dpoa = motion.dpoa_hz / motion.revolution_hz
+    Js, Fs, Qs = [], [], []
+    for n, th in enumerate(headings):       # one Riccati solve for all headings: (H·M) points
+        Jb, Jr = parts[n if len(parts) > 1 else 0][:2]
+        Js.append(Jb * float(use_beams) + Jr * (k_dpoa * float(use_irlps)))
+        F, Q = cycle_motion(motion.noise, th, d, dt=1.0 / motion.revolution_hz)
+        Fs.append(np.broadcast_to(F, Js[-1].shape))
+        Qs.append(np.broadcast_to(Q, Js[-1].shape))
+    ss = steady_state_bound(np.concatenate(Fs), np.concatenate(Qs), np.concatenate(Js))
+    m = Js[0].shape[0]
+    pos2 = np.where(ss.converged, ss.position_std() ** 2, math.inf).reshape(len(headings), m)
+    head2 = np.where(ss.converged, ss.heading_std() ** 2, math.inf).reshape(len(headings), m)
+    pos2, head2 = pos2.sum(axis=0), head2.sum(axis=0)
+    return np.sqrt(pos2 / len(headings)), np.sqrt(head2 / len(headings))
+
+
+def scenario_running_bounds(sc: Scenario, points_xy, headings=RUNNING_HEADINGS,
+                            receiver: ReceiverModel = ReceiverModel(),
+                            hw: HardwareParams | None = None,
+                            motion: RunningMotion | None = None
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`running_bounds` of a scenario's layout at points_xy (M, 2) for its first robot
+    (its mounting, speed and odometry noise), driving along each of ``headings``."""
+    ranges, variances = beacon_ranges(sc, receiver)
+    rb = sc.robot(sc.robots[0].namespace if sc.robots else '/')
+    t, e = rb.turret_offset, rb.emitter_offset
+    cell = scenario_cell(sc, hw)
+    b_xy = [(b.x, b.y) for b in sc.beacons]
+    parts = []
+    for th in headings:
+        Jb, n_b = beams_information(points_xy, th, b_xy, [ranges[b.id] for b in sc.beacons],
+                                    [variances[b.id] for b in sc.beacons], (t.x, t.y, 0.0),
+                                    [b.power_w_sr for b in sc.beacons], receiver,
+                                    sc.bit_period_s)
+        Jr, ci = irlps_information(points_xy, th, cell, (e.x, e.y, e.z))
+        parts.append((Jb, Jr, n_b, ci))
+    return running_bounds(parts, motion or RunningMotion.of_scenario(sc), tuple(headings),
+                          sc.sensors.get('beams', True), sc.sensors.get('irlps', True))
+
+
+@dataclass(frozen=True)
 class AccuracyMap:
     """Bounds on a grid: x (nx,), y (ny,) [m]; every field of ``bounds`` reshaped (ny, nx)."""
 
@@ -346,7 +436,8 @@ class PlanConfig:
 
     n_beacons: int = 4
     n_receivers: int = 5
-    objective: str = 'mean'          # mean | p95 | max of the fused std over the usable area
+    objective: str = 'mean'          # OBJECTIVES: mean | p95 | max of the single-instant fused
+    #                                  std, running-mean | running-p95 of the running bound
     min_ci: int = 2                  # receivers above threshold at every usable point (M >= 2)
     grid_m: float = 0.1              # evaluation grid of the usable area
     seed: int = 0
@@ -356,10 +447,17 @@ class PlanConfig:
     power_w_sr: float = 0.08
     bit_period_s: float = BIT_PERIOD_S
     emitter_height_m: float = 0.5
+    speed_mps: float = 0.5           # the robot of the written scenarios (and of the running bound)
+    running_headings: tuple[float, ...] = RUNNING_HEADINGS
+    running_grid_m: float | None = 0.2    # grid of the running bound (None: grid_m); it is
+    #                                        smooth: 0.2 m gives the 0.1 m mean within 0.1 %
 
     def __post_init__(self) -> None:
-        if self.objective not in ('mean', 'p95', 'max'):
-            raise ValueError(f'objective must be mean, p95 or max, got {self.objective!r}')
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f'objective must be one of {", ".join(OBJECTIVES)}, got '
+                             f'{self.objective!r}')
+        if not self.speed_mps > 0 or not self.running_headings:
+            raise ValueError('speed_mps > 0 and at least one running heading are required')
         if self.n_beacons < MIN_BEACONS:
             raise ValueError(f'n_beacons: a revolution needs >= {MIN_BEACONS}, got '
                              f'{self.n_beacons}')
@@ -378,11 +476,17 @@ class Evaluation:
     beacons_ok: float            # share of usable points with >= 3 beacons in range
     irlps_ok: float              # share with >= min_ci receivers above threshold (1 without)
     bounds: PointBounds
+    running: np.ndarray | None = None   # steady-state running bound [m] (running_bounds)
 
     @property
     def stats(self) -> dict:
         """statistics() of the fused std."""
         return statistics(self.bounds.fused)
+
+    @property
+    def running_stats(self) -> dict | None:
+        """statistics() of the running bound (None when not computed)."""
+        return None if self.running is None else statistics(self.running)
 
     @property
     def constraints_met(self) -> bool:
@@ -404,6 +508,10 @@ class Planner:
                          for nc in range(config.n_beacons, _max_codes(config.bit_period_s) + 1)}
         self._cache_b: dict = {}
         self._cache_r: dict = {}
+        self.motion = RunningMotion(config.speed_mps)
+        g = config.running_grid_m
+        self.running_points = self.points if g is None or g == config.grid_m \
+            else room.usable_points(g)
 
     # ---- layouts --------------------------------------------------------------------------
     def baseline(self) -> Layout:
@@ -451,16 +559,46 @@ class Planner:
         z = np.full((layout.receivers_xy.shape[0], 1), self.room.ceiling)
         return ReceiverCell(self.hw, np.hstack([layout.receivers_xy, z]))
 
-    def evaluate(self, layout: Layout, points: np.ndarray | None = None) -> Evaluation:
-        """Score a layout on the usable grid (or on ``points``)."""
+    def evaluate(self, layout: Layout, points: np.ndarray | None = None,
+                 running: bool | None = None) -> Evaluation:
+        """Score a layout on the usable grid (or on ``points``); with ``running`` (default: a
+        running objective) also the steady-state running bound there."""
         c = self.config
         pts = self.points if points is None else points
-        rng_m, var = self.families[layout.n_codes]
-        n = layout.beacons_xy.shape[0]
+        if running is None:
+            running = c.objective.startswith('running')
         # The two informations are cached on the usable grid: a search that moves one beacon
         # reuses the receivers' and vice versa.
-        key_b = (points is None, layout.n_codes, layout.beacons_xy.tobytes())
-        key_r = (points is None, layout.receivers_xy.tobytes())
+        Jb, Jr = self._informations(layout, pts, (points is None,))
+        pb = combine([(Jb[0], Jr[0], Jb[1], Jr[1])])
+        beacons_ok = float(np.mean(pb.n_beacons >= MIN_BEACONS))
+        irlps_ok = float(np.mean(pb.coverage_index >= c.min_ci)) \
+            if layout.receivers_xy.shape[0] >= 2 else 1.0
+        run = None
+        if running:
+            if points is None and self.running_points is not self.points:
+                Jb_r, Jr_r = self._informations(layout, self.running_points, ('run',))
+            else:
+                Jb_r, Jr_r = Jb, Jr
+            # The turret and the emitter are centred: the same information at every heading.
+            run = running_bounds([(Jb_r[0], Jr_r[0], Jb_r[1], Jr_r[1])], self.motion,
+                                 c.running_headings)[0]
+        kind = c.objective.split('-')[-1]
+        scored = np.minimum(run if c.objective.startswith('running') else pb.fused, CAP_M)
+        value = float({'mean': np.mean, 'p95': lambda a: np.percentile(a, 95),
+                       'max': np.max}[kind](scored))
+        d = np.hypot(*(layout.beacons_xy[:, None, :] - layout.beacons_xy[None, :, :]).T)
+        close = float(np.sum(np.triu(d < MIN_BEACON_GAP_M, 1)))
+        value += PENALTY_M * ((1.0 - beacons_ok) + (1.0 - irlps_ok) + close)
+        return Evaluation(value, beacons_ok, irlps_ok, pb, run)
+
+    def _informations(self, layout: Layout, pts: np.ndarray, tag: tuple = ()):
+        """(beams_information, irlps_information) of a layout at pts, cached under ``tag``."""
+        c = self.config
+        rng_m, var = self.families[layout.n_codes]
+        n = layout.beacons_xy.shape[0]
+        key_b = (*tag, layout.n_codes, layout.beacons_xy.tobytes())
+        key_r = (*tag, layout.receivers_xy.tobytes())
         Jb = self._cache_b.get(key_b)
         if Jb is None:
             Jb = beams_information(pts, 0.0, layout.beacons_xy, np.full(n, rng_m),
@@ -471,17 +609,7 @@ class Planner:
         if Jr is None:
             Jr = irlps_information(pts, 0.0, self.cell(layout), (0.0, 0.0, c.emitter_height_m))
             self._remember(self._cache_r, key_r, Jr)
-        pb = combine([(Jb[0], Jr[0], Jb[1], Jr[1])])
-        beacons_ok = float(np.mean(pb.n_beacons >= MIN_BEACONS))
-        irlps_ok = float(np.mean(pb.coverage_index >= c.min_ci)) \
-            if layout.receivers_xy.shape[0] >= 2 else 1.0
-        fused = np.minimum(pb.fused, CAP_M)
-        value = float({'mean': np.mean, 'p95': lambda a: np.percentile(a, 95),
-                       'max': np.max}[c.objective](fused))
-        d = np.hypot(*(layout.beacons_xy[:, None, :] - layout.beacons_xy[None, :, :]).T)
-        close = float(np.sum(np.triu(d < MIN_BEACON_GAP_M, 1)))
-        value += PENALTY_M * ((1.0 - beacons_ok) + (1.0 - irlps_ok) + close)
-        return Evaluation(value, beacons_ok, irlps_ok, pb)
+        return Jb, Jr
 
     @staticmethod
     def _remember(cache: dict, key, value, size: int = 256) -> None:
@@ -584,7 +712,8 @@ class Planner:
             'robot': {'initial_pose': {'x': waypoints[0][0], 'y': waypoints[0][1], 'yaw': 0.0},
                       'turret_offset': {'x': 0.0, 'y': 0.0, 'z': c.beacon_height_m},
                       'emitter_offset': {'x': 0.0, 'y': 0.0, 'z': c.emitter_height_m}},
-            'trajectory': {'speed_mps': 0.5, 'loop': True, 'waypoints': waypoints},
+            'trajectory': {'speed_mps': float(c.speed_mps), 'loop': True,
+                           'waypoints': waypoints},
         }
 
 
@@ -609,10 +738,16 @@ class Plan:
             return {'met': ev.constraints_met, 'share_with_3_beacons': ev.beacons_ok,
                     'share_above_irlps_threshold': ev.irlps_ok}
         keys = ('mean', 'p95', 'max')
+
+        def running(ev: Evaluation):
+            st = ev.running_stats
+            return None if st is None else {k: st[k] for k in keys}
         return {
             'predicted_position_std_m': {k: self.evaluation.stats[k] for k in keys},
+            'predicted_running_std_m': running(self.evaluation),
             'baseline': {'predicted_position_std_m': {k: self.baseline_eval.stats[k]
                                                       for k in keys},
+                         'predicted_running_std_m': running(self.baseline_eval),
                          'constraints': constraints(self.baseline_eval),
                          'layout': layout_doc(self.baseline)},
             'constraints': constraints(self.evaluation),
@@ -633,7 +768,9 @@ def plan_layout(room: Room, config: PlanConfig = PlanConfig(), out_dir: str | Pa
     planner = Planner(room, config)
     base = planner.baseline()
     layout, ev = planner.optimize()
-    plan = Plan(room, config, base, planner.evaluate(base), layout, ev)
+    if ev.running is None:                  # both bounds are reported whatever the objective
+        ev = planner.evaluate(layout, running=True)
+    plan = Plan(room, config, base, planner.evaluate(base, running=True), layout, ev)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -791,7 +928,12 @@ def main(argv: list[str] | None = None) -> int:
     op.add_argument('--keep-out', type=_rect, nargs='*', default=[], metavar='x0,y0,x1,y1')
     op.add_argument('--margin', type=float, default=0.3, help='wall band the robot does not '
                     'drive in [m]')
-    op.add_argument('--objective', choices=('mean', 'p95', 'max'), default='mean')
+    op.add_argument('--objective', choices=OBJECTIVES, default=PlanConfig.objective,
+                    help='what is minimised over the usable area: mean | p95 | max of the '
+                    'single-instant fused std, or running-mean | running-p95 of the steady-state '
+                    'running bound (the posterior CRLB of a robot driving there)')
+    op.add_argument('--speed', type=float, default=PlanConfig.speed_mps,
+                    help='robot speed [m/s] of the running bound and the written scenarios')
     op.add_argument('--min-ci', type=int, default=2, help='receivers above the IR-LPS '
                     'threshold required at every usable point (with >= 2 receivers; 2: a range '
                     'difference everywhere, 3: an IR-LPS-only 2-D fix)')
@@ -826,7 +968,8 @@ def main(argv: list[str] | None = None) -> int:
         room = Room(args.room[0], args.room[1], args.ceiling, args.margin, tuple(args.keep_out))
         config = PlanConfig(n_beacons=args.beacons, n_receivers=args.receivers,
                             objective=args.objective, min_ci=args.min_ci, grid_m=args.grid_m,
-                            seed=args.seed, starts=args.starts, max_evals=args.max_evals)
+                            seed=args.seed, starts=args.starts, max_evals=args.max_evals,
+                            speed_mps=args.speed)
         plan = plan_layout(room, config, args.out)
     except ValueError as exc:
         print(f'beams-plan: {exc}', file=sys.stderr)
@@ -840,6 +983,10 @@ def main(argv: list[str] | None = None) -> int:
               f'mm, constraints {"met" if doc["constraints"]["met"] else "NOT met"}')
         print(f'baseline: mean {_mm(b["mean"])} mm, p95 {_mm(b["p95"])} mm, max {_mm(b["max"])} '
               f'mm, constraints {"met" if doc["baseline"]["constraints"]["met"] else "NOT met"}')
+        p, b = doc['predicted_running_std_m'], doc['baseline']['predicted_running_std_m']
+        print(f'running bound (steady state): planned mean {_mm(p["mean"])} mm, p95 '
+              f'{_mm(p["p95"])} mm; baseline mean {_mm(b["mean"])} mm, p95 {_mm(b["p95"])} mm '
+              f'(objective {doc["objective"]})')
         print('written: ' + ', '.join(doc['files'].values()))
     return 0
 

@@ -39,8 +39,10 @@ from localization.bounds import range_difference_covariance
 from localization.ekf import range_difference_model
 from localization.motion import wrap_angle
 
-__all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'single_instant_fixes',
-           'predicted_at', 'compare', 'Comparison', 'run_static', 'predicted_run_bound']
+__all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'Offline', 'paired_comparison',
+           'single_instant_fixes',
+           'predicted_at', 'compare', 'Comparison', 'run_static', 'predicted_run_bound',
+           'steady_state_run_bound']
 
 
 def static_site(doc: dict, point, yaw: float, name: str | None = None) -> dict:
@@ -109,6 +111,51 @@ class LiveGraph:
 
         spec = load_system(self.system_file, self.NODE_SEEDS, scenario_path)
         return inprocess.run(spec, seconds, domain_id=self.domain_id)['robots']['/']
+
+
+class Offline:
+    """The offline pipeline (``beams_system.offline.simulate``, what ``beams-sim`` runs: the
+    nodes' cores in simulated time, no DDS) on the system file's nodes and parameters, one run
+    per seed, in this process (one worker). ``score`` is the first seed's run;
+    :meth:`score_runs` gives every seed's, for statistics over runs. No ``record``: the
+    offline pipeline keeps its measurements to itself (static points need ``LiveGraph``)."""
+
+    def __init__(self, system_file: str | Path, seeds=(0,)) -> None:
+        self.system_file = Path(system_file)
+        self.seeds = tuple(int(s) for s in seeds)
+
+    def record(self, scenario_path: Path, seconds: float) -> Recording:
+        raise NotImplementedError('the offline pipeline does not return its measurements: '
+                                  'use the live backend for static points')
+
+    def score_runs(self, scenario_path: Path, seconds: float, seeds=None) -> list[dict]:
+        """The fused report of one run per seed (``RunResult.fused``: position_rmse_m,
+        position_crlb_rmse_m, position_efficiency, ...)."""
+        from .offline import simulate
+        from .system_file import load_system
+
+        spec = load_system(self.system_file, None, scenario_path)
+        return [simulate(spec, seconds, seed).fused
+                for seed in (self.seeds if seeds is None else seeds)]
+
+    def score(self, scenario_path: Path, seconds: float) -> dict:
+        return self.score_runs(scenario_path, seconds, self.seeds[:1])[0]
+
+
+def paired_comparison(a, b) -> dict:
+    """Runs ``a`` and ``b`` of two layouts with the same seeds (a[k], b[k] one seed: the same
+    odometry noise drawn): {'a', 'b'} each {'mean', 'ci95', 'per_run'} (Student t interval of
+    the mean, ``sim_cli.interval``), 'difference' the same of a − b per seed, 'ratio' of the
+    means, 'a_better_share' the share of seeds where a < b."""
+    from .sim_cli import interval
+
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.size == 0:
+        raise ValueError(f'paired runs: {a.size} and {b.size} values')
+    return {'a': interval(a.tolist()), 'b': interval(b.tolist()),
+            'difference': interval((a - b).tolist()), 'ratio': float(a.mean() / b.mean()),
+            'a_better_share': float(np.mean(a < b))}
 
 
 def _gauss_newton(x0, rows, iterations: int = 8) -> np.ndarray:
@@ -286,6 +333,22 @@ def run_static(backend: Backend, doc: dict, point, yaw: float, seconds: float,
     return compare(sc, backend.record(path, seconds)), sc
 
 
+def _drive(sc, seconds: float, dt: float = 0.02) -> np.ndarray:
+    """The true path of scenario ``sc``'s robot, noise-free: rows (t, x, y, θ) every ``dt``
+    (``robot_sim.drive``'s pure pursuit, as the simulated base drives it)."""
+    from robot_sim.drive import PurePursuit, State, integrate
+
+    tr = sc.trajectory
+    pp = PurePursuit(tr.waypoints, tr.speed_mps, tr.loop, max_yaw_rate_rps=tr.max_yaw_rate_rps)
+    st = State(*sc.initial_pose)
+    truth = []
+    for k in range(int(round(seconds / dt)) + 1):
+        truth.append((k * dt, st.x, st.y, st.yaw))
+        v, w = pp.command(st)
+        st = integrate(st, v, w, dt)
+    return np.array(truth)
+
+
 def predicted_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
                         revolution_hz: float = 10.016, dpoa_hz: float = 10.0,
                         dt: float = 0.02) -> dict[str, float]:
@@ -297,20 +360,11 @@ def predicted_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
     {'position_crlb_rmse_m', 'heading_crlb_rmse_rad'}. What a layout does for the running filter,
     where ``beams-plan``'s single-instant std does not say."""
     from localization.bounds import BearingRecord, bound_along_run, true_odometry_noise
-    from robot_sim.drive import PurePursuit, State, integrate
 
     from .planner import beacons_seen, scenario_cell
     from .sites import beacon_ranges
 
-    tr = sc.trajectory
-    pp = PurePursuit(tr.waypoints, tr.speed_mps, tr.loop, max_yaw_rate_rps=tr.max_yaw_rate_rps)
-    st = State(*sc.initial_pose)
-    truth = []
-    for k in range(int(round(seconds / dt)) + 1):
-        truth.append((k * dt, st.x, st.y, st.yaw))
-        v, w = pp.command(st)
-        st = integrate(st, v, w, dt)
-    truth = np.array(truth)
+    truth = _drive(sc, seconds, dt)
     yaw = np.unwrap(truth[:, 3])
     ranges, variances = beacon_ranges(sc)
     b_xy = np.array([(b.x, b.y) for b in sc.beacons])
@@ -351,6 +405,29 @@ def predicted_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
     q = truth[truth[:, 0] >= warmup_s, 0]
     pos, head = bound_along_run(truth, true_odometry_noise(**sc.noise['odometry']), q, bearings,
                                 batches, (t_off.x, t_off.y, 0.0), (e_off.x, e_off.y, e_off.z))
+    ok = np.isfinite(pos)
+    return {'position_crlb_rmse_m': float(np.sqrt(np.mean(pos[ok] ** 2))),
+            'heading_crlb_rmse_rad': float(np.sqrt(np.mean(head[ok] ** 2)))}
+
+
+def steady_state_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
+                           step_s: float = 0.1) -> dict[str, float]:
+    """The planner's running objective along the run of :func:`predicted_run_bound`: at every
+    pose of the robot's path (every ``step_s`` after ``warmup_s``), the local steady state of the
+    posterior bound for a robot driving on at that heading (``planner.scenario_running_bounds``:
+    one revolution's bearings and batches, one revolution's odometry noise), RMS over the poses:
+    {'position_crlb_rmse_m', 'heading_crlb_rmse_rad'}. What the full recursion gives without
+    its transients (turns, the start, layout changing faster than the filter forgets)."""
+    from .planner import scenario_running_bounds
+
+    truth = _drive(sc, seconds)
+    q = truth[(truth[:, 0] >= warmup_s)]
+    q = q[::max(1, int(round(step_s / 0.02)))]
+    pos = np.empty(len(q))
+    head = np.empty(len(q))
+    for k, (_, x, y, th) in enumerate(q):
+        p, h = scenario_running_bounds(sc, np.array([[x, y]]), headings=(float(th),))
+        pos[k], head[k] = p[0], h[0]
     ok = np.isfinite(pos)
     return {'position_crlb_rmse_m': float(np.sqrt(np.mean(pos[ok] ** 2))),
             'heading_crlb_rmse_rad': float(np.sqrt(np.mean(head[ok] ** 2)))}
