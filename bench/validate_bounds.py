@@ -6,19 +6,24 @@
    every revolution + nearest DPOA batch is solved alone (``beams_system.validation``) and the
    RMS error of the beams / irlps / fused fixes is compared with ``beams-plan``'s prediction
    there (the issue: fused within 20 %).
-2. ``--rooms``: ``beams-plan optimize`` on each room, then the default system on the planned and
-   on the baseline scenario (same robot and path) for ``--run-s`` seconds: the fused RMSE of both
-   (the issue: the planned layout's beats the baseline's), the run's posterior bound, and the
-   same bound from the models alone (``validation.predicted_run_bound``).
+2. ``--rooms``: ``beams-plan optimize`` on each room (``--objective``, default the planner's),
+   then the default system on the planned and on the baseline scenario (same robot and path) for
+   ``--run-s`` seconds: the fused RMSE of both (the issue: the planned layout's beats the
+   baseline's), the run's posterior bound, the same bound from the models alone
+   (``validation.predicted_run_bound``) and the planner's steady-state running bound over the
+   usable area.
 
     .venv/bin/python bench/validate_bounds.py --seeds 0-11 --static-s 8 \\
         --rooms 5x4 6x3 3x2 --run-s 30 [--backend live] [--json]
+    .venv/bin/python bench/validate_bounds.py --seeds "" --rooms 3x2 5x4 8x3 --run-s 60 \\
+        --backend offline --runs 8
 
 The simulator is a backend (``validation.Backend``): ``live`` runs the default system file's nodes
-in this process over real DDS. ``beams-sim`` (the offline pipeline, not there yet) will be a
-second backend with the same ``record`` and ``score(scenario_path, seconds)``; nothing else
-changes.
-Run it with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+in this process over real DDS (one run; run it with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST);
+``offline`` is ``beams-sim``'s pipeline (``validation.Offline``, one worker), ``--runs`` seeds
+per layout (seeds 0..N-1, the same for both layouts: paired), reported as the mean and its
+95 % Student t interval, and the per-seed difference planned − baseline with its interval. The
+offline pipeline does not return its measurements: static points need ``live``.
 """
 
 from __future__ import annotations
@@ -36,13 +41,14 @@ REPO = Path(__file__).resolve().parents[1]
 SYSTEM = REPO / 'config' / 'system_default.yaml'
 
 
-def backend(name: str, domain_id: int):
-    from beams_system.validation import LiveGraph
+def backend(name: str, domain_id: int, runs: int = 1):
+    from beams_system.validation import LiveGraph, Offline
 
     if name == 'live':
         return LiveGraph(SYSTEM, domain_id)
-    raise SystemExit(f'backend {name!r}: only "live" exists until beams-sim lands (implement '
-                     f'beams_system.validation.Backend.record with it)')
+    if name == 'offline':
+        return Offline(SYSTEM, range(runs))
+    raise SystemExit(f'backend {name!r}: "live" or "offline"')
 
 
 def static_points(doc: dict) -> list[tuple[float, float]]:
@@ -71,17 +77,23 @@ def main() -> int:
     parser.add_argument('--static-s', type=float, default=8.0)
     parser.add_argument('--rooms', nargs='*', default=['5x4', '6x3', '3x2'])
     parser.add_argument('--run-s', type=float, default=30.0)
-    parser.add_argument('--backend', default='live')
+    parser.add_argument('--backend', default='live', choices=('live', 'offline'))
+    parser.add_argument('--runs', type=int, default=1, help='offline: seeds per layout')
+    parser.add_argument('--objective', default=None, help='beams-plan optimize --objective '
+                        '(default: the planner\'s)')
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from beams_system.planner import PlanConfig, Room, plan_layout
     from beams_system.sites import random_site
-    from beams_system.validation import predicted_run_bound, run_static
+    from beams_system.validation import (Offline, paired_comparison, predicted_run_bound,
+                                         run_static)
     from interfaces_py.scenario import load_scenario
 
     domain = int(os.environ.get('ROS_DOMAIN_ID') or random.SystemRandom().randint(1, 232))
-    sim = backend(args.backend, domain)
+    if args.backend == 'offline' and args.seeds:
+        raise SystemExit('static points need --backend live (pass --seeds "" with offline)')
+    sim = backend(args.backend, domain, args.runs)
     folder = Path(tempfile.mkdtemp(prefix='beams-validate-'))
     rows = []
 
@@ -112,32 +124,49 @@ def main() -> int:
                       f'{100 * s["complete_revolutions"]:.0f} % |', flush=True)
     plans = []
     if args.rooms and not args.json:
-        print('\n| room | predicted fused mean (mm) planned / baseline | simulated RMSE (cm) '
-              'planned / baseline | posterior CRLB of the run (cm) planned / baseline | same, '
-              'from the models alone | heading RMSE (deg) planned / baseline | position '
-              'efficiency planned / baseline |')
-        print('|---|---|---|---|---|---|---|')
+        print('\n| room | objective | predicted fused mean (mm) planned / baseline | steady-state '
+              'running bound (mm) planned / baseline | run bound from the models (mm) | '
+              'simulated RMSE (mm, mean ± 95 % CI) planned / baseline | planned − baseline (mm) '
+              '| seeds planned better | posterior CRLB of the runs (mm) | position efficiency |')
+        print('|---|---|---|---|---|---|---|---|---|---|')
     for text in args.rooms or []:
         w, h = (float(v) for v in text.split('x'))
-        plan = plan_layout(Room(w, h), PlanConfig(), folder / f'plan_{text}')
-        runs = {kind: sim.score(plan.files[f'scenario_{kind}'], args.run_s)
-                for kind in ('planned', 'baseline')}
+        config = PlanConfig() if args.objective is None else PlanConfig(objective=args.objective)
+        plan = plan_layout(Room(w, h), config, folder / f'plan_{text}')
+        if isinstance(sim, Offline):
+            runs = {kind: sim.score_runs(plan.files[f'scenario_{kind}'], args.run_s)
+                    for kind in ('planned', 'baseline')}
+        else:
+            runs = {kind: [sim.score(plan.files[f'scenario_{kind}'], args.run_s)]
+                    for kind in ('planned', 'baseline')}
         model = {kind: predicted_run_bound(load_scenario(plan.files[f'scenario_{kind}']),
                                            args.run_s) for kind in ('planned', 'baseline')}
         doc = plan.to_json()
-        plans.append({'room': text, 'plan': doc, 'runs': runs, 'model_bound': model})
+        stat = {key: paired_comparison([r[key] for r in runs['planned']],
+                                       [r[key] for r in runs['baseline']])
+                for key in ('position_rmse_m', 'position_crlb_rmse_m', 'position_efficiency',
+                            'heading_rmse_rad')}
+        plans.append({'room': text, 'plan': doc, 'runs': runs, 'model_bound': model,
+                      'statistics': stat})
         if not args.json:
-            p, b = runs['planned'], runs['baseline']
-            print(f'| {text} | {1e3 * doc["predicted_position_std_m"]["mean"]:.2f} / '
+            def mm_ci(iv):
+                m, (lo, hi) = iv['mean'], iv['ci95']
+                half = (hi - m) if hi is not None and math.isfinite(hi) else None
+                return f'{1e3 * m:.3f}' + (f' ± {1e3 * half:.3f}' if half is not None else '')
+            st = stat['position_rmse_m']
+            b = stat['position_crlb_rmse_m']
+            e = stat['position_efficiency']
+            print(f'| {text} | {doc["objective"]} | '
+                  f'{1e3 * doc["predicted_position_std_m"]["mean"]:.2f} / '
                   f'{1e3 * doc["baseline"]["predicted_position_std_m"]["mean"]:.2f} | '
-                  f'{100 * p["position_rmse_m"]:.3f} / {100 * b["position_rmse_m"]:.3f} | '
-                  f'{100 * p["position_crlb_rmse_m"]:.3f} / '
-                  f'{100 * b["position_crlb_rmse_m"]:.3f} | '
-                  f'{100 * model["planned"]["position_crlb_rmse_m"]:.3f} / '
-                  f'{100 * model["baseline"]["position_crlb_rmse_m"]:.3f} | '
-                  f'{math.degrees(p["heading_rmse_rad"]):.3f} / '
-                  f'{math.degrees(b["heading_rmse_rad"]):.3f} | '
-                  f'{pct(p.get("position_efficiency"))} / {pct(b.get("position_efficiency"))} |',
+                  f'{1e3 * doc["predicted_running_std_m"]["mean"]:.3f} / '
+                  f'{1e3 * doc["baseline"]["predicted_running_std_m"]["mean"]:.3f} | '
+                  f'{1e3 * model["planned"]["position_crlb_rmse_m"]:.3f} / '
+                  f'{1e3 * model["baseline"]["position_crlb_rmse_m"]:.3f} | '
+                  f'{mm_ci(st["a"])} / {mm_ci(st["b"])} | {mm_ci(st["difference"])} | '
+                  f'{round(st["a_better_share"] * len(runs["planned"]))} / '
+                  f'{len(runs["planned"])} | {1e3 * b["a"]["mean"]:.3f} / '
+                  f'{1e3 * b["b"]["mean"]:.3f} | {e["a"]["mean"]:.2f} / {e["b"]["mean"]:.2f} |',
                   flush=True)
     if args.json:
         print(json.dumps({'static': rows, 'plans': plans}, indent=2, default=str))

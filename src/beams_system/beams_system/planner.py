@@ -510,8 +510,8 @@ class Planner:
         self._cache_r: dict = {}
         self.motion = RunningMotion(config.speed_mps)
         g = config.running_grid_m
-        self.running_points = self.points if g is None or g == config.grid_m \
-            else room.usable_points(g)
+        self.running_points = self.points if g is None or g <= config.grid_m \
+            else room.usable_points(g)          # never finer than the grid
 
     # ---- layouts --------------------------------------------------------------------------
     def baseline(self) -> Layout:
