@@ -74,7 +74,8 @@ def test_map_command_writes_json_and_a_plot(tmp_path, capsys):
 
 def test_a_planned_layout_is_a_scenario_that_gives_what_the_plan_reports(tmp_path):
     room = Room(4.0, 3.0, ceiling=3.0, margin=0.3, keep_outs=((2.5, 1.8, 3.4, 2.6),))
-    config = PlanConfig(n_beacons=4, n_receivers=4, grid_m=0.4, starts=1, max_evals=150, seed=3)
+    config = PlanConfig(n_beacons=4, n_receivers=4, grid_m=0.4, starts=1, max_evals=150, seed=3,
+                        objective='mean')      # the single-instant figures are checked here
     plan = plan_layout(room, config, tmp_path / 'a')
     doc = json.loads((tmp_path / 'a' / 'plan.json').read_text())
     assert set(doc['predicted_position_std_m']) == {'mean', 'p95', 'max'}

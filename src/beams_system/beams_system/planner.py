@@ -23,11 +23,16 @@ four headings is reported (as ``sites.point_geometry`` does).
 scenario's layout over its table (``null`` where the pose is undetermined).
 
 ``beams-plan optimize --room WxH [--beacons N] [--receivers M] [--ceiling Z] [--keep-out
-x0,y0,x1,y1 ...] [--objective mean|p95|max] --out DIR [--json] [--seed K]``: beacons on the
-walls, the code family, receivers on the ceiling, chosen to minimise the objective of the fused
-std over the usable area (the room less a wall margin and the keep-out zones, where the robot
-drives), subject to every usable point seeing at least three beacons in range and ``--min-ci``
-receivers above the IR-LPS threshold. Powell's method (scipy) from the baseline and seeded
+x0,y0,x1,y1 ...] [--objective running-mean|running-p95|mean|p95|max] --out DIR [--json]
+[--seed K]``: beacons on the walls, the code family, receivers on the ceiling, chosen to minimise
+the objective over the usable area (the room less a wall margin and the keep-out zones, where the
+robot drives), subject to every usable point seeing at least three beacons in range and
+``--min-ci`` receivers above the IR-LPS threshold. The objective (default running-mean) is taken
+of the steady-state running bound (``running_bounds``: per point, the fixed point of the posterior
+bound's recursion J ← (F J⁻¹ Fᵀ + Q)⁻¹ + I_rev for a robot driving through it, I_rev one
+revolution's bearings and the DPOA batches of its period, Q one revolution's odometry noise at
+the robot's speed: what the running filter can reach) or, with mean | p95 | max, of the
+single-instant fused std (one revolution and one batch). Powell's method (scipy) from the baseline and seeded
 random starts; deterministic for a seed. Writes ``DIR/scenario_planned.yaml`` (and
 ``scenario_baseline.yaml``, the same room with beacons in the corners and receivers on a regular
 grid: what the plan is compared with), ``DIR/accuracy.png`` (both maps) and ``DIR/plan.json``.
@@ -436,7 +441,7 @@ class PlanConfig:
 
     n_beacons: int = 4
     n_receivers: int = 5
-    objective: str = 'mean'          # OBJECTIVES: mean | p95 | max of the single-instant fused
+    objective: str = 'running-mean'  # OBJECTIVES: mean | p95 | max of the single-instant fused
     #                                  std, running-mean | running-p95 of the running bound
     min_ci: int = 2                  # receivers above threshold at every usable point (M >= 2)
     grid_m: float = 0.1              # evaluation grid of the usable area
@@ -449,8 +454,8 @@ class PlanConfig:
     emitter_height_m: float = 0.5
     speed_mps: float = 0.5           # the robot of the written scenarios (and of the running bound)
     running_headings: tuple[float, ...] = RUNNING_HEADINGS
-    running_grid_m: float | None = 0.2    # grid of the running bound (None: grid_m); it is
-    #                                        smooth: 0.2 m gives the 0.1 m mean within 0.1 %
+    running_grid_m: float | None = 0.3    # grid of the running bound (None: grid_m); it is
+    #                                        smooth: 0.3 m gives the 0.2 m mean within 0.5 %
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:

@@ -450,7 +450,7 @@ def _inv3_batch(W: np.ndarray) -> np.ndarray:
     return out / (a * A + b * B + c * C)[:, None, None]
 
 
-def steady_state_bound(F, Q, information, tol: float = 1e-9,
+def steady_state_bound(F, Q, information, tol: float = 1e-8,
                        max_iterations: int = 60) -> SteadyState:
     """The fixed point of the posterior bound's recursion J ← (F J⁻¹ Fᵀ + Q)⁻¹ + I for M
     cycles at once: F, Q (3, 3) or (M, 3, 3) the motion of one cycle (:func:`cycle_motion`),
