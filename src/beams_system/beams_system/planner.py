@@ -857,7 +857,8 @@ def _mm(v) -> str:
 
 
 def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | None = None) -> None:
-    """Fused-std maps of the baseline and the planned layout over the room."""
+    """Maps of the baseline and the planned layout over the room: the steady-state running bound
+    with a running objective, else the single-instant fused std."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.patches as mpatches
@@ -866,15 +867,20 @@ def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | No
     r = plan.room
     g = grid_m or min(0.05, planner.config.grid_m)
     x, y, pts = _grid(0.0, r.width, 0.0, r.height, g)
+    running = plan.config.objective.startswith('running')
     maps = []
     for lay in (plan.baseline, plan.layout):
-        maps.append(planner.evaluate(lay, pts).bounds.fused.reshape(y.size, x.size) * 1e3)
+        ev = planner.evaluate(lay, pts, running=running)
+        std = ev.running if running else ev.bounds.fused
+        maps.append(std.reshape(y.size, x.size) * 1e3)
+    label = ('running bound (steady state) std (mm)' if running
+             else 'fused position CRLB std (mm)')
     vmin, vmax = _range_mm(*maps)
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
     for ax, std, lay, ev, title in zip(axes, maps, (plan.baseline, plan.layout),
                                        (plan.baseline_eval, plan.evaluation),
                                        ('baseline: corners + regular grid', 'planned')):
-        _std_image(ax, fig, x, y, std, vmin, vmax, 'fused position CRLB std (mm)')
+        _std_image(ax, fig, x, y, std, vmin, vmax, label)
         _draw_layout(ax, lay.beacons_xy, lay.receivers_xy, (0, r.width, 0, r.height))
         m = r.margin
         ax.add_patch(mpatches.Rectangle((m, m), r.width - 2 * m, r.height - 2 * m, fill=False,
@@ -882,15 +888,19 @@ def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | No
         for x0, y0, x1, y1 in r.keep_outs:
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, hatch='//',
                                             ec='w', lw=1))
-        s = ev.stats
+        s, o = ev.stats, ev.running_stats
         ax.set_title(f'{title} ({lay.n_codes} codes)'
                      + ('' if ev.constraints_met else ' — constraints not met')
-                     + f'\nusable area: mean {_mm(s["mean"])}, p95 {_mm(s["p95"])}, max '
-                     f'{_mm(s["max"])} mm', fontsize=9)
+                     + f'\nusable area, one revolution + batch: mean {_mm(s["mean"])}, p95 '
+                     f'{_mm(s["p95"])}, max {_mm(s["max"])} mm'
+                     + ('' if o is None else f'\nrunning bound: mean {_mm(o["mean"])}, p95 '
+                        f'{_mm(o["p95"])}, max {_mm(o["max"])} mm'), fontsize=9)
     axes[0].legend(loc='upper right', fontsize=7)
     fig.suptitle(f'{r.width:g} x {r.height:g} m room, {plan.config.n_beacons} beacons, '
-                 f'{plan.config.n_receivers} receivers at {r.ceiling:g} m: one revolution + one '
-                 f'DPOA batch (objective {plan.config.objective}, seed {plan.config.seed})')
+                 f'{plan.config.n_receivers} receivers at {r.ceiling:g} m: '
+                 + ('steady-state running bound at ' f'{plan.config.speed_mps:g} m/s'
+                    if running else 'one revolution + one DPOA batch')
+                 + f' (objective {plan.config.objective}, seed {plan.config.seed})')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
