@@ -32,8 +32,8 @@ of the steady-state running bound (``running_bounds``: per point, the fixed poin
 bound's recursion J ← (F J⁻¹ Fᵀ + Q)⁻¹ + I_rev for a robot driving through it, I_rev one
 revolution's bearings and the DPOA batches of its period, Q one revolution's odometry noise at
 the robot's speed: what the running filter can reach) or, with mean | p95 | max, of the
-single-instant fused std (one revolution and one batch). Powell's method (scipy) from the baseline and seeded
-random starts; deterministic for a seed. Writes ``DIR/scenario_planned.yaml`` (and
+single-instant fused std (one revolution and one batch). Coordinate search then Powell's method
+(scipy) from the baseline and seeded random starts; deterministic for a seed. Writes ``DIR/scenario_planned.yaml`` (and
 ``scenario_baseline.yaml``, the same room with beacons in the corners and receivers on a regular
 grid: what the plan is compared with), ``DIR/accuracy.png`` (both maps) and ``DIR/plan.json``.
 Every code of a family has the same length and OFF share (C_i = 1^i 0 1^(2Nc−i) 0), hence the same
