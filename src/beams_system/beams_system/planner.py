@@ -23,12 +23,17 @@ four headings is reported (as ``sites.point_geometry`` does).
 scenario's layout over its table (``null`` where the pose is undetermined).
 
 ``beams-plan optimize --room WxH [--beacons N] [--receivers M] [--ceiling Z] [--keep-out
-x0,y0,x1,y1 ...] [--objective mean|p95|max] --out DIR [--json] [--seed K]``: beacons on the
-walls, the code family, receivers on the ceiling, chosen to minimise the objective of the fused
-std over the usable area (the room less a wall margin and the keep-out zones, where the robot
-drives), subject to every usable point seeing at least three beacons in range and ``--min-ci``
-receivers above the IR-LPS threshold. Powell's method (scipy) from the baseline and seeded
-random starts; deterministic for a seed. Writes ``DIR/scenario_planned.yaml`` (and
+x0,y0,x1,y1 ...] [--objective running-mean|running-p95|mean|p95|max] --out DIR [--json]
+[--seed K]``: beacons on the walls, the code family, receivers on the ceiling, chosen to minimise
+the objective over the usable area (the room less a wall margin and the keep-out zones, where the
+robot drives), subject to every usable point seeing at least three beacons in range and
+``--min-ci`` receivers above the IR-LPS threshold. The objective (default running-mean) is taken
+of the steady-state running bound (``running_bounds``: per point, the fixed point of the posterior
+bound's recursion J ← (F J⁻¹ Fᵀ + Q)⁻¹ + I_rev for a robot driving through it, I_rev one
+revolution's bearings and the DPOA batches of its period, Q one revolution's odometry noise at
+the robot's speed: what the running filter can reach) or, with mean | p95 | max, of the
+single-instant fused std (one revolution and one batch). Coordinate search then Powell's method
+(scipy) from the baseline and seeded random starts; deterministic for a seed. Writes ``DIR/scenario_planned.yaml`` (and
 ``scenario_baseline.yaml``, the same room with beacons in the corners and receivers on a regular
 grid: what the plan is compared with), ``DIR/accuracy.png`` (both maps) and ``DIR/plan.json``.
 Every code of a family has the same length and OFF share (C_i = 1^i 0 1^(2Nc−i) 0), hence the same
@@ -52,20 +57,29 @@ from beams_sensor.turret import (BIT_PERIOD_S, SEPARATION_BITS, TICKS_PER_TURN, 
 from interfaces_py.scenario import Scenario, load_scenario
 from irlps_receivers.cell import ReceiverCell
 from irlps_receivers.hardware import HardwareParams, default_hardware
-from localization.bounds import (bearing_information_grid, heading_std_batch,
-                                 position_std_batch, range_difference_information_grid)
+from localization.bounds import (bearing_information_grid, cycle_motion, heading_std_batch,
+                                 position_std_batch, range_difference_information_grid,
+                                 steady_state_bound, true_odometry_noise)
+from localization.motion import OdometryNoise
 
 from .sites import _max_codes, beacon_range, beacon_ranges, write_site
 
 __all__ = ['PointBounds', 'point_bounds', 'beacons_seen', 'beams_information',
            'irlps_information', 'AccuracyMap', 'accuracy_map', 'map_json', 'statistics',
-           'scenario_cell', 'Room', 'Layout',
+           'scenario_cell', 'RunningMotion', 'running_bounds', 'scenario_running_bounds',
+           'Room', 'Layout',
            'PlanConfig', 'Planner', 'Plan', 'plan_layout', 'main']
 
 MIN_BEACONS = 3              # a revolution determines the pose from three beacons in range
 CAP_M = 0.1                  # an undetermined point counts as this [m] in the objective
 PENALTY_M = 1.0              # objective cost of the share of usable points violating a constraint
 MIN_BEACON_GAP_M = 0.3       # beacons closer than this are one post (and collide in the decoder)
+REVOLUTION_HZ = TIMER_HZ / TICKS_PER_TURN     # turret revolutions per second (10.016)
+DPOA_HZ = 10.0               # IR-LPS batches per second (receivers node rate_hz)
+# Driving directions the running bound is scored for (RMS): along x and along y. With the turret
+# and the emitter centred, driving the other way (θ + π) gives the same bound to 1e-5.
+RUNNING_HEADINGS = (0.0, 0.5 * math.pi)
+OBJECTIVES = ('mean', 'p95', 'max', 'running-mean', 'running-p95')
 
 
 # ---- bounds at points ------------------------------------------------------------------------
@@ -208,6 +222,87 @@ def combine(parts, use_beams: bool = True, use_irlps: bool = True) -> PointBound
 
 
 @dataclass(frozen=True)
+class RunningMotion:
+    """How the robot moves for the running bound: ``speed_mps`` straight ahead, the true
+    odometry noise of a scenario's ``noise.odometry`` (``bounds.true_odometry_noise``), one
+    BeAMS revolution per 1/``revolution_hz`` and ``dpoa_hz`` IR-LPS batches per second."""
+
+    speed_mps: float = 0.5
+    noise: OdometryNoise = field(default_factory=lambda: true_odometry_noise(
+        **_default_odometry()))
+    revolution_hz: float = REVOLUTION_HZ
+    dpoa_hz: float = DPOA_HZ
+
+    @classmethod
+    def of_scenario(cls, sc: Scenario) -> 'RunningMotion':
+        rb = sc.robot(sc.robots[0].namespace if sc.robots else '/')
+        return cls(rb.trajectory.speed_mps, true_odometry_noise(**sc.noise['odometry']))
+
+
+def _default_odometry() -> dict:
+    from interfaces_py.scenario import NOISE_DEFAULTS
+    return dict(NOISE_DEFAULTS['odometry'])
+
+
+def running_bounds(parts, motion: RunningMotion = RunningMotion(), headings=None,
+                   use_beams: bool = True, use_irlps: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The steady-state running bound at M points: (position std (M,) [m], heading std (M,)
+    [rad]), the RMS over the driving directions ``headings`` (default: the headings of
+    ``parts``) of the fixed point of the posterior bound's recursion for a robot repeating one
+    revolution's cycle there (``localization.bounds.steady_state_bound``): the odometry noise of
+    one revolution's travel at ``motion.speed_mps`` (F, Q of ``bounds.cycle_motion``), then the
+    information of one revolution's bearings and of the DPOA batches of a revolution's period
+    (``dpoa_hz / revolution_hz`` of one batch), averaged over the cycle (``SteadyState.mean``).
+    ``parts``: (J_beams, J_irlps, beacons seen, CI) per heading, as :func:`combine` takes them
+    (one entry: the same information for every heading, a centred turret and emitter). inf
+    where the recursion has no fixed point (the pose stays undetermined)."""
+    if headings is None:
+        headings = RUNNING_HEADINGS
+    if len(parts) not in (1, len(headings)):
+        raise ValueError(f'{len(parts)} information stacks for {len(headings)} headings')
+    d = motion.speed_mps / motion.revolution_hz
+    k_dpoa = motion.dpoa_hz / motion.revolution_hz
+    Js, Fs, Qs = [], [], []
+    for n, th in enumerate(headings):       # one Riccati solve for all headings: (H·M) points
+        Jb, Jr = parts[n if len(parts) > 1 else 0][:2]
+        Js.append(Jb * float(use_beams) + Jr * (k_dpoa * float(use_irlps)))
+        F, Q = cycle_motion(motion.noise, th, d, dt=1.0 / motion.revolution_hz)
+        Fs.append(np.broadcast_to(F, Js[-1].shape))
+        Qs.append(np.broadcast_to(Q, Js[-1].shape))
+    ss = steady_state_bound(np.concatenate(Fs), np.concatenate(Qs), np.concatenate(Js))
+    m = Js[0].shape[0]
+    pos2 = np.where(ss.converged, ss.position_std() ** 2, math.inf).reshape(len(headings), m)
+    head2 = np.where(ss.converged, ss.heading_std() ** 2, math.inf).reshape(len(headings), m)
+    pos2, head2 = pos2.sum(axis=0), head2.sum(axis=0)
+    return np.sqrt(pos2 / len(headings)), np.sqrt(head2 / len(headings))
+
+
+def scenario_running_bounds(sc: Scenario, points_xy, headings=RUNNING_HEADINGS,
+                            receiver: ReceiverModel = ReceiverModel(),
+                            hw: HardwareParams | None = None,
+                            motion: RunningMotion | None = None
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`running_bounds` of a scenario's layout at points_xy (M, 2) for its first robot
+    (its mounting, speed and odometry noise), driving along each of ``headings``."""
+    ranges, variances = beacon_ranges(sc, receiver)
+    rb = sc.robot(sc.robots[0].namespace if sc.robots else '/')
+    t, e = rb.turret_offset, rb.emitter_offset
+    cell = scenario_cell(sc, hw)
+    b_xy = [(b.x, b.y) for b in sc.beacons]
+    parts = []
+    for th in headings:
+        Jb, n_b = beams_information(points_xy, th, b_xy, [ranges[b.id] for b in sc.beacons],
+                                    [variances[b.id] for b in sc.beacons], (t.x, t.y, 0.0),
+                                    [b.power_w_sr for b in sc.beacons], receiver,
+                                    sc.bit_period_s)
+        Jr, ci = irlps_information(points_xy, th, cell, (e.x, e.y, e.z))
+        parts.append((Jb, Jr, n_b, ci))
+    return running_bounds(parts, motion or RunningMotion.of_scenario(sc), tuple(headings),
+                          sc.sensors.get('beams', True), sc.sensors.get('irlps', True))
+
+
+@dataclass(frozen=True)
 class AccuracyMap:
     """Bounds on a grid: x (nx,), y (ny,) [m]; every field of ``bounds`` reshaped (ny, nx)."""
 
@@ -346,7 +441,8 @@ class PlanConfig:
 
     n_beacons: int = 4
     n_receivers: int = 5
-    objective: str = 'mean'          # mean | p95 | max of the fused std over the usable area
+    objective: str = 'running-mean'  # OBJECTIVES: mean | p95 | max of the single-instant fused
+    #                                  std, running-mean | running-p95 of the running bound
     min_ci: int = 2                  # receivers above threshold at every usable point (M >= 2)
     grid_m: float = 0.1              # evaluation grid of the usable area
     seed: int = 0
@@ -356,10 +452,17 @@ class PlanConfig:
     power_w_sr: float = 0.08
     bit_period_s: float = BIT_PERIOD_S
     emitter_height_m: float = 0.5
+    speed_mps: float = 0.5           # the robot of the written scenarios (and of the running bound)
+    running_headings: tuple[float, ...] = RUNNING_HEADINGS
+    running_grid_m: float | None = 0.3    # grid of the running bound (None: grid_m); it is
+    #                                        smooth: 0.3 m gives the 0.2 m mean within 0.5 %
 
     def __post_init__(self) -> None:
-        if self.objective not in ('mean', 'p95', 'max'):
-            raise ValueError(f'objective must be mean, p95 or max, got {self.objective!r}')
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f'objective must be one of {", ".join(OBJECTIVES)}, got '
+                             f'{self.objective!r}')
+        if not self.speed_mps > 0 or not self.running_headings:
+            raise ValueError('speed_mps > 0 and at least one running heading are required')
         if self.n_beacons < MIN_BEACONS:
             raise ValueError(f'n_beacons: a revolution needs >= {MIN_BEACONS}, got '
                              f'{self.n_beacons}')
@@ -378,11 +481,17 @@ class Evaluation:
     beacons_ok: float            # share of usable points with >= 3 beacons in range
     irlps_ok: float              # share with >= min_ci receivers above threshold (1 without)
     bounds: PointBounds
+    running: np.ndarray | None = None   # steady-state running bound [m] (running_bounds)
 
     @property
     def stats(self) -> dict:
         """statistics() of the fused std."""
         return statistics(self.bounds.fused)
+
+    @property
+    def running_stats(self) -> dict | None:
+        """statistics() of the running bound (None when not computed)."""
+        return None if self.running is None else statistics(self.running)
 
     @property
     def constraints_met(self) -> bool:
@@ -404,6 +513,10 @@ class Planner:
                          for nc in range(config.n_beacons, _max_codes(config.bit_period_s) + 1)}
         self._cache_b: dict = {}
         self._cache_r: dict = {}
+        self.motion = RunningMotion(config.speed_mps)
+        g = config.running_grid_m
+        self.running_points = self.points if g is None or g <= config.grid_m \
+            else room.usable_points(g)          # never finer than the grid
 
     # ---- layouts --------------------------------------------------------------------------
     def baseline(self) -> Layout:
@@ -451,16 +564,46 @@ class Planner:
         z = np.full((layout.receivers_xy.shape[0], 1), self.room.ceiling)
         return ReceiverCell(self.hw, np.hstack([layout.receivers_xy, z]))
 
-    def evaluate(self, layout: Layout, points: np.ndarray | None = None) -> Evaluation:
-        """Score a layout on the usable grid (or on ``points``)."""
+    def evaluate(self, layout: Layout, points: np.ndarray | None = None,
+                 running: bool | None = None) -> Evaluation:
+        """Score a layout on the usable grid (or on ``points``); with ``running`` (default: a
+        running objective) also the steady-state running bound there."""
         c = self.config
         pts = self.points if points is None else points
-        rng_m, var = self.families[layout.n_codes]
-        n = layout.beacons_xy.shape[0]
+        if running is None:
+            running = c.objective.startswith('running')
         # The two informations are cached on the usable grid: a search that moves one beacon
         # reuses the receivers' and vice versa.
-        key_b = (points is None, layout.n_codes, layout.beacons_xy.tobytes())
-        key_r = (points is None, layout.receivers_xy.tobytes())
+        Jb, Jr = self._informations(layout, pts, (points is None,))
+        pb = combine([(Jb[0], Jr[0], Jb[1], Jr[1])])
+        beacons_ok = float(np.mean(pb.n_beacons >= MIN_BEACONS))
+        irlps_ok = float(np.mean(pb.coverage_index >= c.min_ci)) \
+            if layout.receivers_xy.shape[0] >= 2 else 1.0
+        run = None
+        if running:
+            if points is None and self.running_points is not self.points:
+                Jb_r, Jr_r = self._informations(layout, self.running_points, ('run',))
+            else:
+                Jb_r, Jr_r = Jb, Jr
+            # The turret and the emitter are centred: the same information at every heading.
+            run = running_bounds([(Jb_r[0], Jr_r[0], Jb_r[1], Jr_r[1])], self.motion,
+                                 c.running_headings)[0]
+        kind = c.objective.split('-')[-1]
+        scored = np.minimum(run if c.objective.startswith('running') else pb.fused, CAP_M)
+        value = float({'mean': np.mean, 'p95': lambda a: np.percentile(a, 95),
+                       'max': np.max}[kind](scored))
+        d = np.hypot(*(layout.beacons_xy[:, None, :] - layout.beacons_xy[None, :, :]).T)
+        close = float(np.sum(np.triu(d < MIN_BEACON_GAP_M, 1)))
+        value += PENALTY_M * ((1.0 - beacons_ok) + (1.0 - irlps_ok) + close)
+        return Evaluation(value, beacons_ok, irlps_ok, pb, run)
+
+    def _informations(self, layout: Layout, pts: np.ndarray, tag: tuple = ()):
+        """(beams_information, irlps_information) of a layout at pts, cached under ``tag``."""
+        c = self.config
+        rng_m, var = self.families[layout.n_codes]
+        n = layout.beacons_xy.shape[0]
+        key_b = (*tag, layout.n_codes, layout.beacons_xy.tobytes())
+        key_r = (*tag, layout.receivers_xy.tobytes())
         Jb = self._cache_b.get(key_b)
         if Jb is None:
             Jb = beams_information(pts, 0.0, layout.beacons_xy, np.full(n, rng_m),
@@ -471,17 +614,7 @@ class Planner:
         if Jr is None:
             Jr = irlps_information(pts, 0.0, self.cell(layout), (0.0, 0.0, c.emitter_height_m))
             self._remember(self._cache_r, key_r, Jr)
-        pb = combine([(Jb[0], Jr[0], Jb[1], Jr[1])])
-        beacons_ok = float(np.mean(pb.n_beacons >= MIN_BEACONS))
-        irlps_ok = float(np.mean(pb.coverage_index >= c.min_ci)) \
-            if layout.receivers_xy.shape[0] >= 2 else 1.0
-        fused = np.minimum(pb.fused, CAP_M)
-        value = float({'mean': np.mean, 'p95': lambda a: np.percentile(a, 95),
-                       'max': np.max}[c.objective](fused))
-        d = np.hypot(*(layout.beacons_xy[:, None, :] - layout.beacons_xy[None, :, :]).T)
-        close = float(np.sum(np.triu(d < MIN_BEACON_GAP_M, 1)))
-        value += PENALTY_M * ((1.0 - beacons_ok) + (1.0 - irlps_ok) + close)
-        return Evaluation(value, beacons_ok, irlps_ok, pb)
+        return Jb, Jr
 
     @staticmethod
     def _remember(cache: dict, key, value, size: int = 256) -> None:
@@ -584,7 +717,8 @@ class Planner:
             'robot': {'initial_pose': {'x': waypoints[0][0], 'y': waypoints[0][1], 'yaw': 0.0},
                       'turret_offset': {'x': 0.0, 'y': 0.0, 'z': c.beacon_height_m},
                       'emitter_offset': {'x': 0.0, 'y': 0.0, 'z': c.emitter_height_m}},
-            'trajectory': {'speed_mps': 0.5, 'loop': True, 'waypoints': waypoints},
+            'trajectory': {'speed_mps': float(c.speed_mps), 'loop': True,
+                           'waypoints': waypoints},
         }
 
 
@@ -609,10 +743,16 @@ class Plan:
             return {'met': ev.constraints_met, 'share_with_3_beacons': ev.beacons_ok,
                     'share_above_irlps_threshold': ev.irlps_ok}
         keys = ('mean', 'p95', 'max')
+
+        def running(ev: Evaluation):
+            st = ev.running_stats
+            return None if st is None else {k: st[k] for k in keys}
         return {
             'predicted_position_std_m': {k: self.evaluation.stats[k] for k in keys},
+            'predicted_running_std_m': running(self.evaluation),
             'baseline': {'predicted_position_std_m': {k: self.baseline_eval.stats[k]
                                                       for k in keys},
+                         'predicted_running_std_m': running(self.baseline_eval),
                          'constraints': constraints(self.baseline_eval),
                          'layout': layout_doc(self.baseline)},
             'constraints': constraints(self.evaluation),
@@ -633,7 +773,9 @@ def plan_layout(room: Room, config: PlanConfig = PlanConfig(), out_dir: str | Pa
     planner = Planner(room, config)
     base = planner.baseline()
     layout, ev = planner.optimize()
-    plan = Plan(room, config, base, planner.evaluate(base), layout, ev)
+    if ev.running is None:                  # both bounds are reported whatever the objective
+        ev = planner.evaluate(layout, running=True)
+    plan = Plan(room, config, base, planner.evaluate(base, running=True), layout, ev)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -715,7 +857,8 @@ def _mm(v) -> str:
 
 
 def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | None = None) -> None:
-    """Fused-std maps of the baseline and the planned layout over the room."""
+    """Maps of the baseline and the planned layout over the room: the steady-state running bound
+    with a running objective, else the single-instant fused std."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.patches as mpatches
@@ -724,15 +867,20 @@ def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | No
     r = plan.room
     g = grid_m or min(0.05, planner.config.grid_m)
     x, y, pts = _grid(0.0, r.width, 0.0, r.height, g)
+    running = plan.config.objective.startswith('running')
     maps = []
     for lay in (plan.baseline, plan.layout):
-        maps.append(planner.evaluate(lay, pts).bounds.fused.reshape(y.size, x.size) * 1e3)
+        ev = planner.evaluate(lay, pts, running=running)
+        std = ev.running if running else ev.bounds.fused
+        maps.append(std.reshape(y.size, x.size) * 1e3)
+    label = ('running bound (steady state) std (mm)' if running
+             else 'fused position CRLB std (mm)')
     vmin, vmax = _range_mm(*maps)
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
     for ax, std, lay, ev, title in zip(axes, maps, (plan.baseline, plan.layout),
                                        (plan.baseline_eval, plan.evaluation),
                                        ('baseline: corners + regular grid', 'planned')):
-        _std_image(ax, fig, x, y, std, vmin, vmax, 'fused position CRLB std (mm)')
+        _std_image(ax, fig, x, y, std, vmin, vmax, label)
         _draw_layout(ax, lay.beacons_xy, lay.receivers_xy, (0, r.width, 0, r.height))
         m = r.margin
         ax.add_patch(mpatches.Rectangle((m, m), r.width - 2 * m, r.height - 2 * m, fill=False,
@@ -740,15 +888,19 @@ def plot_plan(plan: Plan, planner: Planner, path: str | Path, grid_m: float | No
         for x0, y0, x1, y1 in r.keep_outs:
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, hatch='//',
                                             ec='w', lw=1))
-        s = ev.stats
+        s, o = ev.stats, ev.running_stats
         ax.set_title(f'{title} ({lay.n_codes} codes)'
                      + ('' if ev.constraints_met else ' — constraints not met')
-                     + f'\nusable area: mean {_mm(s["mean"])}, p95 {_mm(s["p95"])}, max '
-                     f'{_mm(s["max"])} mm', fontsize=9)
+                     + f'\nusable area, one revolution + batch: mean {_mm(s["mean"])}, p95 '
+                     f'{_mm(s["p95"])}, max {_mm(s["max"])} mm'
+                     + ('' if o is None else f'\nrunning bound: mean {_mm(o["mean"])}, p95 '
+                        f'{_mm(o["p95"])}, max {_mm(o["max"])} mm'), fontsize=9)
     axes[0].legend(loc='upper right', fontsize=7)
     fig.suptitle(f'{r.width:g} x {r.height:g} m room, {plan.config.n_beacons} beacons, '
-                 f'{plan.config.n_receivers} receivers at {r.ceiling:g} m: one revolution + one '
-                 f'DPOA batch (objective {plan.config.objective}, seed {plan.config.seed})')
+                 f'{plan.config.n_receivers} receivers at {r.ceiling:g} m: '
+                 + ('steady-state running bound at ' f'{plan.config.speed_mps:g} m/s'
+                    if running else 'one revolution + one DPOA batch')
+                 + f' (objective {plan.config.objective}, seed {plan.config.seed})')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -791,7 +943,12 @@ def main(argv: list[str] | None = None) -> int:
     op.add_argument('--keep-out', type=_rect, nargs='*', default=[], metavar='x0,y0,x1,y1')
     op.add_argument('--margin', type=float, default=0.3, help='wall band the robot does not '
                     'drive in [m]')
-    op.add_argument('--objective', choices=('mean', 'p95', 'max'), default='mean')
+    op.add_argument('--objective', choices=OBJECTIVES, default=PlanConfig.objective,
+                    help='what is minimised over the usable area: mean | p95 | max of the '
+                    'single-instant fused std, or running-mean | running-p95 of the steady-state '
+                    'running bound (the posterior CRLB of a robot driving there)')
+    op.add_argument('--speed', type=float, default=PlanConfig.speed_mps,
+                    help='robot speed [m/s] of the running bound and the written scenarios')
     op.add_argument('--min-ci', type=int, default=2, help='receivers above the IR-LPS '
                     'threshold required at every usable point (with >= 2 receivers; 2: a range '
                     'difference everywhere, 3: an IR-LPS-only 2-D fix)')
@@ -826,7 +983,8 @@ def main(argv: list[str] | None = None) -> int:
         room = Room(args.room[0], args.room[1], args.ceiling, args.margin, tuple(args.keep_out))
         config = PlanConfig(n_beacons=args.beacons, n_receivers=args.receivers,
                             objective=args.objective, min_ci=args.min_ci, grid_m=args.grid_m,
-                            seed=args.seed, starts=args.starts, max_evals=args.max_evals)
+                            seed=args.seed, starts=args.starts, max_evals=args.max_evals,
+                            speed_mps=args.speed)
         plan = plan_layout(room, config, args.out)
     except ValueError as exc:
         print(f'beams-plan: {exc}', file=sys.stderr)
@@ -840,6 +998,10 @@ def main(argv: list[str] | None = None) -> int:
               f'mm, constraints {"met" if doc["constraints"]["met"] else "NOT met"}')
         print(f'baseline: mean {_mm(b["mean"])} mm, p95 {_mm(b["p95"])} mm, max {_mm(b["max"])} '
               f'mm, constraints {"met" if doc["baseline"]["constraints"]["met"] else "NOT met"}')
+        p, b = doc['predicted_running_std_m'], doc['baseline']['predicted_running_std_m']
+        print(f'running bound (steady state): planned mean {_mm(p["mean"])} mm, p95 '
+              f'{_mm(p["p95"])} mm; baseline mean {_mm(b["mean"])} mm, p95 {_mm(b["p95"])} mm '
+              f'(objective {doc["objective"]})')
         print('written: ' + ', '.join(doc['files'].values()))
     return 0
 
