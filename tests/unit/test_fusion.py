@@ -522,8 +522,37 @@ def test_revolution_fix_without_odometry_over_the_revolution_is_not_good():
     assert fix is not None and not fix.motion_covered and not fix.good
     result = core.add_bearings(10.0, times, ids, z, var, revolution_complete=True)
     assert not core.initialised and result.fix is not None and not result.fix.good
-    # The next revolution, fully covered by odometry, initialises.
+    # The next revolution, fully covered by odometry, is good; with three bearings (nothing to
+    # check it by) it initialises only once the revolution after it agrees.
     for k in range(1, 6):
         core.add_odometry(10.10 + 0.02 * k, 0.0, 0.0, 0.0)
     core.add_bearings(10.12, times * 0.1, ids, z, var, revolution_complete=True)
+    assert not core.initialised
+    for k in range(6, 11):
+        core.add_odometry(10.10 + 0.02 * k, 0.0, 0.0, 0.0)
+    core.add_bearings(10.22, times * 0.1, ids, z, var, revolution_complete=True)
     assert core.initialised
+
+
+def test_a_three_bearing_fix_initialises_only_when_the_next_revolution_agrees():
+    """Near the circle through its three beacons a ToTal fix can be centimetres off while its
+    linearised covariance claims millimetres, and with no redundant bearing nothing shows it:
+    two consecutive revolutions (moved by the odometry between them) must agree first."""
+    core = FusionCore(config())
+    core.set_beacon_map(BEACONS)
+    ids = np.array(sorted(BEACONS))[:3]
+    var = np.full(3, SIGMA_B ** 2)
+    times = np.array([0.0, 0.03, 0.06])
+
+    def bearings(pose):
+        return np.array([(math.atan2(BEACONS[i][1] - s[1], BEACONS[i][0] - s[0]) - s[2])
+                         % (2 * math.pi) for i in ids for s in [compose(pose, TURRET)]])
+    for k in range(30):
+        core.add_odometry(10.0 + 0.01 * k, 0.0, 0.0, 0.0)      # standing still
+    here, elsewhere = np.array([1.0, 1.0, 0.3]), np.array([1.3, 0.8, 0.3])
+    core.add_bearings(10.0, times, ids, bearings(here), var, revolution_complete=True)
+    core.add_bearings(10.1, times, ids, bearings(elsewhere), var, revolution_complete=True)
+    assert not core.initialised                 # two good fixes 36 cm apart: neither trusted
+    core.add_bearings(10.2, times, ids, bearings(elsewhere), var, revolution_complete=True)
+    assert core.initialised                     # two that agree
+    assert np.allclose(core.pose()[1][:2], elsewhere[:2], atol=1e-3)

@@ -77,6 +77,7 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
     {'robots': {ns: summary, with the posterior CRLB and the efficiencies}, 'diagnostics':
     {status name: (level, message, {key: value})} (the latest), 'diagnostics_history':
     [(status name, level, message, values), ...] (all), 'truth': {ns: [(t, x, y, yaw), ...]},
+    'estimates': {ns: [(t, x, y, yaw, var_x, var_y, var_yaw), ...]} (the published poses),
     'measurements': {ns: {'bearings': evaluation.bearing_records rows, 'dpoa':
     RangeDifferenceRecord list}}, 'beacons': {id: (x, y)}, 'first_pose_s': s}. A private rclpy
     Context, always shut down."""
@@ -129,4 +130,5 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
                 'beacons': dict(monitor.beacons),
                 'diagnostics': diagnostics, 'diagnostics_history': history,
                 'truth': {r: list(monitor.tracks[r].truth) for r in robots},
+                'estimates': {r: list(monitor.tracks[r].estimates) for r in robots},
                 'first_pose_s': first_pose_s}

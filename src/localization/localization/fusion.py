@@ -333,9 +333,9 @@ class FusionCore:
         if fix is None:
             self._count('bearing_fix', 'failed')
             return None
-        self._init.last_bearing_fix = fix
+        previous, self._init.last_bearing_fix = self._init.last_bearing_fix, fix
         self._count('bearing_fix', 'good' if self._init.fix_ok(fix) else 'poor')
-        if self._init.needs_fix and self._init.fix_ok(fix):
+        if self._init.confirm(fix, previous, self.odometry_pose) and self._init.needs_fix:
             self._reset(fix.t, fix.pose, fix.cov * self.config.init_cov_inflation, 'bearings')
         return fix
 

@@ -25,8 +25,9 @@ from collections import deque
 
 import numpy as np
 
-from interfaces_py.planar import compose, wrap_angle
+from interfaces_py.planar import compose, relative, wrap_angle
 
+from .ekf import chi2_threshold
 from .fixes import Fix
 from .fusion_config import FusionConfig
 
@@ -43,6 +44,7 @@ class Initialisation:
         self.reset_t = -math.inf
         self.reinitialised = False  # a re-initialisation (not the first one) happened
         self.last_bearing_fix: Fix | None = None
+        self.last_fix_confirmed = False    # the last revolution fix may (re)initialise
         # good TDOA fixes while a pose is needed: (t, emitter xy, its cov (2, 2), odometry pose,
         # emitter in odom), oldest first, at most tdoa_init_max_age_s behind the newest
         self._tdoa_fixes: deque = deque()
@@ -62,6 +64,32 @@ class Initialisation:
             return (math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
                     and math.sqrt(max(fix.cov[2, 2], 0.0)) <= c.fix_max_heading_std)
         return math.sqrt(max(fix.cov[0, 0] + fix.cov[1, 1], 0.0)) <= c.fix_max_position_std
+
+    def confirm(self, fix: Fix, previous: Fix | None, odom_at) -> bool:
+        """May this revolution fix (re)initialise? A fix with redundant bearings (dof > 0)
+        passed its residual test. One of exactly three bearings (dof = 0) cannot be checked by
+        itself, and near the circle through its beacons its linearised covariance is far too
+        small (seen: 16 cm off with 3 cm claimed): it must agree with the previous revolution's
+        good fix moved by the odometry between them, χ² at fix_probability with the sum of the
+        two covariances. ``odom_at(t)``: the odometry pose at t. Remembered for the kidnap
+        recovery (``recovery_fix``)."""
+        ok = self.fix_ok(fix)
+        if ok and fix.dof == 0:
+            c = self.config
+            ok = (previous is not None and previous.kind == 'bearings' and self.fix_ok(previous)
+                  and 0.0 < fix.t - previous.t <= c.fix_max_age_s)
+            if ok:
+                moved = compose(previous.pose, relative(odom_at(previous.t), odom_at(fix.t)))
+                d = fix.pose - moved
+                d[2] = wrap_angle(float(d[2]))
+                S = np.asarray(fix.cov) + np.asarray(previous.cov)
+                try:
+                    d2 = float(d @ np.linalg.solve(S, d))
+                except np.linalg.LinAlgError:
+                    d2 = math.inf
+                ok = d2 <= chi2_threshold(c.fix_probability, 3)
+        self.last_fix_confirmed = ok
+        return ok
 
     def add_tdoa_fix(self, fix: Fix, odom_pose: np.ndarray) -> None:
         """Keep a good TDOA fix (pose needed) with the odometry pose at its instant."""
@@ -117,10 +145,11 @@ class Initialisation:
         self._tdoa_fixes.clear()
 
     def recovery_fix(self, t_now: float) -> Fix | None:
-        """The last revolution fix if it may re-initialise now: fix_ok and at most fix_max_age_s
-        older than t_now [s]."""
+        """The last revolution fix if it may re-initialise now: confirmed (``confirm``) and at
+        most fix_max_age_s older than t_now [s]."""
         fix = self.last_bearing_fix
-        if fix is not None and self.fix_ok(fix) and fix.t >= t_now - self.config.fix_max_age_s:
+        if fix is not None and self.last_fix_confirmed \
+                and fix.t >= t_now - self.config.fix_max_age_s:
             return fix
         return None
 
