@@ -54,8 +54,10 @@ def _write_bag(path: Path, t0_ns: int = 1_700_000_000_000_000_000) -> dict:
         for k in range(50):
             t = t0_ns + 1_000_000 + k * 20_000_000
             m = _odometry(t - 300_000, 0.01 * k)
-            w.write(odom, t, serialize_message(m))
+            data = serialize_message(m)
+            w.write(odom, t, data)
             written['/odom'].append((t, m))
+            written.setdefault('/odom bytes', []).append(data)
             if k == 25:
                 cloud2 = PointCloud2()
                 cloud2.width = 8
@@ -85,13 +87,13 @@ def test_read_recording_gives_back_every_message_with_its_stamps_in_order(bag):
 
 def test_topic_and_time_selection_and_raw_bytes(bag):
     path, written = bag
-    from rclpy.serialization import serialize_message
-
     t_mid = written['/odom'][10][0]
     got = list(read_recording(path, topics=['odom'], start_ns=t_mid))
     assert len(got) == 40 and got[0].stamp_ns == t_mid
     raw = list(read_recording(path, topics=['/odom'], raw=True))
-    assert raw[3].message == serialize_message(written['/odom'][3][1])
+    # the very bytes written (a second serialisation of the message may differ in its CDR
+    # alignment padding, which rclpy leaves uninitialised)
+    assert raw[3].message == written['/odom bytes'][3]
 
 
 def test_recording_info_counts_types_and_latched_topics(bag):
