@@ -185,7 +185,13 @@ def test_run_recording_holds_every_topic_of_the_run(recorded_run):
     # up to 0.7 s under load, ~70 poses/s)
     poses = report['robots']['/']['poses_received']
     assert poses - 105 <= counts['/localization/pose'] <= poses + 140
-    assert counts['/odom'] >= 45 * RUN_S
+    # the odometry (50 Hz, best effort) with none lost: at least 45 Hz over the span of its stamps
+    # (measured 50.1-50.2 Hz). The span itself depends on when robot_sim started within the run's
+    # start-up and that the orchestrator stops every node at once: most of the run, not all.
+    odom = sorted(_stamp_ns(d.header.stamp) for tp, _, _, d in msgs if tp == '/odom')
+    span_s = (odom[-1] - odom[0]) * 1e-9
+    print(f'\nodometry recorded: {len(odom)} over {span_s:.2f} s of stamps')
+    assert span_s >= 0.6 * RUN_S and len(odom) >= 45 * span_s, (len(odom), span_s)
     # stamps: header stamps in time order, received (log time) within 0.5 s of them
     for topic in ('/odom', '/ground_truth/odom', '/localization/pose'):
         rows = [(_stamp_ns(d.header.stamp), t) for tp, _, t, d in msgs if tp == topic]
