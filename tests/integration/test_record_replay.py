@@ -17,7 +17,10 @@ from helpers import Collector, params_from_file, spin_until
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 CONFIG = REPO / 'config'
-RUN_S = 5.0
+# 6 s: the replay test scores the window where both localizations ran, from 1 s after the
+# later first pose; the live one's comes ~2-2.5 s after the system is up (the decoder's stream,
+# a first revolution closed by the next), so 5 s left it 1.1-1.5 s against the 1.5 s asked.
+RUN_S = 6.0
 INPUTS = ['/beams/beacons', '/beams/bearings', '/irlps/dpoa', '/odom', '/ground_truth/odom']
 
 
