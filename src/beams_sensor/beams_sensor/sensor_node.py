@@ -291,14 +291,18 @@ class TurretSensorNode(ContainedNode):
                                  bit_period_s=b.bit_period, power_w_sr=b.power, phase_s=b.phase,
                                  drift_ppm=b.drift_ppm, ref_time_s=b.stamp)
 
+        built: dict = {}      # MappedBeacon -> its emitter, each accepted record built once
+
         def accept(b) -> str | None:
             # before anything is stored: a code the model refuses must leave no trace
             try:
-                bearing_variance(emitter(b).code, self.receiver, bit_period_s=self.bit_period_s,
+                e = emitter(b)
+                bearing_variance(e.code, self.receiver, bit_period_s=self.bit_period_s,
                                  timer_hz=self.timing.timer_hz,
                                  ticks_per_turn=self.timing.ticks_per_turn)
             except ValueError as exc:
                 return str(exc)
+            built[b] = e
             return None
 
         update = self.beacon_map.update(recs, stamp, accept)
@@ -306,7 +310,7 @@ class TurretSensorNode(ContainedNode):
             self._drop('beacons', 'invalid_record' if reason == 'invalid'
                        else 'conflicting_beacon_id', f'beacon {bid}: {detail}')
         for bid in update.changed:
-            e = emitter(self.beacon_map.beacons[bid])
+            e = built[self.beacon_map.beacons[bid]]     # the record the map kept
             if abs(e.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
                 self.get_logger().warning(f'beacon {bid} bit period {e.bit_period_s} s '
                                           f'differs from the decoder bit_period_s '

@@ -215,7 +215,6 @@ def capture_events(cap: Capture, end_tick: int | None = None) -> np.ndarray:
     level after the edge), in tick order — what a real turret driver publishes — followed, with
     ``end_tick``, by the end-of-batch marker (kind 2) at that tick."""
     n_e, n_z = cap.ticks.size, cap.zero_ticks.size
-    n_m = 0 if end_tick is None else 1
     ev = layouts.EDGES.empty(n_e + n_z)
     ev['tick'][:n_z] = cap.zero_ticks
     ev['kind'][:n_z] = layouts.EDGE_ZERO_REFERENCE
@@ -224,7 +223,7 @@ def capture_events(cap: Capture, end_tick: int | None = None) -> np.ndarray:
     ev['level'][n_z:] = cap.levels
     ev['kind'][n_z:] = layouts.EDGE_CAPTURE
     ev = ev[np.argsort(ev['tick'], kind='stable')]
-    if n_m:
+    if end_tick is not None:
         mark = layouts.EDGES.empty(1)
         mark['tick'][0] = max(int(end_tick), int(ev['tick'][-1]) if ev.size else int(end_tick))
         mark['kind'][0] = layouts.EDGE_END_OF_BATCH

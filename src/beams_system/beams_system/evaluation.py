@@ -39,14 +39,19 @@ class TrackEvaluator:
                                float(cov3[2, 2])))
         self.receive_times.append(received_at)
 
+    def scored_from(self) -> float:
+        """The stamp [s] scoring starts at: the warm-up after both the truth and the estimates
+        started (needs one of each)."""
+        first_truth = min(t for t, *_ in self.truth)
+        return max(first_truth, min(e[0] for e in self.estimates)) + self.warmup_s
+
     def errors(self) -> np.ndarray:
         """Rows (t, ex, ey, eyaw, var_x, var_y, var_yaw) for estimates inside the truth span."""
         if len(self.truth) < 2 or not self.estimates:
             return np.zeros((0, 7))
         tr = np.array(sorted(self.truth))
         est = np.array(self.estimates)
-        t0 = max(tr[0, 0], float(est[:, 0].min())) + self.warmup_s
-        keep = (est[:, 0] >= max(t0, tr[0, 0])) & (est[:, 0] <= tr[-1, 0])
+        keep = (est[:, 0] >= self.scored_from()) & (est[:, 0] <= tr[-1, 0])
         est = est[keep]
         if est.size == 0:
             return np.zeros((0, 7))
@@ -79,8 +84,7 @@ class TrackEvaluator:
         # The pose gaps of the scored window (after the warm-up, as every figure above), and
         # those of the start-up apart: the first poses wait for DDS to match every reader and
         # writer of a just-started graph (up to ~1 s seen), which says nothing of the filter.
-        tr0 = min(t for t, *_ in self.truth)
-        first = max(tr0, min(e[0] for e in self.estimates)) + self.warmup_s
+        first = self.scored_from()
         scored = np.array([e[0] >= first for e in self.estimates])
         run_gaps = gaps[scored]
         out['max_pose_gap_s'] = float(run_gaps.max()) if run_gaps.size else 0.0

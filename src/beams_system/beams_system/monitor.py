@@ -56,7 +56,6 @@ class SystemMonitor(ContainedNode):
         self.truth_path = {r: [] for r in self.robots}
         self.estimate_path = {r: [] for r in self.robots}
         self.beacon_map = BeaconMap()      # the rule every node applies
-        self.beacons: dict[int, tuple[float, float]] = {}
         self.receivers: dict[int, tuple[float, float, float]] = {}
         self.coverage: OccupancyGrid | None = None
         self.malformed = 0
@@ -158,10 +157,14 @@ class SystemMonitor(ContainedNode):
             return
         update = self.beacon_map.update(batch, stamp_to_seconds(msg.header.stamp))
         self.malformed += sum(reason == 'invalid' for reason, _, _ in update.refused)
-        self.beacons = self.beacon_map.xy()
 
     def _coverage(self, msg: OccupancyGrid) -> None:
         self.coverage = msg
+
+    @property
+    def beacons(self) -> dict[int, tuple[float, float]]:
+        """{beacon id: (x, y)} of the beacon map [m, map]."""
+        return self.beacon_map.xy()
 
     # -- graph -------------------------------------------------------------------------------
     def topics_seen(self) -> dict[str, dict]:
