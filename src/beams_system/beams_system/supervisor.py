@@ -18,6 +18,8 @@ from typing import TextIO
 import numpy as np
 import yaml
 
+from interfaces_py.runner import spin_for
+
 from .evaluation import posterior_bound_figures
 from .process import ManagedProcess, clean_fastdds_shm
 from .system_file import NodeSpec, SystemSpec
@@ -167,7 +169,7 @@ class Supervisor:
             deadline = t_start + self.spec.startup_timeout_s
             missing = list(self.spec.expect_topics)
             while not self.stop_requested and not problems:
-                executor.spin_once(timeout_sec=0.05)
+                spin_for(executor, 0.05)
                 self._supervise(False)
                 missing = monitor.missing_publishers(self.spec.expect_topics)
                 if not missing:
@@ -183,7 +185,7 @@ class Supervisor:
                 t_up = time.monotonic()
                 last_note = t_up
                 while not self.stop_requested:
-                    executor.spin_once(timeout_sec=0.05)
+                    spin_for(executor, 0.05)
                     self._supervise(False)
                     now = time.monotonic()
                     if duration_s is not None and now - t_up >= duration_s:
@@ -242,7 +244,7 @@ class Supervisor:
         name = self.recorder.spec.name
         while time.monotonic() < t_start + self.spec.startup_timeout_s and \
                 not self.stop_requested:
-            executor.spin_once(timeout_sec=0.05)
+            spin_for(executor, 0.05)
             if not self.recorder.running:
                 return False
             if any(n == name for n, _ in monitor.get_node_names_and_namespaces()):

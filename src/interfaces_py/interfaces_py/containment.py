@@ -28,6 +28,7 @@ from rclpy.node import Node
 
 from .diagnostics import ERROR
 from .errors import ConfigError
+from .wire import WireError, decoder_for, wire_decoding_enabled
 
 # Exceptions that are decisions, not accidents: passed through to the runner (exit 2 for a
 # ConfigError, clean stop for rclpy's external shutdown).
@@ -75,6 +76,7 @@ class CallbackGuard:
         self.last: str = ''                       # the latest one, for diagnostics
         self._logged_at: dict[str, float] = {}
         self._unlogged: Counter[str] = Counter()
+        self.undecodable: Counter[str] = Counter()  # payloads that are no valid CDR, per topic
 
     @property
     def total(self) -> int:
@@ -97,6 +99,34 @@ class CallbackGuard:
                 return on_error(exc, args) if on_error is not None else None
 
         return guarded
+
+    def wrap_decoded(self, fn: Callable, where: str, decode: Callable[[bytes], Any]) -> Callable:
+        """``fn`` guarded, taking the serialized message: ``decode(bytes)`` first (a
+        :class:`~interfaces_py.wire.WireError` is a bad input, not a bug: counted in
+        ``undecodable`` per topic, logged throttled, the message dropped), then ``fn(message)``
+        under the guard."""
+        guarded = self.wrap(fn, where)
+
+        def decoded(data: bytes):
+            try:
+                msg = decode(data)
+            except WireError as exc:
+                self.undecodable[where] += 1
+                if self._throttled(f'undecodable:{where}'):
+                    return None
+                self._log(f'dropped a message on {where}: {exc}')
+                return None
+            return guarded(msg)
+
+        return decoded
+
+    def _throttled(self, key: str) -> bool:
+        now = self._clock()
+        logged = self._logged_at.get(key)
+        if logged is not None and now - logged < self.throttle_s:
+            return True
+        self._logged_at[key] = now
+        return False
 
     def record(self, where: str, exc: BaseException, args: tuple = ()) -> None:
         """Count one internal error of callback ``where`` and log it unless throttled."""
@@ -126,6 +156,9 @@ class CallbackGuard:
         out.update({f'internal_error.{where}': n for where, n in sorted(self.counts.items())})
         if self.last:
             out['internal_error.last'] = self.last
+        if self.undecodable:
+            out['undecodable'] = sum(self.undecodable.values())
+            out.update({f'undecodable.{where}': n for where, n in sorted(self.undecodable.items())})
         return out
 
     def report(self, level: int, message: str, values: dict) -> tuple[int, str]:
@@ -155,8 +188,19 @@ class ContainedNode(Node):
 
     def create_subscription(self, msg_type, topic: str, callback: Callable, qos_profile,
                             **kwargs):
+        """As ``Node.create_subscription``, the callback guarded. Unless ``raw`` is given, the
+        message is taken serialized and decoded by :mod:`interfaces_py.wire` (half the CPU of
+        rclpy's message objects; ``BEAMS_WIRE_DECODE=off`` takes rclpy's objects instead): the
+        callback gets a message with the same fields."""
+        decode = None
+        if 'raw' not in kwargs and wire_decoding_enabled():
+            decode = decoder_for(msg_type, topic)
+        if decode is None:
+            return super().create_subscription(
+                msg_type, topic, self.callback_guard.wrap(callback, topic), qos_profile, **kwargs)
         return super().create_subscription(
-            msg_type, topic, self.callback_guard.wrap(callback, topic), qos_profile, **kwargs)
+            msg_type, topic, self.callback_guard.wrap_decoded(callback, topic, decode),
+            qos_profile, raw=True, **kwargs)
 
     def create_timer(self, timer_period_sec: float, callback: Callable, *args, **kwargs):
         label = f'timer:{getattr(callback, "__name__", "callback")}'

@@ -45,10 +45,10 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
         node = node_cls(**node_kwargs)
         executor = make_executor()
         executor.add_node(node)
-        # Wake up at least every 100 ms: with rclpy's own signal handling switched off, a wait
-        # with no timer due blocks in C and a Python signal handler would never get to run.
+        # Back in Python at least every 100 ms: with rclpy's own signal handling switched off, a
+        # wait with no timer due blocks in C and a Python signal handler would never get to run.
         while rclpy.ok() and stop.signal is None:
-            executor.spin_once(timeout_sec=0.1)
+            spin_for(executor, 0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:
@@ -89,6 +89,20 @@ def make_executor(context=None):
             return SingleThreadedExecutor(context=context)
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def spin_for(executor, seconds: float) -> None:
+    """Run ``executor``'s callbacks for ``seconds``, then return.
+
+    Why not a loop of ``spin_once``: each ``spin_once`` call handles one callback and returns to
+    Python (the loop, ``rclpy.ok()``, the executor's own set-up per call); measured on this
+    machine (README, "Where the live CPU goes") that is ~40–60 µs per message on the events
+    executor. ``spin_until_future_complete`` with a future that never completes stays inside the
+    executor until the timeout, handling every callback due meanwhile. A fresh future per call:
+    the executor adds a done-callback to it each time."""
+    from rclpy.task import Future
+
+    executor.spin_until_future_complete(Future(), timeout_sec=seconds)
 
 
 def stop_on_signals() -> '_StopRequest':

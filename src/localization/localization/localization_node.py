@@ -228,6 +228,9 @@ class LocalizationNode(ContainedNode):
 
         self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, topics.POSE,
                                               qos.RELIABLE)
+        # The pose is always published. Its Odometry twin and the stand-alone fixes are built and
+        # published only while someone subscribes (the volatile QoS gives a late subscriber no
+        # history either way): each message costs ~0.2 ms of this node's CPU, at up to 100 Hz.
         self.odometry_pub = self.create_publisher(Odometry, topics.ODOMETRY, qos.RELIABLE)
         self.fix_pub = self.create_publisher(PoseWithCovarianceStamped, topics.TRIANGULATED_POSE,
                                              qos.RELIABLE)
@@ -357,7 +360,7 @@ class LocalizationNode(ContainedNode):
             return
         self._fused('bearings', arrived)
         self._publish_pose(None)            # the refined pose first, then the by-product
-        if out.fix is not None:
+        if out.fix is not None and self.fix_pub.get_subscription_count():
             f = out.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
 
@@ -374,7 +377,7 @@ class LocalizationNode(ContainedNode):
             return
         self._fused('dpoa', arrived)
         self._publish_pose(None)            # the refined pose first, then the by-product
-        if out.fix is not None:
+        if out.fix is not None and self.tdoa_pub.get_subscription_count():
             f = out.fix
             cov = np.array(f.cov, dtype=float)
             if not np.isfinite(cov[2, 2]):
@@ -418,8 +421,20 @@ class LocalizationNode(ContainedNode):
         self.published += 1
         msg = pose_with_covariance_msg(t, self.map_frame, x[0], x[1], x[2], P)
         self.pose_pub.publish(msg)
+        if self.odometry_pub.get_subscription_count():
+            self._publish_odometry(msg.header, x, P, twist)
+        if self._pending:
+            now = time.time_ns()
+            for source, sent in self._pending:
+                self.latency_ms[source].append((now - sent) * 1e-6)
+            self._pending.clear()
+        return True
+
+    def _publish_odometry(self, header, x, P, twist) -> None:
+        """The same estimate as nav_msgs/Odometry (robot_localization's output type), with the
+        filter's velocity."""
         odom = Odometry()
-        odom.header = msg.header
+        odom.header = header
         odom.child_frame_id = self.base_frame
         fill_pose(odom.pose.pose, x[0], x[1], x[2])
         odom.pose.covariance = cov3_to_cov6(P)
@@ -430,12 +445,6 @@ class LocalizationNode(ContainedNode):
             odom.twist.twist.linear.x = twist.linear.x
             odom.twist.twist.angular.z = twist.angular.z
         self.odometry_pub.publish(odom)
-        if self._pending:
-            now = time.time_ns()
-            for source, sent in self._pending:
-                self.latency_ms[source].append((now - sent) * 1e-6)
-            self._pending.clear()
-        return True
 
     def _publish_diagnostics(self) -> None:
         status = self.core.status
