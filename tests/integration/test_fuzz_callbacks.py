@@ -39,6 +39,7 @@ from interfaces_py import frames, layouts, topics
 from interfaces_py.conversions import fill_pose, pose_with_covariance_msg, seconds_to_stamp
 from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.scenario import load_scenario
+from interfaces_py.wire import decoder_for
 
 # numpy's overflow / invalid-value warnings are failures here: the numerics must never overflow
 pytestmark = [pytest.mark.integration, pytest.mark.filterwarnings('error::RuntimeWarning')]
@@ -98,12 +99,16 @@ class Nodes:
         self.published: list[tuple[str, object]] = []
         for node in self.all:
             for pub in node.publishers:
-                pub.publish = self._capture(pub.topic_name, pub.publish)
+                pub.publish = self._capture(pub, pub.publish)
         self._prime()
 
-    def _capture(self, topic: str, publish):
+    def _capture(self, pub, publish):
+        """Keep what ``pub`` publishes, as a message: the nodes publish their sensor-rate
+        outputs serialized (interfaces_py.wire), decoded back here for the checks."""
+        topic, decode = pub.topic_name, decoder_for(pub.msg_type, pub.topic_name)
+
         def wrapped(msg):
-            self.published.append((topic, msg))
+            self.published.append((topic, decode(msg) if isinstance(msg, bytes) else msg))
             return publish(msg)
         return wrapped
 

@@ -1,4 +1,5 @@
-"""interfaces_py.wire: the decoded-from-CDR message is read exactly like rclpy's message object.
+"""interfaces_py.wire: the decoded-from-CDR message is read exactly like rclpy's message object,
+and the serialized messages the nodes publish are the messages rclpy would have built.
 
 Every subscription of a ContainedNode takes the serialized bytes and decodes them with rosbags
 (interfaces_py.wire); the readers of the project (pointcloud.unpack, the conversions, the input
@@ -23,11 +24,12 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from interfaces_py import layouts
 from interfaces_py.containment import CallbackGuard
-from interfaces_py.conversions import (fill_pose, odometry_to_pose2d, pose_with_covariance_msg,
+from interfaces_py.conversions import (fill_pose, odometry_bytes, odometry_to_pose2d,
+                                       pose_with_covariance_bytes, pose_with_covariance_msg,
                                        pose_with_covariance_to_pose2d, seconds_to_stamp)
 from interfaces_py.errors import LayoutError
 from interfaces_py.input_gate import InputGate
-from interfaces_py.pointcloud import pack, unpack
+from interfaces_py.pointcloud import pack, pack_bytes, unpack
 from interfaces_py.wire import (DECODED_TYPES, WIRE_DECODE_ENV, WireError, decoder_for, type_name,
                                 wire_decoding_enabled)
 
@@ -196,3 +198,50 @@ def test_the_guard_drops_undecodable_bytes_and_goes_on():
     boom = guard.wrap_decoded(lambda m: 1 / 0, '/odom2', decoder_for(Odometry, '/odom2'))
     boom(good)
     assert guard.total == 1 and guard.counts['/odom2'] == 1
+
+
+# --------------------------------------------------------------------- the way out: serialized
+@settings(max_examples=60, deadline=None)
+@given(t=st.floats(0, 2e9), x=finite, y=finite, yaw=st.floats(-7, 7),
+       var=st.lists(st.floats(1e-12, 1e3), min_size=3, max_size=3))
+def test_a_serialized_pose_is_the_message_rclpy_builds(t, x, y, yaw, var):
+    cov = np.diag(var)
+    cov[0, 1] = cov[1, 0] = 0.1 * math.sqrt(var[0] * var[1])
+    want = serialize_message(pose_with_covariance_msg(t, 'map', x, y, yaw, cov))
+    assert pose_with_covariance_bytes(t, 'map', x, y, yaw, cov) == want
+
+
+@pytest.mark.parametrize('layout', [layouts.BEARINGS, layouts.DPOA, layouts.EDGES])
+@pytest.mark.parametrize('n', [0, 1, 7])
+def test_a_serialized_cloud_is_the_message_rclpy_builds(layout, n):
+    """Same message (rclpy leaves the CDR padding uninitialised, so the bytes are compared
+    decoded, field by field, and the records bit for bit)."""
+    rng = np.random.default_rng(n)
+    rec = np.zeros(n, dtype=layout.dtype)
+    for name in layout.dtype.names:
+        # whole non-negative numbers: valid in every field (tick fields take only those)
+        rec[name] = rng.integers(0, 100, n)
+    stamp = seconds_to_stamp(1234.5678)
+    want = _wire(pack(layout, rec, stamp=stamp, frame_id='turret'), PointCloud2)
+    have = decoder_for(PointCloud2)(pack_bytes(layout, rec, stamp=stamp, frame_id='turret'))
+    assert repr(have) == repr(want)
+    assert unpack(layout, have).tobytes() == rec.tobytes()
+
+
+def test_a_serialized_odometry_is_the_message_rclpy_builds():
+    stamp = seconds_to_stamp(77.25)
+    m = Odometry()
+    m.header.stamp, m.header.frame_id, m.child_frame_id = stamp, 'odom', 'base_link'
+    fill_pose(m.pose.pose, 1.0, -2.0, 2.9)
+    m.twist.twist.linear.x, m.twist.twist.angular.z = 0.4, -0.3
+    cov = np.zeros(36)
+    cov[[0, 35]] = 1e-4, 3e-4
+    cov[[7, 14, 21, 28]] = 1e6
+    m.twist.covariance = cov
+    have = odometry_bytes(stamp, 'odom', 'base_link', 1.0, -2.0, 2.9, 0.4, -0.3, cov)
+    assert repr(decoder_for(Odometry)(have)) == repr(_wire(m, Odometry))
+    plain = Odometry()
+    plain.header.stamp, plain.header.frame_id, plain.child_frame_id = stamp, 'map', 'base_link'
+    fill_pose(plain.pose.pose, 0.5, 0.5, 0.0)
+    assert repr(decoder_for(Odometry)(odometry_bytes(stamp, 'map', 'base_link', 0.5, 0.5, 0.0))) \
+        == repr(_wire(plain, Odometry))

@@ -47,7 +47,7 @@ from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.scenario import load_scenario_param
-from interfaces_py.pointcloud import pack
+from interfaces_py.pointcloud import pack_bytes
 from interfaces_py.runner import run_node
 
 from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
@@ -435,9 +435,9 @@ class TurretSensorNode(ContainedNode):
         for chunk in self.simulator.step(self._clock_s(), self.pose):
             events, stamp, end_tick = self.simulator.edges_message(chunk)
             if self._edges_pub is not None:
-                self._edges_pub.publish(pack(layouts.EDGES, events,
-                                             stamp=seconds_to_stamp(stamp),
-                                             frame_id=frames.TURRET))
+                self._edges_pub.publish(pack_bytes(layouts.EDGES, events,
+                                                   stamp=seconds_to_stamp(stamp),
+                                                   frame_id=frames.TURRET))
             if self.bearings is not None:
                 for batch in self.bearings.feed(events, stamp, until_tick=end_tick):
                     self._publish(batch)
@@ -481,9 +481,9 @@ class TurretSensorNode(ContainedNode):
     def _publish(self, batch: BearingBatch) -> None:
         if len(batch.records) == 0:
             return
-        self._bearings_pub.publish(pack(layouts.BEARINGS, batch.records,
-                                        stamp=seconds_to_stamp(batch.stamp),
-                                        frame_id=frames.TURRET))
+        self._bearings_pub.publish(pack_bytes(layouts.BEARINGS, batch.records,
+                                              stamp=seconds_to_stamp(batch.stamp),
+                                              frame_id=frames.TURRET))
 
     def _motor_and_fault_values(self) -> dict:
         """Measured turn rate (optical-switch period) and the fault-injection state."""

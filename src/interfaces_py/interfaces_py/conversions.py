@@ -31,15 +31,21 @@ def stamp_to_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def seconds_to_stamp(t: float):
-    """float seconds -> builtin_interfaces/Time."""
-    from builtin_interfaces.msg import Time
-
+def stamp_parts(t: float) -> tuple[int, int]:
+    """float seconds -> (sec, nanosec) of a builtin_interfaces/Time."""
     sec = math.floor(t)
     nanosec = int(round((t - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nanosec)
+    return int(sec), nanosec
+
+
+def seconds_to_stamp(t: float):
+    """float seconds -> builtin_interfaces/Time."""
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = stamp_parts(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 @dataclass(frozen=True)
@@ -66,9 +72,20 @@ def cov6_to_cov3(cov36) -> np.ndarray:
 def cov3_to_cov6(cov3: np.ndarray, *, unused_variance: float = 1e6) -> list[float]:
     """3x3 (x, y, yaw) covariance -> 36 floats, with a large variance on z/roll/pitch
     (robot_localization's convention for dimensions a 2-D filter does not estimate)."""
-    c = np.diag([0.0, 0.0, unused_variance, unused_variance, unused_variance, 0.0])
-    c[np.ix_(_COV_INDEX, _COV_INDEX)] = cov3
-    return [float(v) for v in c.reshape(-1)]
+    return cov3_to_cov6_array(cov3, unused_variance=unused_variance).tolist()
+
+
+# Where the 3x3 (x, y, yaw) block and the z/roll/pitch diagonal sit in the flat 6x6.
+_FLAT_XY_YAW = np.array([6 * r + c for r in _COV_INDEX for c in _COV_INDEX])
+_FLAT_UNUSED = np.array([14, 21, 28])
+
+
+def cov3_to_cov6_array(cov3: np.ndarray, *, unused_variance: float = 1e6) -> np.ndarray:
+    """:func:`cov3_to_cov6` as a float64 array of 36 (what a serialized message takes)."""
+    c = np.zeros(36)
+    c[_FLAT_UNUSED] = unused_variance
+    c[_FLAT_XY_YAW] = np.asarray(cov3, dtype=float).reshape(-1)
+    return c
 
 
 def _finite_or_raise(where: str, **values: float) -> None:
@@ -132,3 +149,52 @@ def pose_with_covariance_msg(t: float, frame_id: str, x: float, y: float, yaw: f
     fill_pose(msg.pose.pose, x, y, yaw)
     msg.pose.covariance = cov3_to_cov6(cov3)
     return msg
+
+
+def pose_with_covariance_bytes(t: float, frame_id: str, x: float, y: float, yaw: float,
+                               cov3: np.ndarray) -> bytes:
+    """The message of :func:`pose_with_covariance_msg`, serialized (``interfaces_py.wire``): what
+    a publisher's ``publish`` takes, for a node that publishes it at sensor rate (built and
+    serialized in ~10 µs; rclpy's object and its conversion in publish cost ~100 µs more)."""
+    from .wire import encode, message_classes
+
+    c = message_classes()
+    sec, nanosec = stamp_parts(t)
+    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+    return encode(c['geometry_msgs/msg/PoseWithCovarianceStamped'](
+        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
+            sec=sec, nanosec=nanosec), frame_id=frame_id),
+        pose=c['geometry_msgs/msg/PoseWithCovariance'](
+            pose=c['geometry_msgs/msg/Pose'](
+                position=c['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0),
+                orientation=c['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw)),
+            covariance=cov3_to_cov6_array(cov3))))
+
+
+def odometry_bytes(stamp, frame_id: str, child_frame_id: str, x: float, y: float, yaw: float,
+                   v: float = 0.0, w: float = 0.0,
+                   twist_covariance: np.ndarray | None = None) -> bytes:
+    """A serialized nav_msgs/Odometry (``interfaces_py.wire``) of a planar pose and its body twist
+    (v [m/s] forward, w [rad/s] about z), for a node publishing it at sensor rate. ``stamp``:
+    anything with ``sec`` and ``nanosec``; pose covariance zero, ``twist_covariance`` 36 floats
+    or zero."""
+    from .wire import encode, message_classes
+
+    c = message_classes()
+    vec = c['geometry_msgs/msg/Vector3']
+    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+    twist_cov = np.zeros(36) if twist_covariance is None \
+        else np.asarray(twist_covariance, dtype=np.float64)
+    return encode(c['nav_msgs/msg/Odometry'](
+        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
+            sec=int(stamp.sec), nanosec=int(stamp.nanosec)), frame_id=frame_id),
+        child_frame_id=child_frame_id,
+        pose=c['geometry_msgs/msg/PoseWithCovariance'](
+            pose=c['geometry_msgs/msg/Pose'](
+                position=c['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0),
+                orientation=c['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw)),
+            covariance=np.zeros(36)),
+        twist=c['geometry_msgs/msg/TwistWithCovariance'](
+            twist=c['geometry_msgs/msg/Twist'](linear=vec(x=float(v), y=0.0, z=0.0),
+                                               angular=vec(x=0.0, y=0.0, z=float(w))),
+            covariance=twist_cov)))

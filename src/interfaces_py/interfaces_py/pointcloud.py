@@ -127,6 +127,27 @@ def pack(layout: Layout, records: np.ndarray, *, stamp, frame_id: str):
     return msg
 
 
+def pack_bytes(layout: Layout, records: np.ndarray, *, stamp, frame_id: str) -> bytes:
+    """The message of :func:`pack`, serialized (``interfaces_py.wire``): what a publisher's
+    ``publish`` takes, for a node that publishes at sensor rate. ``stamp``: anything with
+    ``sec`` and ``nanosec``."""
+    from . import wire
+
+    c = wire.message_classes()
+    field_cls = c['sensor_msgs/msg/PointField']
+    data = np.frombuffer(encode(layout, records), dtype=np.uint8)
+    dtype = layout.dtype
+    width = len(data) // dtype.itemsize
+    return wire.encode(c['sensor_msgs/msg/PointCloud2'](
+        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
+            sec=int(stamp.sec), nanosec=int(stamp.nanosec)), frame_id=frame_id),
+        height=1, width=width,
+        fields=[field_cls(name=f.name, offset=dtype.fields[f.name][1], datatype=f.datatype,
+                          count=1) for f in layout.fields],
+        is_bigendian=False, point_step=dtype.itemsize, row_step=dtype.itemsize * width,
+        data=data, is_dense=True))
+
+
 def unpack(layout: Layout, msg) -> np.ndarray:
     """Decode a ``sensor_msgs/PointCloud2`` into a packed batch of ``layout`` (LayoutError on
     any mismatch)."""

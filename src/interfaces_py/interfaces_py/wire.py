@@ -79,3 +79,16 @@ def decoder_for(msg_type, topic: str = '') -> Callable[[bytes], Any] | None:
                             f'serialized {name} ({type(exc).__name__}: {exc})') from exc
 
     return decode
+
+
+def message_classes() -> dict[str, type]:
+    """{'geometry_msgs/msg/Pose': dataclass, ...}: the message classes of the Jazzy type store, to
+    build an outgoing message with (a plain dataclass: ~2 µs for a pose where rclpy's object,
+    whose setters check every field, takes ~30 µs)."""
+    return _store().types
+
+
+def encode(msg) -> bytes:
+    """The serialized CDR of a message built from :func:`message_classes` — what rclpy's
+    ``Publisher.publish`` takes as bytes, skipping its own conversion of a Python message."""
+    return bytes(_store().serialize_cdr(msg, msg.__msgtype__))

@@ -54,7 +54,7 @@ from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_st
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.input_gate import InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
-from interfaces_py.pointcloud import pack
+from interfaces_py.pointcloud import pack_bytes
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
 
@@ -443,7 +443,7 @@ class ReceiversNode(ContainedNode):
                 self.blacked_out += 1
 
     def _publish_records(self, rb: _Robot, records: np.ndarray, stamp) -> None:
-        rb.pub.publish(pack(layouts.DPOA, records, stamp=stamp, frame_id=self.frame_id))
+        rb.pub.publish(pack_bytes(layouts.DPOA, records, stamp=stamp, frame_id=self.frame_id))
         rb.batches += 1
         self.batches += 1
         rb.publish_times.append(time.monotonic())

@@ -40,8 +40,8 @@ from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.checks import covariance_problem
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose2d,
-                                       pose_with_covariance_msg, pose_with_covariance_to_pose2d,
-                                       stamp_to_seconds)
+                                       pose_with_covariance_bytes, pose_with_covariance_to_pose2d,
+                                       seconds_to_stamp, stamp_to_seconds)
 from interfaces_py.diagnostics import ERROR, OK, WARN, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.input_gate import DropLedger, InputGate
@@ -362,7 +362,7 @@ class LocalizationNode(ContainedNode):
         self._publish_pose(None)            # the refined pose first, then the by-product
         if out.fix is not None and self.fix_pub.get_subscription_count():
             f = out.fix
-            self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
+            self.fix_pub.publish(pose_with_covariance_bytes(f.t, self.map_frame, *f.pose, f.cov))
 
     def _on_dpoa(self, msg: PointCloud2) -> None:
         arrived = time.time_ns()
@@ -383,8 +383,8 @@ class LocalizationNode(ContainedNode):
             if not np.isfinite(cov[2, 2]):
                 cov[2, 2] = 1e6        # heading unknown to a TDOA fix alone
             yaw = f.pose[2] if math.isfinite(f.pose[2]) else 0.0
-            self.tdoa_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, f.pose[0],
-                                                           f.pose[1], yaw, cov))
+            self.tdoa_pub.publish(pose_with_covariance_bytes(f.t, self.map_frame, f.pose[0],
+                                                             f.pose[1], yaw, cov))
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self.received['initialpose'] += 1
@@ -419,10 +419,9 @@ class LocalizationNode(ContainedNode):
         t, x, P = pose
         self.last_published_t = t
         self.published += 1
-        msg = pose_with_covariance_msg(t, self.map_frame, x[0], x[1], x[2], P)
-        self.pose_pub.publish(msg)
+        self.pose_pub.publish(pose_with_covariance_bytes(t, self.map_frame, x[0], x[1], x[2], P))
         if self.odometry_pub.get_subscription_count():
-            self._publish_odometry(msg.header, x, P, twist)
+            self._publish_odometry(t, x, P, twist)
         if self._pending:
             now = time.time_ns()
             for source, sent in self._pending:
@@ -430,11 +429,12 @@ class LocalizationNode(ContainedNode):
             self._pending.clear()
         return True
 
-    def _publish_odometry(self, header, x, P, twist) -> None:
+    def _publish_odometry(self, t: float, x, P, twist) -> None:
         """The same estimate as nav_msgs/Odometry (robot_localization's output type), with the
         filter's velocity."""
         odom = Odometry()
-        odom.header = header
+        odom.header.stamp = seconds_to_stamp(t)
+        odom.header.frame_id = self.map_frame
         odom.child_frame_id = self.base_frame
         fill_pose(odom.pose.pose, x[0], x[1], x[2])
         odom.pose.covariance = cov3_to_cov6(P)

@@ -18,7 +18,7 @@ from nav_msgs.msg import Odometry
 
 from interfaces_py import frames, qos, topics
 from interfaces_py.containment import ContainedNode
-from interfaces_py.conversions import fill_pose, pose_with_covariance_to_pose2d
+from interfaces_py.conversions import odometry_bytes, pose_with_covariance_to_pose2d
 from interfaces_py.diagnostics import OK, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.params import declare, reject_unknown
@@ -100,25 +100,19 @@ class RobotSimNode(ContainedNode):
                                                      o.last_ds / dt, o.last_dyaw / dt, dt))
 
     def _odometry_msg(self, stamp, frame_id: str, x: float, y: float, yaw: float, v: float,
-                      w: float, dt: float | None) -> Odometry:
-        msg = Odometry()
-        msg.header.stamp = stamp
-        msg.header.frame_id = frame_id
-        msg.child_frame_id = frames.BASE_LINK
-        fill_pose(msg.pose.pose, x, y, yaw)
-        msg.twist.twist.linear.x = float(v)
-        msg.twist.twist.angular.z = float(w)
+                      w: float, dt: float | None) -> bytes:
+        """The serialized Odometry (``conversions.odometry_bytes``); with ``dt``, the twist
+        covariance of the wheel-odometry noise over that tick."""
+        cov = None
         if dt is not None:
             n = self.base.odometry.noise
             var_v = (n.linear_std_per_m ** 2) * abs(v) / dt + 1e-8
             var_w = (n.angular_std_per_rad ** 2 * abs(w) + n.angular_std_per_m ** 2 * abs(v)) \
                 / dt + 1e-8
-            cov = [0.0] * 36
+            cov = np.zeros(36)
             cov[0], cov[35] = var_v, var_w
-            for i in (7, 14, 21, 28):
-                cov[i] = 1e6
-            msg.twist.covariance = cov
-        return msg
+            cov[[7, 14, 21, 28]] = 1e6
+        return odometry_bytes(stamp, frame_id, frames.BASE_LINK, x, y, yaw, v, w, cov)
 
 
     def _publish_diagnostics(self) -> None:
