@@ -704,8 +704,11 @@ def test_row1_edge_stream_restart_is_followed(system):
     s.collect_edges = False
     stream = revolutions()
 
-    def feed(revs) -> None:
+    def feed(revs, shift_s: float = 0.0) -> None:
         for m in (m for rev in revs for m in rev):
+            if shift_s:                   # the same capture, stamped by a driver running now
+                m = copy.deepcopy(m)
+                m.header.stamp = seconds_to_stamp(stamp_to_seconds(m.header.stamp) + shift_s)
             n = node.counts['edge_messages']
             pub.publish(m)
             injected()
@@ -717,7 +720,12 @@ def test_row1_edge_stream_restart_is_followed(system):
     assert ok_before > 0 and node.drops.total == 0
     t_last = node.bearings.last_accepted_s
     s.spin_until(lambda: node._clock_s() - t_last > node.bearings.RESTART_S, 3.0, 'a silence')
-    feed(stream[-16:-10])              # older ticks: the "restarted" driver
+    # The "restarted" driver: older ticks (its timer started again), stamped as a driver that
+    # came back publishes them, the last one now (the recorded stamps would be seconds old).
+    # They stay after the last accepted stamp: six revolutions span 0.6 s < the silence.
+    restarted = stream[-16:-10]
+    last = stamp_to_seconds(restarted[-1][-1].header.stamp)
+    feed(restarted, shift_s=node._clock_s() - last)
     assert node.counts.get('edges_stream_restarts') == 1
     assert node.counts['detections_ok'] > ok_before + 8
     assert node.drops.total == 0, node.drops.as_values()
