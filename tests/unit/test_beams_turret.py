@@ -8,10 +8,9 @@ import pytest
 
 from beams_beacons.codes import beams_code
 from beams_sensor.decoder import decode_edges
-from beams_sensor.turret import (BeaconEmitter, PoseHistory, ReceiverModel, Trajectory,
-                                 TurretTiming, code_runs, find_windows, gate_code,
-                                 receiver_response, simulate_counts, simulate_revolution,
-                                 simulate_static_turns)
+from beams_sensor.turret import (BeaconEmitter, ReceiverModel, Trajectory, TurretTiming,
+                                 code_runs, find_windows, gate_code, receiver_response,
+                                 simulate_counts, simulate_revolution, simulate_static_turns)
 
 TIMING = TurretTiming()
 TICK_DEG = 360 / 62_400
@@ -198,23 +197,6 @@ def test_mounting_offset_is_where_the_bearing_is_measured_from():
     mid = 0.5 * (windows[0].rise_count + windows[0].fall_count) - TIMING.zero_count
     assert mid * TICK_DEG == pytest.approx(90.0, abs=1e-6)
     assert windows[0].distance_m == pytest.approx(1.0)
-
-
-def test_pose_history_interpolates_and_extrapolates_with_the_twist():
-    h = PoseHistory()
-    h.add(0.0, 0.0, 0.0, 0.0, vx=1.0, wz=math.pi / 2)
-    # Quarter circle of radius 2/pi after 1 s at 1 m/s and pi/2 rad/s.
-    x, y, yaw = h(np.array([1.0]))
-    assert (x[0], y[0], yaw[0]) == pytest.approx((2 / math.pi, 2 / math.pi, math.pi / 2))
-    h.add(1.0, 1.0, 1.0, 3.1)
-    h.add(2.0, 2.0, 3.0, -3.1)                 # yaw unwrapped: +0.083 rad, not -6.2
-    x, y, yaw = h(np.array([0.5, 1.5]))
-    assert x.tolist() == pytest.approx([0.5, 1.5]) and y.tolist() == pytest.approx([0.5, 2.0])
-    assert yaw[1] == pytest.approx(3.1 + (2 * math.pi - 6.2) / 2)
-    h.add(1.5, 9.0, 9.0, 0.0)                  # older than the newest: ignored
-    assert len(h) == 3
-    with pytest.raises(ValueError, match='finite'):
-        h.add(3.0, float('nan'), 0.0, 0.0)
 
 
 def test_trajectory_and_model_validation():

@@ -248,9 +248,9 @@ def test_classify_groups_equals_the_row_major_version(seed):
 # --------------------------------------------------------------------------------------------
 
 def _random_history(rng, n=60, dt=0.02):
-    from beams_sensor.turret import PoseHistory
+    from interfaces_py.pose_history import TwistPoseHistory
 
-    h = PoseHistory(max_age_s=2.0)
+    h = TwistPoseHistory(max_age_s=2.0)
     x, y, yaw = rng.uniform(0.5, 2.5), rng.uniform(0.5, 1.8), rng.uniform(-math.pi, math.pi)
     t = rng.uniform(0.0, 5.0)
     v, w = rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0) * (rng.random() > 0.2)
@@ -261,7 +261,7 @@ def _random_history(rng, n=60, dt=0.02):
         x += v * dt * math.cos(yaw)
         y += v * dt * math.sin(yaw)
         yaw = (yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
-        h.add(t, x, y, yaw, v, 0.0 if rng.random() < 0.7 else rng.uniform(-0.1, 0.1), w)
+        h.add(t, (x, y, yaw), (v, 0.0 if rng.random() < 0.7 else rng.uniform(-0.1, 0.1), w))
     return h
 
 
@@ -274,9 +274,11 @@ def test_pose_state_is_the_pose_function_and_its_rate(seed):
     t_last = hist.last_time
     traj = Trajectory(np.cumsum(rng.uniform(0.01, 0.1, 30)), rng.uniform(0, 3, 30),
                       rng.uniform(0, 2, 30), rng.uniform(-3, 3, 30))
+    samples = hist.times()
     times = np.concatenate([rng.uniform(t_last - 1.5, t_last + 0.2, 50), [t_last],
-                            hist._times[-5:], [hist._times[0] - 0.1, hist._times[0]]])
-    for f, ts in ((hist, times), (traj, np.concatenate([rng.uniform(-0.5, 3.5, 50), traj.t]))):
+                            samples[-5:], [samples[0] - 0.1, samples[0]]])
+    for f, ts in ((hist, times), (traj, np.concatenate([rng.uniform(-0.5, 3.5, 50),
+                                                         traj.times()]))):
         x, y, yaw = f(ts)
         for k, t in enumerate(ts.tolist()):
             st = f.state(t)
@@ -284,7 +286,7 @@ def test_pose_state_is_the_pose_function_and_its_rate(seed):
             # the rate: a one-sided difference on the side the segment continues
             eps = 1e-7
             ahead = np.array(f(np.array([t + eps]))).ravel()
-            if any(s == t for s in (f._times if f is hist else f.t.tolist())):
+            if t in f.times():
                 continue                         # a kink: either side's slope is right
             assert st[3:] == pytest.approx(tuple((ahead - np.array(st[:3])) / eps), abs=2e-5)
 
@@ -507,7 +509,8 @@ def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
     from beams_sensor.decoder import EdgeStreamDecoder
     from beams_sensor.motor import SlippingTurretTiming
     from beams_sensor.simulation import TurretSimulator
-    from beams_sensor.turret import BeaconEmitter, PoseHistory, ReceiverModel
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel
+    from interfaces_py.pose_history import TwistPoseHistory
 
     rng = np.random.default_rng(800 + seed)
     timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
@@ -524,13 +527,13 @@ def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
     slow.records = types.MethodType(_reference_records, slow)
     for d in (fast, slow):
         d.set_codes(codes)
-    hist = PoseHistory()
+    hist = TwistPoseHistory()
     x, y, yaw, t = 1.5, 1.0, 0.3, 0.0
     n_records = 0
     for _ in range(100):
         t += 0.02
         x, y, yaw = x + 0.004 * math.cos(yaw), y + 0.004 * math.sin(yaw), yaw + 0.02
-        hist.add(t, x, y, yaw, 0.2, 0.0, 1.0)
+        hist.add(t, (x, y, yaw), (0.2, 0.0, 1.0))
         for chunk in sim.step(t, hist):
             events, stamp, end = sim.edges_message(chunk)
             a = fast.feed(events, stamp, until_tick=end)

@@ -7,12 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from interfaces_py.pose_history import PoseHistory
 from irlps_receivers.cell import ReceiverCell, square_cell
 from irlps_receivers.hardware import HardwareParams
 from irlps_receivers.measurement import (BLACKED_OUT, MEASURED, NO_POSE, NO_POSE_BEFORE_READOUT,
                                          POSE_LATE, SlottedCell, dpoa_records, lagged_truth,
                                          slot_samples)
-from irlps_receivers.slots import PoseTrack, SharedF4, SlotPlan
+from irlps_receivers.slots import SharedF4, SlotPlan
 
 HW = HardwareParams()
 RECEIVERS = square_cell((1.5, 1.0), 3.0, 3.0)
@@ -20,7 +21,7 @@ IDS = np.array([1, 2, 3, 4, 5], dtype=np.uint32)
 
 
 def test_slot_samples_over_a_slot_and_for_a_fresh_robot():
-    tr = PoseTrack(max_age_s=10.0)
+    tr = PoseHistory(10.0, angle=None)
     for t in (0.95, 1.02, 1.06, 1.12):
         tr.add(t, [t, 0.0, 0.5])
     times, pos, p_m, fresh = slot_samples(tr, 1.0, 1.099)
@@ -29,14 +30,14 @@ def test_slot_samples_over_a_slot_and_for_a_fresh_robot():
     np.testing.assert_allclose(p_m, [1.099, 0.0, 0.5])
     assert not fresh
     # poses start inside the slot: the input runs from the first of them
-    tr2 = PoseTrack(max_age_s=10.0)
+    tr2 = PoseHistory(10.0, angle=None)
     for t in (1.03, 1.08, 1.12):
         tr2.add(t, [t, 0.0, 0.5])
     times, pos, _, fresh = slot_samples(tr2, 1.0, 1.099)
     assert fresh
     np.testing.assert_allclose(times, [1.03, 1.08, 1.099])
     # the readout on the first sample itself: one sample
-    tr3 = PoseTrack(max_age_s=10.0)
+    tr3 = PoseHistory(10.0, angle=None)
     tr3.add(1.099, [1.0, 0.0, 0.5])
     tr3.add(1.2, [1.0, 0.0, 0.5])
     times, _, _, fresh = slot_samples(tr3, 1.0, 1.099)

@@ -1,4 +1,4 @@
-"""IR-LPS time slots (irlps_receivers.slots): the plan, the scheduler, the pose track and the F4
+"""IR-LPS time slots (irlps_receivers.slots): the plan, the scheduler and the F4
 shared by the robots taking turns on the cell. Pure logic, hand-computed values."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from irlps_receivers.slots import (PoseTrack, SharedF4, SlotPlan, SlotScheduler,
+from irlps_receivers.slots import (SharedF4, SlotPlan, SlotScheduler,
                                    first_order_piecewise_linear, settle_residual)
 
 TAU_32HZ = 1.0 / (2.0 * math.pi * 32.0)        # 4.97359 ms
@@ -84,34 +84,6 @@ def test_scheduler_start_on_a_slot_boundary_takes_that_slot():
     s = SlotScheduler(SlotPlan(0.25, ('/a', '/b')))
     s.start(0.5)                                    # slot 2 starts exactly at 0.5 s
     assert s.next_k == 2
-
-
-def test_pose_track_interpolates_and_refuses_old_samples():
-    tr = PoseTrack(max_age_s=10.0)
-    assert tr.at(0.0) is None and tr.latest_time == -math.inf
-    assert tr.add(0.0, [0.0, 0.0, 0.5])
-    assert tr.add(1.0, [1.0, 0.0, 0.5])
-    assert not tr.add(1.0, [5.0, 5.0, 5.0])         # same stamp: refused
-    assert not tr.add(0.5, [5.0, 5.0, 5.0])         # backwards: refused
-    np.testing.assert_allclose(tr.at(0.25), [0.25, 0.0, 0.5])
-    np.testing.assert_allclose(tr.at(1.0), [1.0, 0.0, 0.5])
-    assert tr.at(1.5) is None and tr.at(-0.1) is None
-    t, p = tr.between(0.0, 1.0)                     # strictly inside: none
-    assert t.size == 0 and p.shape == (0, 3)
-    tr.add(2.0, [1.0, 2.0, 0.5])
-    t, p = tr.between(0.5, 2.5)
-    np.testing.assert_allclose(t, [1.0, 2.0])
-    np.testing.assert_allclose(p[1], [1.0, 2.0, 0.5])
-    assert tr.latest_time == 2.0 and len(tr) == 3
-
-
-def test_pose_track_forgets_old_samples():
-    tr = PoseTrack(max_age_s=1.0)
-    for k in range(31):                             # 0.0 .. 3.0 s every 0.1 s
-        tr.add(0.1 * k, [0.1 * k, 0.0, 0.5])
-    # One sample at or before (newest - max_age) is kept so that interpolation there works.
-    assert tr.at(1.95) is not None and tr.at(1.5) is None
-    assert len(tr) == 12
 
 
 def test_first_order_filter_step_and_ramp():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from interfaces_py.planar import compose, interpolate_pose, inverse, relative, wrap_angle
+from interfaces_py.planar import compose, inverse, relative, wrap_angle
 
 
 def test_wrap_angle_is_minus_pi_exclusive_pi_inclusive_for_scalars_and_arrays():
@@ -30,10 +30,3 @@ def test_compose_inverse_relative_agree_for_one_pose_and_for_arrays():
     for k in range(5):          # the float fast path gives the array path's numbers
         assert np.allclose(relative(p[k], q[k]), d[k], atol=1e-12)
         assert np.allclose(compose(p[k], d[k]), compose(p, d)[k], atol=1e-12)
-
-
-def test_interpolate_pose_takes_the_short_arc():
-    a, b = np.array([0.0, 0.0, math.pi - 0.1]), np.array([1.0, 2.0, -math.pi + 0.1])
-    mid = interpolate_pose(0.5, 0.0, a, 1.0, b)
-    assert mid[:2] == pytest.approx([0.5, 1.0])
-    assert abs(wrap_angle(mid[2] - math.pi)) < 1e-12

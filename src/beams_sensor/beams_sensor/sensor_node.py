@@ -46,6 +46,7 @@ from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stam
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.pose_history import TwistPoseHistory
 from interfaces_py.scenario import load_scenario_param
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
@@ -53,7 +54,7 @@ from interfaces_py.runner import run_node
 from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
 from .motor import SlippingTurretTiming
 from .simulation import TurretFaults, TurretSimulator
-from .turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
+from .turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel
 from .variance import bearing_variance
 
 
@@ -212,7 +213,7 @@ class TurretSensorNode(ContainedNode):
         self.beacon_map = BeaconMap()           # the one rule every node applies
         self.beacons: dict[int, tuple[float, BeaconEmitter]] = {}   # id -> (stamp, emitter)
         self._in_view: set[int] = set()      # beacons whose window was simulated (simulator)
-        self.pose = PoseHistory(max_age_s=2.0)
+        self.pose = TwistPoseHistory(max_age_s=2.0)
         # Dropped inputs by input and reason ('<input>.dropped.<reason>' in diagnostics); the
         # one input gate of each input (interfaces_py.input_gate): decode, frame, stamp window
         # (a latched beacon record is stamped when its beacon started: only the future is
@@ -333,7 +334,7 @@ class TurretSensorNode(ContainedNode):
             return
         p, vals = passed.value
         try:
-            self.pose.add(p.t, p.x, p.y, p.yaw, *vals)
+            self.pose.add(p.t, (p.x, p.y, p.yaw), vals)
         except ValueError as exc:
             self._drop('ground_truth', 'malformed', str(exc))
             return
@@ -513,7 +514,7 @@ class TurretSensorNode(ContainedNode):
         level, message = diagnostics.OK, f'{len(seen)} beacons {what}' + (
             f'; {"unseen" if self.DECODES else "out of view"}: {" ".join(map(str, unseen))} '
             f'(out of range or hidden)' if unseen else '')
-        if self.source == 'simulate' and self.pose.last_time is None:
+        if self.source == 'simulate' and not self.pose:
             level, message = diagnostics.WARN, 'no ground truth yet'
         elif self.source == 'edges' and self.bearings.origin is None:
             level, message = diagnostics.WARN, 'no zero reference yet'

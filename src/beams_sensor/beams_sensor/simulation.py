@@ -26,10 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from interfaces_py import layouts
+from interfaces_py.pose_history import TwistPoseHistory
 
 from .motor import SlippingTurretTiming
-from .turret import (BeaconEmitter, Capture, PoseHistory, ReceiverModel, capture_margin,
-                     find_windows, simulate_counts)
+from .turret import (BeaconEmitter, Capture, ReceiverModel, capture_margin, find_windows,
+                     simulate_counts)
 
 
 @dataclass(frozen=True)
@@ -122,7 +123,7 @@ class TurretSimulator:
     # The shortest chunk worth simulating [turns]: below it the per-call cost dominates.
     MIN_CHUNK_TURNS = 1.0 / 64.0
 
-    def step(self, now: float, poses: PoseHistory) -> list[CaptureChunk]:
+    def step(self, now: float, poses: TwistPoseHistory) -> list[CaptureChunk]:
         """Simulate the capture stream from where the last call stopped up to the latest count
         the ground truth covers (``poses.last_time``), in chunks split at the zero references.
         When the ground truth lags the clock ``now`` [s] by more than ground_truth_wait_s, the
@@ -137,7 +138,7 @@ class TurretSimulator:
             self.next_count = tm.revolution_start_count(
                 math.ceil((now_c - tm.zero_count) / Tt - 1e-9))
         last = poses.last_time
-        if last is None:
+        if not poses:
             self._skip(now_c, 'revolution_without_ground_truth')
             return []
         target = min(now_c, max(float(tm.count_at(last)), float(tm.count_at(now - self.gt_wait_s))))

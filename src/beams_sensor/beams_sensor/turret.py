@@ -22,7 +22,6 @@ become integer "ticks" (the integer part of the count, as a capture module latch
 
 from __future__ import annotations
 
-import bisect
 import functools
 import math
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from typing import Callable, Sequence, Union
 import numpy as np
 
 from beams_beacons.codes import beams_code, cyclic_runs
+from interfaces_py.pose_history import PoseHistory
 
 TIMER_HZ = 625_000.0            # common timer clock [Hz] (Section IV-B)
 TICKS_PER_TURN = 62_400         # 200 steps x 2 half-steps x 156 timer periods per half-step
@@ -271,12 +271,13 @@ def code_runs(code: str) -> CodeRuns:
 # Robot trajectory during a revolution
 # --------------------------------------------------------------------------------------------
 
-class Trajectory:
+class Trajectory(PoseHistory):
     """A sampled planar trajectory (t [s], x, y [m, map], yaw [rad]) usable as a pose function.
 
-    Linear interpolation between samples (yaw unwrapped first), linear extrapolation with the end
-    segments' velocity, constant for a single sample. Calling it with an array of times returns
-    (x, y, yaw) arrays.
+    The one pose history (:mod:`interfaces_py.pose_history`) with its linear policy: linear
+    between samples (yaw along the short arc), the end segments continued in a straight line
+    outside them, constant for a single sample. Called with an array of times it returns
+    (x, y, yaw) arrays; ``state(t)`` adds the velocity.
     """
 
     def __init__(self, t: Sequence[float], x: Sequence[float], y: Sequence[float],
@@ -289,170 +290,17 @@ class Trajectory:
             raise ValueError('trajectory: samples must be finite')
         if np.any(np.diff(t) <= 0):
             raise ValueError('trajectory: times must be strictly increasing')
-        self.t = t
-        self.x, self.y = arrays[0], arrays[1]
-        self.yaw = np.unwrap(arrays[2])
+        super().__init__(None, angle=2)
+        for row in zip(t.tolist(), *(a.tolist() for a in arrays)):
+            self.add(row[0], row[1:])
 
     @classmethod
     def static(cls, x: float, y: float, yaw: float) -> 'Trajectory':
         return cls([0.0], [x], [y], [yaw])
 
-    def _interp(self, t: np.ndarray, v: np.ndarray) -> np.ndarray:
-        if self.t.size == 1:
-            return np.full_like(t, v[0])
-        out = np.interp(t, self.t, v)
-        lo, hi = t < self.t[0], t > self.t[-1]
-        if np.any(lo):
-            out[lo] = v[0] + (t[lo] - self.t[0]) * (v[1] - v[0]) / (self.t[1] - self.t[0])
-        if np.any(hi):
-            out[hi] = v[-1] + (t[hi] - self.t[-1]) * (v[-1] - v[-2]) / (self.t[-1] - self.t[-2])
-        return out
-
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = np.asarray(t, dtype=float)
-        flat = t.reshape(-1)
-        return tuple(self._interp(flat, v).reshape(t.shape) for v in (self.x, self.y, self.yaw))
-
-    def state(self, t: float) -> tuple[float, float, float, float, float, float]:
-        """(x, y, yaw, dx/dt, dy/dt, dyaw/dt) at one time ``t`` [s]: the pose as ``self(t)``
-        gives it (same arithmetic), and the velocity of the segment it lies on."""
-        ts = self.t
-        n = ts.size
-        if n == 1:
-            return float(self.x[0]), float(self.y[0]), float(self.yaw[0]), 0.0, 0.0, 0.0
-        if not hasattr(self, '_lists'):
-            self._lists = (ts.tolist(), self.x.tolist(), self.y.tolist(), self.yaw.tolist())
-        tl, *vals = self._lists
-        if t < tl[0]:
-            j, ext = 0, True
-        elif t > tl[-1]:
-            j, ext = n - 2, True
-        else:
-            j, ext = min(bisect.bisect_right(tl, t) - 1, n - 2), False
-        out, rates = [], []
-        for v in vals:
-            rate = (v[j + 1] - v[j]) / (tl[j + 1] - tl[j])
-            if ext and j == 0:
-                out.append(v[0] + (t - tl[0]) * (v[1] - v[0]) / (tl[1] - tl[0]))
-            elif ext:
-                out.append(v[-1] + (t - tl[-1]) * (v[-1] - v[-2]) / (tl[-1] - tl[-2]))
-            else:
-                out.append(_interp1(t, tl, v, j))
-            rates.append(rate)
-        return out[0], out[1], out[2], rates[0], rates[1], rates[2]
-
-
-def _interp1(t: float, ts: list, v: list, j: int) -> float:
-    """``np.interp(t, ts, v)`` for one ``t`` with ts[j] <= t <= ts[j+1] (same arithmetic)."""
-    if t == ts[j]:
-        return v[j]
-    if j + 1 == len(ts) - 1 and t == ts[j + 1]:
-        return v[j + 1]
-    return (v[j + 1] - v[j]) / (ts[j + 1] - ts[j]) * (t - ts[j]) + v[j]
-
-
-def _twist_arc(th1: float, wz: float, dt, m):
-    """Heading and the arc factors (sx, cx) of a constant body twist after ``dt`` [s] from heading
-    ``th1``: the exact integration (an arc; a straight line when wz ~ 0). ``m``: ``math`` for one
-    time, ``numpy`` for an array of them (the same arithmetic)."""
-    th = th1 + wz * dt
-    if abs(wz) > 1e-9:
-        return th, (m.sin(th) - math.sin(th1)) / wz, (math.cos(th1) - m.cos(th)) / wz
-    return th, dt * math.cos(th1), dt * math.sin(th1)
-
-
-class PoseHistory:
-    """Pose function built from timestamped odometry (ground truth) as it arrives.
-
-    Between samples: linear interpolation (yaw unwrapped). After the last sample: extrapolation
-    with its twist (body-frame vx, vy [m/s], yaw rate wz [rad/s]), so a revolution that ends after
-    the latest message is still simulated with the robot moving. Before the first sample: that
-    sample's pose. Keeps ``max_age_s`` of history.
-    """
-
-    def __init__(self, max_age_s: float = 2.0) -> None:
-        if not max_age_s > 0:
-            raise ValueError(f'max_age_s must be > 0, got {max_age_s}')
-        self.max_age_s = float(max_age_s)
-        self._rows: list[tuple[float, float, float, float, float, float, float]] = []
-        self._times: list[float] = []               # the rows' times (for bisect)
-        self._array: tuple | None = None           # _rows' t, x, y, yaw as arrays, when asked
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    @property
-    def last_time(self) -> float | None:
-        return self._rows[-1][0] if self._rows else None
-
-    def add(self, t: float, x: float, y: float, yaw: float, vx: float = 0.0, vy: float = 0.0,
-            wz: float = 0.0) -> None:
-        """Append a sample; one older than the newest is ignored (returns without change)."""
-        vals = (t, x, y, yaw, vx, vy, wz)
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError('pose sample must be finite')
-        if self._rows and t <= self._rows[-1][0]:
-            return
-        if self._rows:   # unwrap yaw against the previous sample
-            prev = self._rows[-1][3]
-            yaw = prev + ((yaw - prev + math.pi) % (2 * math.pi) - math.pi)
-        self._rows.append((t, x, y, yaw, vx, vy, wz))
-        self._times.append(t)
-        while len(self._rows) > 2 and self._rows[0][0] < t - self.max_age_s:
-            self._rows.pop(0)
-            self._times.pop(0)
-        self._array = None
-
-    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if not self._rows:
-            raise ValueError('pose history is empty')
-        t = np.asarray(t, dtype=float)
-        if self._array is None:     # contiguous columns: np.interp would copy strided ones
-            self._array = tuple(np.ascontiguousarray(c) for c in np.asarray(self._rows).T[:4])
-        ts, xs, ys, yaws = self._array
-        x = np.interp(t, ts, xs)
-        y = np.interp(t, ts, ys)
-        yaw = np.interp(t, ts, yaws)
-        t1, x1, y1, th1, vx, vy, wz = self._rows[-1]
-        late = t > t1
-        if late.any():
-            th, sx, cx = _twist_arc(th1, wz, t[late] - t1, np)
-            # body (vx, vy) rotated by the heading along the arc
-            x[late] = x1 + vx * sx - vy * cx
-            y[late] = y1 + vx * cx + vy * sx
-            yaw[late] = th
-        return x, y, yaw
-
-    def state(self, t: float) -> tuple[float, float, float, float, float, float]:
-        """(x, y, yaw, dx/dt, dy/dt, dyaw/dt) at one time ``t`` [s]: the pose as ``self(t)``
-        gives it (same arithmetic), and the velocity it moves with there (the segment's between
-        samples, the twist's after the last one, zero before the first)."""
-        rows = self._rows
-        if not rows:
-            raise ValueError('pose history is empty')
-        t1, x1, y1, th1, vx, vy, wz = rows[-1]
-        if t > t1:
-            th, sx, cx = _twist_arc(th1, wz, t - t1, math)
-            c, s = math.cos(th), math.sin(th)
-            return (x1 + vx * sx - vy * cx, y1 + vx * cx + vy * sx, th,
-                    vx * c - vy * s, vx * s + vy * c, wz)
-        times = self._times
-        if t <= times[0]:
-            r = rows[0]
-            return r[1], r[2], r[3], 0.0, 0.0, 0.0
-        j = bisect.bisect_right(times, t) - 1
-        if j >= len(rows) - 1:                  # t == t1
-            r = rows[-1]
-            a = rows[-2]
-            dt = r[0] - a[0]
-            return r[1], r[2], r[3], (r[1] - a[1]) / dt, (r[2] - a[2]) / dt, (r[3] - a[3]) / dt
-        a, b = rows[j], rows[j + 1]
-        dt = b[0] - a[0]
-        rx, ry, rth = (b[1] - a[1]) / dt, (b[2] - a[2]) / dt, (b[3] - a[3]) / dt
-        if t == a[0]:
-            return a[1], a[2], a[3], rx, ry, rth
-        u = t - a[0]
-        return rx * u + a[1], ry * u + a[2], rth * u + a[3], rx, ry, rth
+        out = self.evaluate(t)
+        return out[..., 0], out[..., 1], out[..., 2]
 
 
 # --------------------------------------------------------------------------------------------
@@ -869,7 +717,7 @@ def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float
     """Simulate the capture stream of continuous timer counts [c0, c1).
 
     ``pose`` gives the robot pose in map as a function of sensor time (a :class:`Trajectory`,
-    a :class:`PoseHistory`, any callable t -> (x, y, yaw), or a fixed (x, y, yaw)); ``mount`` is
+    a ``TwistPoseHistory``, any callable t -> (x, y, yaw), or a fixed (x, y, yaw)); ``mount`` is
     the turret offset on base_link [m]. Consecutive intervals form one continuous stream: the
     emission and the windows are deterministic functions of time, and each nominal edge belongs
     to exactly one interval (windows straddling the limits are simulated whole, only their edges

@@ -27,7 +27,8 @@ from beams_beacons.codes import beams_code
 from beams_sensor.bearings import BearingsDecoder, DecoderSettings
 from beams_sensor.motor import SlippingTurretTiming
 from beams_sensor.simulation import TurretFaults, TurretSimulator
-from beams_sensor.turret import BIT_PERIOD_S, BeaconEmitter, PoseHistory, ReceiverModel
+from beams_sensor.turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel
+from interfaces_py.pose_history import TwistPoseHistory
 from interfaces_py.scenario import Scenario
 from interfaces_py.scenario_binding import irlps_available
 from irlps_receivers.cell import ReceiverCell
@@ -181,7 +182,7 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
         turn_rate_window=dp.get('turn_rate_window', 8),
         turn_rate_correction=dp.get('turn_rate_correction', True))
     decoder.set_codes(codes)
-    truth = PoseHistory(max_age_s=2.0)
+    truth = TwistPoseHistory(max_age_s=2.0)
 
     # IR-LPS: the cell serving this robot (none on a site without two receivers).
     use_beams = loc_p.get('use_beams', True) and sc.sensors['beams']
@@ -229,13 +230,13 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     t = 0.0
     next_rx = rx_period
     st = base.state
-    truth.add(t, st.x, st.y, st.yaw)
+    truth.add(t, (st.x, st.y, st.yaw))
     steps = int(round(duration_s / base_dt))
     for _ in range(steps):
         t += base_dt
         v, w = base.step(base_dt)
         st = base.state
-        truth.add(t, st.x, st.y, st.yaw, v, 0.0, w)
+        truth.add(t, (st.x, st.y, st.yaw), (v, 0.0, w))
         for ev in (fused, *fixes.values()):
             ev.add_truth(t, st.x, st.y, st.yaw)
         o = base.odometry

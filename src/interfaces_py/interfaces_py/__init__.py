@@ -9,6 +9,9 @@
 - ``params``: typed, validated parameter declaration; unknown-parameter refusal
 - ``diagnostics``: drop counters and DiagnosticStatus building
 - ``checks``: value domains of the inputs (coordinates, variances, beacon records, covariances)
+- ``input_gate``: the one input gate and drop-reason scheme of every node
+- ``planar``: angle wrap, SE(2) composition, the sensor-offset transform
+- ``pose_history``: the one time-indexed pose store (interpolation, pruning, extrapolation policies)
 - ``containment``: ``ContainedNode``, the base of every node: no callback exception ends a node
 - ``scenario``: the validated scenario file of a simulated run
 - ``runner``: the common ``main()`` of every node process

@@ -11,8 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ['wrap_angle', 'compose', 'inverse', 'relative', 'compose_jacobians',
-           'interpolate_pose']
+__all__ = ['wrap_angle', 'compose', 'inverse', 'relative', 'compose_jacobians']
 
 _TWO_PI = 2.0 * math.pi
 
@@ -85,15 +84,3 @@ def compose_jacobians(pose, inc) -> tuple[np.ndarray, np.ndarray]:
                   [s, c, 0.0],
                   [0.0, 0.0, 1.0]])
     return F, G
-
-
-def interpolate_pose(t: float, t0: float, p0, t1: float, p1) -> np.ndarray:
-    """Linear interpolation of a pose at t between (t0, p0) and (t1, p1) [s], yaw along the
-    short arc."""
-    if t1 == t0:
-        return np.asarray(p1, dtype=float).copy()
-    u = (t - t0) / (t1 - t0)
-    x0, y0, th0 = np.asarray(p0, dtype=float).tolist()
-    x1, y1, th1 = np.asarray(p1, dtype=float).tolist()
-    dth = wrap_angle(th1 - th0)
-    return np.array([x0 + u * (x1 - x0), y0 + u * (y1 - y0), wrap_angle(th0 + u * dth)])

@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from interfaces_py import layouts
+from interfaces_py.pose_history import PoseHistory
 
 from .cell import LinkState, ReceiverCell
 from .frontend import F4Lag
-from .slots import PoseTrack, SharedF4, SlotPlan, SlotScheduler
+from .slots import SharedF4, SlotPlan, SlotScheduler
 
 
 def emitter_position(x: float, y: float, yaw: float, z: float, offset) -> np.ndarray:
@@ -92,7 +93,7 @@ def lagged_truth(lagged_ranges: np.ndarray, state: LinkState) -> np.ndarray | No
     return (lagged_ranges - lagged_ranges[main])[None, :]
 
 
-def slot_samples(track: PoseTrack, t_start: float, t_m: float
+def slot_samples(track: PoseHistory, t_start: float, t_m: float
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None:
     """The emitter's input to the F4 over one slot [t_start, t_m]: (times, positions, p_m,
     fresh), p_m the position at the readout instant.
@@ -102,6 +103,7 @@ def slot_samples(track: PoseTrack, t_start: float, t_m: float
     p_m = track.at(t_m)
     if p_m is None:                          # no pose before the readout instant
         return None
+    p_m = np.array(p_m)
     p_s = track.at(t_start)
     ts, ps = track.between(t_start, t_m)
     fresh = p_s is None
@@ -112,7 +114,7 @@ def slot_samples(track: PoseTrack, t_start: float, t_m: float
         t_start, p_s = float(ts[0]), ps[0]
         ts, ps = ts[1:], ps[1:]
     times = np.concatenate([[t_start], ts, [t_m]])
-    positions = np.vstack([p_s[None, :], ps, p_m[None, :]])
+    positions = np.vstack([p_s, ps, p_m])
     if times[-1] <= times[-2]:               # readout on the first sample itself
         times, positions = times[:-1], positions[:-1]
     return times, positions, p_m, fresh
@@ -166,7 +168,7 @@ class SlottedCell:
         self.scheduler = SlotScheduler(plan, plan.n_slots + 1 + math.ceil(
             self.pose_wait_s / plan.slot_s))
         history = 2.0 + plan.cycle_s if history_s is None else history_s
-        self.tracks = {ns: PoseTrack(max_age_s=history) for ns in plan.robots}
+        self.tracks = {ns: PoseHistory(history, angle=None) for ns in plan.robots}
         self.slots_measured = 0
 
     def process(self, now: float, *, blackout: bool = False) -> list[SlotReadout]:
@@ -178,7 +180,7 @@ class SlottedCell:
             robot = plan.robot_of(k)
             track = self.tracks[robot]
             t_m = plan.measure_time(k)
-            latest = track.latest_time
+            latest = track.last_time
             if latest < t_m:
                 stale = latest < t_m - self.pose_timeout_s
                 if not stale and now - t_m < self.pose_wait_s:
@@ -196,7 +198,7 @@ class SlottedCell:
             sched.done(k)
         return out
 
-    def _measure(self, k: int, robot: str, track: PoseTrack,
+    def _measure(self, k: int, robot: str, track: PoseHistory,
                  blackout: bool) -> SlotReadout | None:
         t_start, _ = self.plan.bounds(k)
         t_m = self.plan.measure_time(k)

@@ -54,6 +54,7 @@ from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_st
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.input_gate import InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.pose_history import PoseHistory
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
@@ -63,7 +64,7 @@ from .coverage import coverage_map
 from .measurement import MEASURED, MISSED, NO_PAIR, SingleEmitterCell, SlottedCell, \
     emitter_position
 from .hardware import default_hardware_path, load_hardware
-from .slots import PoseTrack, SlotPlan, settle_residual
+from .slots import SlotPlan, settle_residual
 
 NODE_NAME = 'irlps_receivers'
 _NS_RE = re.compile(r'^(/[A-Za-z][A-Za-z0-9_]*)+$')
@@ -100,7 +101,7 @@ class _Robot:
         self.offset = offset                       # emitter on base_link x, y, z [m]
         self.drops = DropCounter()                 # of the ground_truth input, by reason
         self.gate: InputGate | None = None
-        self.track = PoseTrack(max_age_s=history_s)
+        self.track = PoseHistory(history_s, angle=None)   # the emitter's (x, y, z)
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
         self.arrival: float | None = None          # node-clock time of the last accepted pose
         self.used = True                           # single mode: latest pose already measured

@@ -25,8 +25,7 @@ and taking the angle differs from filtering the phase only at second order, insi
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -152,53 +151,6 @@ class SlotScheduler:
         """Mark slot ``k`` (and every earlier slot) as processed."""
         if self.next_k is None or k + 1 > self.next_k:
             self.next_k = k + 1
-
-
-@dataclass
-class PoseTrack:
-    """One robot's recent emitter positions (map, [m]) by time [s], for interpolation."""
-
-    max_age_s: float = 2.0
-    _t: deque = field(default_factory=deque)
-    _p: deque = field(default_factory=deque)
-
-    def add(self, t: float, position) -> bool:
-        """Append a sample; False (and nothing stored) when ``t`` is not after the last one."""
-        if self._t and t <= self._t[-1]:
-            return False
-        self._t.append(float(t))
-        self._p.append(np.asarray(position, dtype=float).copy())
-        while len(self._t) > 2 and self._t[-1] - self._t[1] > self.max_age_s:
-            self._t.popleft()
-            self._p.popleft()
-        return True
-
-    def __len__(self) -> int:
-        return len(self._t)
-
-    @property
-    def latest_time(self) -> float:
-        """Time of the newest sample [s] (-inf when empty)."""
-        return self._t[-1] if self._t else -math.inf
-
-    def at(self, t: float) -> np.ndarray | None:
-        """Position at ``t``, linear between the samples around it; None outside the samples."""
-        if not self._t or t < self._t[0] or t > self._t[-1]:
-            return None
-        ts = np.fromiter(self._t, float, len(self._t))
-        j = int(np.searchsorted(ts, t, side='left'))
-        if ts[j] == t:
-            return self._p[j].copy()
-        w = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
-        return (1.0 - w) * self._p[j - 1] + w * self._p[j]
-
-    def between(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
-        """(times, positions) of the samples strictly inside (t0, t1)."""
-        ts = np.fromiter(self._t, float, len(self._t))
-        keep = np.flatnonzero((ts > t0) & (ts < t1))
-        if keep.size == 0:
-            return np.zeros(0), np.zeros((0, 3))
-        return ts[keep], np.array([self._p[i] for i in keep])
 
 
 def first_order_piecewise_linear(y0: np.ndarray, t: np.ndarray, x: np.ndarray,

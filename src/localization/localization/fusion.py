@@ -184,14 +184,14 @@ class FusionCore:
         if not (_in_domain(x, y) and math.isfinite(yaw) and abs(t) <= MAX_TIME_S):
             self._count('odometry', 'invalid')
             return False
-        if t <= self._odom.last_t:  # (−inf before any odometry)
-            if t < self._odom.last_t - 1.0:
+        if t <= self._odom.last_time:  # (−inf before any odometry)
+            if t < self._odom.last_time - 1.0:
                 self._events['time_jumps'] = self._events.get('time_jumps', 0) + 1
                 self.reset()
                 return self.add_odometry(t, x, y, yaw)
             self._count('odometry', 'out_of_order')
             return False
-        self._odom.append(t, np.array([x, y, wrap_angle(yaw)]))
+        self._odom.add(t, (x, y, wrap_angle(yaw)))
         self._count('odometry', 'accepted')
         self._latest_t = max(self._latest_t, t)
         # provisional entries now (partly) covered by odometry: redo them with the real motion
@@ -430,7 +430,7 @@ class FusionCore:
             return None
         t_state, x, P = self._log.state_before(math.inf)
         if t is None:
-            t = max(t_state, self._odom.last_t if self._odom else t_state)
+            t = max(t_state, self._odom.last_time if self._odom else t_state)
         t = float(t)
         if t < self._log.base_t:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
@@ -469,7 +469,7 @@ class FusionCore:
     @property
     def odometry_span(self) -> tuple[float, float] | None:
         """(oldest, newest) time [s] of the stored odometry, or None before any."""
-        return (self._odom.first_t, self._odom.last_t) if self._odom else None
+        return (self._odom.first_time, self._odom.last_time) if self._odom else None
 
     def odometry_history(self) -> tuple[OdometrySample, ...]:
         """The stored odometry samples (t, pose in `odom`), oldest first, as frozen copies; the
@@ -617,7 +617,7 @@ class FusionCore:
         horizon = self._latest_t - self.config.history_s
         log = self._log
         log.prune(horizon)
-        if not log and log.base_t < horizon and self._odom and horizon <= self._odom.last_t:
+        if not log and log.base_t < horizon and self._odom and horizon <= self._odom.last_time:
             # dead reckoning (no entries): move the base forward so history stays bounded
             log.set_base(horizon, *self._propagate(log.base_t, horizon, log.base_x, log.base_P))
 

@@ -8,10 +8,12 @@ model of Thrun, Burgard & Fox, Probabilistic Robotics (2005), §5.4, whose noise
 motion.OdometryNoise — so any odometry rate works.
 
 What it holds: the samples (t, (x, y, θ)) in strictly increasing time (the caller enforces the
-order and the clock-jump rule). A query between samples interpolates (planar.interpolate_pose);
-before the first sample it returns the first; past the last it extrapolates at the constant
-velocity of the last two samples for at most ``max_extrapolation_s`` and says so (exact=False),
-which is how the core marks a measurement provisional. Pruning keeps it bounded: the core says
+order and the clock-jump rule), in the one pose history (interfaces_py.pose_history), θ wrapped
+(the SE(2) algebra of the core works on wrapped poses). A query between samples interpolates
+along the short arc; before the first sample it returns the first; past the last it
+extrapolates at the constant velocity of the last two samples for at most
+``max_extrapolation_s`` and says so (exact=False), which is how the core marks a measurement
+provisional — this policy is what the subclass adds. Pruning keeps it bounded: the core says
 from when on it may still be asked.
 """
 
@@ -23,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from interfaces_py.planar import compose, interpolate_pose, relative
+from interfaces_py.planar import compose, relative
+from interfaces_py.pose_history import PoseHistory
 
 __all__ = ['OdometryBuffer', 'OdometrySample']
 
@@ -37,30 +40,14 @@ class OdometrySample:
     pose: np.ndarray
 
 
-class OdometryBuffer:
-    """Odometry poses by time, with interpolation, bounded extrapolation and pruning."""
+class OdometryBuffer(PoseHistory):
+    """Odometry poses by time: the pose history held before its first sample and extrapolated
+    at bounded constant velocity after its newest."""
 
     def __init__(self, max_extrapolation_s: float) -> None:
         """max_extrapolation_s [s]: how far past the last sample at() extrapolates at most."""
+        super().__init__(None, angle=2, wrapped=True)
         self.max_extrapolation_s = max_extrapolation_s
-        self._t: list[float] = []
-        self._p: list[np.ndarray] = []
-        self.last_t = -math.inf
-        """Time of the newest sample [s] (−inf when empty); read it, do not set it."""
-
-    def __len__(self) -> int:
-        return len(self._t)
-
-    @property
-    def first_t(self) -> float:
-        """Time of the oldest sample [s] (IndexError when empty)."""
-        return self._t[0]
-
-    def append(self, t: float, pose: np.ndarray) -> None:
-        """Store a sample; t must be later than last_t (the caller checks)."""
-        self._t.append(t)
-        self._p.append(pose)
-        self.last_t = t
 
     def at(self, t: float) -> tuple[np.ndarray, bool]:
         """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
@@ -69,17 +56,14 @@ class OdometryBuffer:
         if not ts:
             return np.zeros(3), False
         if t <= ts[0]:
-            return self._p[0].copy(), True
+            return np.array(self._rows[0]), True
         if t <= ts[-1]:
-            i = bisect.bisect_left(ts, t)
-            if ts[i] == t:
-                return self._p[i].copy(), True
-            return interpolate_pose(t, ts[i - 1], self._p[i - 1], ts[i], self._p[i]), True
-        last = self._p[-1]
+            return np.array(PoseHistory.at(self, t)), True
+        last = np.array(self._rows[-1])
         if len(ts) < 2:
-            return last.copy(), False
+            return last, False
         dt_ext = min(t - ts[-1], self.max_extrapolation_s)
-        vel = relative(self._p[-2], last) / (ts[-1] - ts[-2])
+        vel = relative(np.array(self._rows[-2]), last) / (ts[-1] - ts[-2])
         return compose(last, vel * dt_ext), False
 
     def covers(self, t_from: float, t_to: float) -> bool:
@@ -98,20 +82,11 @@ class OdometryBuffer:
         t1 = ts[-1]
         i = max(0, min(bisect.bisect_right(ts, t1 - window_s) - 1, len(ts) - 2))
         dt = t1 - ts[i]
-        rel = relative(self._p[i], self._p[-1])
+        rel = relative(np.array(self._rows[i]), np.array(self._rows[-1]))
         h = -0.5 * float(rel[2])
         c, s = math.cos(h), math.sin(h)
         return np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) / dt
 
-    def prune(self, keep_from: float) -> None:
-        """Forget the samples older than keep_from [s], keeping the last one before it (so a
-        query at keep_from still interpolates)."""
-        ts = self._t
-        i = bisect.bisect_left(ts, keep_from) - 1
-        if i > 0:
-            del ts[:i]
-            del self._p[:i]
-
     def samples(self) -> tuple[OdometrySample, ...]:
         """The stored samples, oldest first (copies)."""
-        return tuple(OdometrySample(t, p.copy()) for t, p in zip(self._t, self._p))
+        return tuple(OdometrySample(t, np.array(p)) for t, p in zip(self._t, self._rows))
