@@ -54,6 +54,7 @@ import numpy as np
 
 from beams_sensor.turret import (BIT_PERIOD_S, SEPARATION_BITS, TICKS_PER_TURN, TIMER_HZ,
                                  ReceiverModel)
+from interfaces_py.planar import mount_point
 from interfaces_py.scenario import Scenario, load_scenario
 from irlps_receivers.cell import ReceiverCell
 from irlps_receivers.hardware import HardwareParams, default_hardware
@@ -115,8 +116,7 @@ def beacons_seen(points_xy, heading: float, beacons_xy, beacon_range_m,
     p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
     b = np.asarray(beacons_xy, dtype=float).reshape(-1, 2)
     tx, ty = float(turret_offset[0]), float(turret_offset[1])
-    c, s = math.cos(heading), math.sin(heading)
-    tur = p + np.array([c * tx - s * ty, s * tx + c * ty])     # the turret, where it sees from
+    tur = p + np.array(mount_point(0.0, 0.0, heading, tx, ty)[:2])  # where the turret sees from
     dx = b[None, :, 0] - tur[:, None, 0]
     dy = b[None, :, 1] - tur[:, None, 1]
     dist = np.hypot(dx, dy)
@@ -158,8 +158,8 @@ def irlps_information(points_xy, heading: float, cell: ReceiverCell | None,
     if cell is None:
         return np.zeros((m, 3, 3)), np.zeros(m, dtype=int)
     ox, oy, oz = (float(v) for v in emitter_offset)
-    c, s = math.cos(heading), math.sin(heading)
-    em = np.column_stack([p[:, 0] + c * ox - s * oy, p[:, 1] + s * ox + c * oy, np.full(m, oz)])
+    ex, ey, _, _ = mount_point(p[:, 0], p[:, 1], heading, ox, oy)
+    em = np.column_stack([ex, ey, np.full(m, oz)])
     st = cell.evaluate(em)
     # The weights of the ranges behind the differences (bounds.range_difference_information_grid):
     # 1/own variance of each pair's receiver, 1/shared variance for the main one.

@@ -37,7 +37,7 @@ from localization import bearing_ls
 from localization.bearing_ls import bearing_model
 from localization.bounds import range_difference_covariance
 from localization.ekf import range_difference_model
-from interfaces_py.planar import wrap_angle
+from interfaces_py.planar import mount_point, wrap_angle
 
 __all__ = ['static_site', 'Recording', 'Backend', 'LiveGraph', 'Offline', 'paired_comparison',
            'single_instant_fixes',
@@ -391,9 +391,8 @@ def predicted_run_bound(sc, seconds: float = 60.0, warmup_s: float = 2.0,
         for t in np.arange(0.0, seconds, 1.0 / dpoa_hz):
             x, y = np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2])
             th = float(np.interp(t, truth[:, 0], yaw))
-            c, s = math.cos(th), math.sin(th)
-            stt = cell.evaluate(np.array([x + c * e_off.x - s * e_off.y,
-                                          y + s * e_off.x + c * e_off.y, e_off.z]))
+            ex, ey, _, _ = mount_point(x, y, th, e_off.x, e_off.y)
+            stt = cell.evaluate(np.array([ex, ey, e_off.z]))
             idx, cov = stt.pair_covariance(0)
             if idx.size:
                 ref = float(stt.reference_var_m2[0])

@@ -1,4 +1,5 @@
-"""Planar (SE(2)) geometry shared by every package: angle wrap, pose composition (no ROS).
+"""Planar (SE(2)) geometry shared by every package: angle wrap, pose composition, the
+sensor-offset transform (no ROS).
 
 Poses are (x [m], y [m], θ [rad]), angles counter-clockwise (REP-103). One convention for every
 angle this project wraps: (−π, π]. The single-pose paths work on Python floats (the filter calls
@@ -11,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ['wrap_angle', 'compose', 'inverse', 'relative', 'compose_jacobians']
+__all__ = ['wrap_angle', 'mount_point', 'compose', 'inverse', 'relative', 'compose_jacobians']
 
 _TWO_PI = 2.0 * math.pi
 
@@ -23,6 +24,21 @@ def wrap_angle(a):
     return math.pi - (math.pi - float(a)) % _TWO_PI
 
 
+def mount_point(x, y, th, ox, oy):
+    """Where a point mounted at (ox, oy) on base_link is, for base_link at (x, y, θ):
+    (x, y) + R(θ)·(ox, oy) — the position part of pose ⊕ mount, e.g. the turret centre or the
+    IR emitter in map — and its derivative with respect to θ, R'(θ)·(ox, oy) (with respect to x
+    and y it is the identity). Returns (px, py, dpx/dθ, dpy/dθ).
+
+    Floats for a scalar θ (math.cos/sin: the filter calls it per bearing); numpy arrays
+    broadcast, θ as an array taking numpy's cos/sin."""
+    if isinstance(th, np.ndarray):
+        c, s = np.cos(th), np.sin(th)
+    else:
+        c, s = math.cos(th), math.sin(th)
+    return x + c * ox - s * oy, y + s * ox + c * oy, -s * ox - c * oy, c * ox - s * oy
+
+
 def compose(pose, inc) -> np.ndarray:
     """pose ⊕ inc: apply a body-frame increment (dx, dy, dθ) to a pose (x, y, θ).
 
@@ -32,12 +48,9 @@ def compose(pose, inc) -> np.ndarray:
     if p.shape == d.shape == (3,):  # one pose: floats, ~5x faster than 3-element ufuncs
         x, y, th = p.tolist()
         dx, dy, dth = d.tolist()
-        c, s = math.cos(th), math.sin(th)
-        return np.array([x + c * dx - s * dy, y + s * dx + c * dy,
-                         math.pi - (math.pi - (th + dth)) % _TWO_PI])
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    x = p[..., 0] + c * d[..., 0] - s * d[..., 1]
-    y = p[..., 1] + s * d[..., 0] + c * d[..., 1]
+        px, py, _, _ = mount_point(x, y, th, dx, dy)
+        return np.array([px, py, math.pi - (math.pi - (th + dth)) % _TWO_PI])
+    x, y, _, _ = mount_point(p[..., 0], p[..., 1], p[..., 2], d[..., 0], d[..., 1])
     th = wrap_angle(np.asarray(p[..., 2] + d[..., 2]))
     return np.stack([x, y, th], axis=-1)
 
@@ -76,9 +89,10 @@ def compose_jacobians(pose, inc) -> tuple[np.ndarray, np.ndarray]:
     """Jacobians of compose(pose, inc) w.r.t. pose (F) and w.r.t. inc (G), each (3, 3)."""
     th = float(pose[2])
     dx, dy = float(inc[0]), float(inc[1])
+    _, _, f02, f12 = mount_point(0.0, 0.0, th, dx, dy)
     c, s = math.cos(th), math.sin(th)
-    F = np.array([[1.0, 0.0, -s * dx - c * dy],
-                  [0.0, 1.0, c * dx - s * dy],
+    F = np.array([[1.0, 0.0, f02],
+                  [0.0, 1.0, f12],
                   [0.0, 0.0, 1.0]])
     G = np.array([[c, -s, 0.0],
                   [s, c, 0.0],

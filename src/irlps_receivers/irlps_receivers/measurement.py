@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from interfaces_py import layouts
+from interfaces_py.planar import mount_point
 from interfaces_py.pose_history import PoseHistory
 
 from .cell import LinkState, ReceiverCell
@@ -28,9 +29,9 @@ from .slots import SharedF4, SlotPlan, SlotScheduler
 def emitter_position(x: float, y: float, yaw: float, z: float, offset) -> np.ndarray:
     """The emitter (offset (x, y, z) on base_link) in map for base_link at (x, y, yaw), height
     z of base_link (0 on the floor)."""
-    c, s = math.cos(yaw), math.sin(yaw)
     ox, oy, oz = (float(v) for v in offset)
-    return np.array([x + c * ox - s * oy, y + s * ox + c * oy, z + oz])
+    ex, ey, _, _ = mount_point(x, y, yaw, ox, oy)
+    return np.array([ex, ey, z + oz])
 
 
 def dpoa_records(cell: ReceiverCell, state: LinkState, estimate: np.ndarray,

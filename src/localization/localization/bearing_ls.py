@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from interfaces_py.planar import compose, relative, wrap_angle
+from interfaces_py.planar import compose, mount_point, relative, wrap_angle
 from .triangulation import UndeterminedPoseError, _total_scalar, total_batch
 
 __all__ = ['BearingFix', 'bearing_model', 'sensor_offsets', 'best_triple_start', 'solve']
@@ -65,11 +65,7 @@ def bearing_model(pose, beacons, offsets) -> tuple[np.ndarray, np.ndarray]:
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     b = np.asarray(beacons, dtype=float).reshape(-1, 2)
     o = np.broadcast_to(np.asarray(offsets, dtype=float), (b.shape[0], 3))
-    c, s = math.cos(th), math.sin(th)
-    sx = x + c * o[:, 0] - s * o[:, 1]
-    sy = y + s * o[:, 0] + c * o[:, 1]
-    dsx_dth = -s * o[:, 0] - c * o[:, 1]
-    dsy_dth = c * o[:, 0] - s * o[:, 1]
+    sx, sy, dsx_dth, dsy_dth = mount_point(x, y, th, o[:, 0], o[:, 1])   # each sensor in map
     dx = b[:, 0] - sx
     dy = b[:, 1] - sy
     q = dx * dx + dy * dy
@@ -187,13 +183,12 @@ class _Model:
     def at(self, x: float, y: float, th: float):
         """(cost Σ w·r², residuals r, normal matrix JᵀWJ as (a00, a01, a02, a11, a12, a22),
         gradient JᵀW·r) at the pose; the same h_i and J as bearing_model."""
-        c, s = math.cos(th), math.sin(th)
         cost = a00 = a01 = a02 = a11 = a12 = a22 = g0 = g1 = g2 = 0.0
         res = []
         pi, two_pi = math.pi, _TWO_PI
         for bx, by, ox, oy, psi, z, w in self.rows:
-            dx = bx - (x + c * ox - s * oy)
-            dy = by - (y + s * ox + c * oy)
+            sx, sy, dsx, dsy = mount_point(x, y, th, ox, oy)
+            dx, dy = bx - sx, by - sy
             q = dx * dx + dy * dy
             if q == 0.0:
                 raise UndeterminedPoseError('bearing model: the sensor is at a beacon position')
@@ -201,7 +196,7 @@ class _Model:
             r = pi - (pi - (z - h)) % two_pi
             j0 = dy / q
             j1 = -dx / q
-            j2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
+            j2 = (dy * dsx - dx * dsy) / q - 1.0
             wr = w * r
             cost += wr * r
             w0, w1, w2 = w * j0, w * j1, w * j2

@@ -35,7 +35,7 @@ import numpy as np
 
 from .bearing_ls import bearing_model
 from .ekf import range_difference_model
-from interfaces_py.planar import compose, compose_jacobians, relative, wrap_angle
+from interfaces_py.planar import compose, compose_jacobians, mount_point, relative, wrap_angle
 
 from .motion import OdometryNoise
 
@@ -132,8 +132,7 @@ def range_difference_information_grid(emitters_xyz, heading: float, receivers_xy
     r = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
     w = np.asarray(weights, dtype=float).reshape(e.shape[0], r.shape[0])
     ox, oy, _ = (float(v) for v in emitter_offset)
-    c, s = math.cos(heading), math.sin(heading)
-    de_dth = np.array([-s * ox - c * oy, c * ox - s * oy])
+    de_dth = np.array(mount_point(0.0, 0.0, heading, ox, oy)[2:])   # how the emitter moves with θ
     v = e[:, None, :] - r[None, :, :]
     rho = np.linalg.norm(v, axis=2)
     g = np.empty(v.shape)

@@ -26,7 +26,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
-from interfaces_py.planar import compose, wrap_angle
+from interfaces_py.planar import compose, mount_point, wrap_angle
 
 from .motion import OdometryNoise
 from .triangulation import UndeterminedPoseError
@@ -66,9 +66,9 @@ def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
     The emitter is at (x, y, 0) + (R(θ)·(o_x, o_y), o_z) in map (base_link on the floor, z = 0)."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     ox, oy, oz = (float(v) for v in emitter_offset_xyz)
-    c, s = math.cos(th), math.sin(th)
-    e = np.array([x + c * ox - s * oy, y + s * ox + c * oy, oz])
-    de_dth = np.array([-s * ox - c * oy, c * ox - s * oy])
+    ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
+    e = np.array([ex, ey, oz])
+    de_dth = np.array([dex, dey])
     ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
     r0 = np.asarray(ref_xyz, dtype=float).reshape(3)
     vi = e[None, :] - ri
@@ -136,9 +136,9 @@ class PoseEKF:
         u0, u1, u2 = (float(v) for v in np.asarray(inc, dtype=float).reshape(3))
         xs = self.kf.x
         x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
+        # x ⊕ u and F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]] (compose, compose_jacobians)
+        px, py, f02, f12 = mount_point(x, y, th, u0, u1)
         c, s = math.cos(th), math.sin(th)
-        f02 = -s * u0 - c * u1  # F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]] (compose_jacobians)
-        f12 = c * u0 - s * u1
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
         # F·P
         q00, q01, q02 = p00 + f02 * p20, p01 + f02 * p21, p02 + f02 * p22
@@ -155,8 +155,7 @@ class PoseEKF:
             [q00 + f02 * q02 + g00, q01 + f12 * q02 + g01, q02],
             [q10 + f02 * q12 + g01, q11 + f12 * q12 + g11, q12],
             [p20 + f02 * p22, p21 + f12 * p22, p22 + v_th]])
-        self.kf.x = np.array([[x + c * u0 - s * u1], [y + s * u0 + c * u1],
-                              [wrap_angle(th + u2)]])
+        self.kf.x = np.array([[px], [py], [wrap_angle(th + u2)]])
 
     # ---- updates -----------------------------------------------------------------------------
     def _gate(self, nu, H, R, gate):
@@ -186,15 +185,14 @@ class PoseEKF:
         xs = self.kf.x
         x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
         # bearing_ls.bearing_model for one beacon (h and its Jacobian row H)
-        c, s = math.cos(th), math.sin(th)
-        dx = bx - (x + c * ox - s * oy)
-        dy = by - (y + s * ox + c * oy)
+        sx, sy, dsx, dsy = mount_point(x, y, th, ox, oy)     # the turret in map, d/dθ
+        dx, dy = bx - sx, by - sy
         q = dx * dx + dy * dy
         if q == 0.0:
             raise UndeterminedPoseError('bearing model: the sensor is at a beacon position')
         h = wrap_angle(math.atan2(dy, dx) - th - oyaw)
         h0, h1 = dy / q, -dx / q
-        h2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
+        h2 = (dy * dsx - dx * dsy) / q - 1.0
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
         r = float(variance)
         # P·Hᵀ, S = H·P·Hᵀ + R

@@ -25,6 +25,8 @@ from typing import Mapping
 
 import numpy as np
 
+from interfaces_py.planar import mount_point
+
 from . import bearing_ls, tdoa
 from .ekf import chi2_threshold
 from .odometry_buffer import OdometryBuffer
@@ -148,8 +150,7 @@ def tdoa_fix_at_base(fix: Fix, heading: float, heading_variance: float,
     """The emitter fix moved to base_link with heading θ [rad] (variance [rad²]):
     base = emitter − R(θ)·(o_x, o_y), emitter_offset (o_x, o_y, o_z) on base_link."""
     ox, oy, _ = emitter_offset
-    c, s = math.cos(heading), math.sin(heading)
-    xy = fix.emitter_xy - np.array([c * ox - s * oy, s * ox + c * oy])
+    xy = fix.emitter_xy - np.array(mount_point(0.0, 0.0, heading, ox, oy)[:2])
     C = fix.cov.copy()
     C[2, 2] = heading_variance
     return Fix(kind='tdoa', t=fix.t, pose=np.array([xy[0], xy[1], heading]), cov=C, n=fix.n,

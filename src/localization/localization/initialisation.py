@@ -25,7 +25,7 @@ from collections import deque
 
 import numpy as np
 
-from interfaces_py.planar import compose, relative, wrap_angle
+from interfaces_py.planar import compose, mount_point, relative, wrap_angle
 
 from .ekf import chi2_threshold
 from .fixes import Fix
@@ -123,8 +123,7 @@ class Initialisation:
                 return None  # map and odom displacements disagree: wait for better fixes
             phi = math.atan2(dm[1], dm[0]) - math.atan2(do[1], do[0])
             th = wrap_angle(float(od2[2]) + phi)
-            cth, sth = math.cos(th), math.sin(th)
-            xy = e2 - np.array([cth * ox - sth * oy, sth * ox + cth * oy])
+            xy = e2 - np.array(mount_point(0.0, 0.0, th, ox, oy)[:2])   # base_link under it
             u_perp = np.array([-dm[1], dm[0]]) / max(float(np.hypot(*dm)), 1e-12)
             var_th = float(u_perp @ (C1 + C2) @ u_perp) / dist ** 2
             P = np.zeros((3, 3))
