@@ -262,15 +262,12 @@ def counters(s: System) -> dict[tuple[str, str], int]:
     for source, c in s.loc.drops.items():
         for reason, n in c.by_reason.items():
             out[('localization', f'{source}.dropped.{reason}')] = n
-    for name in ('turret', 'turret_edges'):
+    for reason, n in s.nodes['receivers'].drops.by_reason.items():
+        out[('receivers', f'ground_truth.dropped.{reason}')] = n
+    for name in ('turret', 'turret_edges', *(f'beacon_{i}' for i in (1, 2, 3, 4))):
         for source, c in s.nodes[name].drops.items():
             for reason, n in c.by_reason.items():
                 out[(name, f'{source}.dropped.{reason}')] = n
-    for reason, n in s.nodes['receivers'].drops.by_reason.items():
-        out[('receivers', f'ground_truth.dropped.{reason}')] = n
-    for i in (1, 2, 3, 4):
-        for reason, n in s.nodes[f'beacon_{i}'].drops.by_reason.items():
-            out[(f'beacon_{i}', f'dropped.{reason}')] = n
     return out
 
 
@@ -600,7 +597,8 @@ def test_row1_beacons_into_localization_turrets_and_beacons(system):
                ('turret', f'beacons.dropped.{turret_reason}'): n,
                ('turret_edges', f'beacons.dropped.{turret_reason}'): n}
         if beacons:    # the beacon nodes watch the map for their own id too
-            out.update({(f'beacon_{i}', f'dropped.{loc_reason}'): n for i in (1, 2, 3, 4)})
+            out.update({(f'beacon_{i}', f'beacons.dropped.{loc_reason}'): n
+                        for i in (1, 2, 3, 4)})
         return out
 
     for case, msg in malformed_variants(layouts.BEACONS, rec(), _stamp(s.now()), frames.MAP,
@@ -613,7 +611,8 @@ def test_row1_beacons_into_localization_turrets_and_beacons(system):
         ('nan_inf', pack(layouts.BEACONS, nan, stamp=_stamp(s.now()), frame_id=frames.MAP),
          both('nonfinite_record', 'nonfinite_record', beacons=True)),
         ('empty_batch', pack(layouts.BEACONS, layouts.BEACONS.empty(0), stamp=_stamp(s.now()),
-                             frame_id=frames.MAP), both('empty_batch', 'empty_batch')),
+                             frame_id=frames.MAP), both('empty_batch', 'empty_batch',
+                                                        beacons=True)),
         ('wrong_frame', pack(layouts.BEACONS, rec(), stamp=_stamp(s.now()),
                              frame_id=frames.ODOM), both('wrong_frame', 'wrong_frame',
                                                          beacons=True)),

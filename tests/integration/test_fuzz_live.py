@@ -187,7 +187,7 @@ def test_fuzzing_every_input_kills_no_node_and_every_drop_is_counted(tmp_path, r
     Lb, Tb, Rb, Sb = (before[n] for n in ('localization', 'turret', 'receivers', 'robot_sim'))
     assert _delta(L, Lb, 'initialpose.dropped_total') == sent[topics.INITIAL_POSE]
     assert _delta(L, Lb, 'initialpose.accepted') == 0
-    assert _delta(S, Sb, 'dropped_total') == sent['ground_truth/teleport']
+    assert _delta(S, Sb, 'teleport.dropped_total') == sent['ground_truth/teleport']
     assert _delta(R, Rb, 'ground_truth.dropped_total') == sent[topics.GROUND_TRUTH]
     # the ground truth feeds the turret simulator; the beacon map both turret nodes
     TS, TSb = after['turret_simulator'], before['turret_simulator']

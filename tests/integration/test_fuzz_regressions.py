@@ -123,7 +123,7 @@ def test_a_corrupted_record_with_its_id_does_not_stop_a_running_beacon(make_node
     for bad in (_beacon(1, 2.0, 2.0, bits, 0), _beacon(1, 2.0, 2.0, 0, n)):
         beacon._on_beacons(pack(layouts.BEACONS, bad, stamp=seconds_to_stamp(1.0),
                                 frame_id=frames.MAP))
-    assert beacon.drops.by_reason == {'invalid_record': 2}
+    assert beacon.drops['beacons'].by_reason == {'invalid_record': 2}
     # a valid one is another beacon, started first: that still makes this one give way
     from interfaces_py.errors import ConfigError
     with pytest.raises(ConfigError, match='started first'):
@@ -161,4 +161,4 @@ def test_robot_sim_refuses_a_teleport_outside_map(make_node):
     sim = make_node(RobotSimNode, scenario_file=str(SCENARIO), seed=1)
     before = sim.base.state
     sim._teleport(pose_with_covariance_msg(0.0, frames.ODOM, 2.0, 1.0, 0.0, np.eye(3) * 1e-4))
-    assert sim.base.state == before and sim.drops.by_reason == {'wrong_frame_teleport': 1}
+    assert sim.base.state == before and sim.drops['teleport'].by_reason == {'wrong_frame': 1}

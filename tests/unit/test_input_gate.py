@@ -221,3 +221,26 @@ def test_the_gate_imports_no_ros():
             '("rclpy", "sensor_msgs", "nav_msgs", "geometry_msgs")))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == '[]'
+
+
+def test_drop_log_counts_what_the_gate_and_the_cores_drop():
+    from interfaces_py.drop_log import DropLog
+
+    node = SimpleNamespace(get_logger=lambda: SimpleNamespace(name='test_drop_log'))
+    ledger = DropLedger(('beacons',))
+    log = DropLog(node, ledger, throttle_s=60.0)
+    gate = InputGate('beacons', frames=('map',), max_future_s=0.5)
+    rec = layouts.BEACONS.empty(2)
+    rec['power'] = [0.04, math.nan]
+    passed = log.admit('beacons', gate.cloud(pack(layouts.BEACONS, rec, stamp=_stamp(NOW),
+                                                  frame_id='map'), NOW, layouts.BEACONS))
+    assert passed is not None and len(passed.records) == 1
+    refused = gate.cloud(pack(layouts.BEACONS, rec, stamp=_stamp(NOW + 9), frame_id='map'),
+                         NOW, layouts.BEACONS)
+    assert log.admit('beacons', refused) is None
+    log.drop('beacons', 'invalid_record', 'a code that never emits', 2)
+    log.drops('teleport', [Drop('wrong_frame')])
+    assert ledger.as_values() == {
+        'beacons.dropped_total': 4, 'beacons.dropped.future_stamp': 1,
+        'beacons.dropped.invalid_record': 2, 'beacons.dropped.nonfinite_record': 1,
+        'teleport.dropped_total': 1, 'teleport.dropped.wrong_frame': 1}

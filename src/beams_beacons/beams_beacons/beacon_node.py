@@ -9,9 +9,11 @@ the same node with the beacon's measured position and code (drift 0).
 Start-up refuses, with a ConfigError (the process exits 2): an invalid code (validate_codes), or an
 id already used by another beacon. For the latter the node listens on ``/beams/beacons`` for
 ``startup_check_s`` before publishing; if two start together, the one with the later stamp gives
-way. Only a record describing a possible beacon counts as another beacon: a malformed message or a
-corrupted record (impossible code, power, phase, position: ``interfaces_py.checks``) is ignored
-and counted by reason, reported with the beacon's state on ``/diagnostics``.
+way. Only a record describing a possible beacon counts as another beacon: a message the input gate
+refuses (``interfaces_py.input_gate``, as every node reading ``/beams/beacons``: malformed, another
+frame, stamped ahead of the clock, empty, NaN/Inf records) or a corrupted record (impossible code,
+power, phase, position: ``interfaces_py.checks``) is ignored and counted by reason, reported with
+the beacon's state on ``/diagnostics`` as ``beacons.dropped.<reason>``.
 """
 
 from __future__ import annotations
@@ -28,10 +30,12 @@ from interfaces_py import frames, layouts, qos, topics
 from interfaces_py.checks import beacon_record_problems
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import stamp_to_seconds
-from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.diagnostics import OK, WARN, make_array, make_status
+from interfaces_py.drop_log import DropLog
+from interfaces_py.errors import ConfigError
+from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown
-from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
-from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
+from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
 
 from .codes import (BIT_PERIOD_S, MAX_CODE_BITS, CodeWarning, beams_code, code_to_bits,
@@ -89,7 +93,13 @@ class BeaconNode(ContainedNode):
         self.phase = float(phase)
         self.stamp = self.get_clock().now().to_msg()   # the phase is given at this instant
         self.published = False
-        self.drops = DropCounter()   # ignored /beams/beacons messages, by reason
+        # The /beams/beacons messages ignored, by reason: the input gate every reader of the
+        # beacon map applies (a latched record is stamped when its beacon started: only the
+        # future is refused), then the content of the records with this beacon's id.
+        self.gate = InputGate('beacons', frames=(frames.MAP,),
+                              max_future_s=self.MAX_FUTURE_STAMP_S)
+        self.drops = DropLedger(('beacons',))
+        self.drop_log = DropLog(self, self.drops)
 
         self._pub = self.create_publisher(PointCloud2, topics.BEACONS, qos.LATCHED)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
@@ -159,34 +169,15 @@ class BeaconNode(ContainedNode):
         self._diag.publish(make_array(self.get_clock().now().to_msg(), [make_status(
             f'{self.get_name()}: beacon', level, message, values, hardware_id='beams_beacon')]))
 
-    def _ignore(self, reason: str, detail: str) -> None:
-        self.drops.count(reason)
-        self.get_logger().warning(f'ignoring a {topics.BEACONS} message ({reason}): {detail}',
-                                  throttle_duration_sec=5.0)
-
     def _on_beacons(self, msg: PointCloud2) -> None:
         """Watch the beacon map for another beacon using this id. Only a well-formed record (map
         frame, finite values, a stamp not ahead of the clock) can make this beacon give way: a
         malformed or corrupted message is ignored and counted, never a reason to stop."""
-        try:
-            recs = unpack(layouts.BEACONS, msg)
-        except LayoutError as exc:
-            self._ignore('malformed', str(exc))
+        passed = self.drop_log.admit('beacons', self.gate.cloud(
+            msg, self.get_clock().now().nanoseconds * 1e-9, layouts.BEACONS))
+        if passed is None:
             return
-        if msg.header.frame_id != frames.MAP:
-            self._ignore('wrong_frame', f'frame_id {msg.header.frame_id!r}, expected '
-                                        f'{frames.MAP!r}')
-            return
-        ahead = stamp_to_seconds(msg.header.stamp) - self.get_clock().now().nanoseconds * 1e-9
-        if ahead > self.MAX_FUTURE_STAMP_S:
-            self._ignore('future_stamp', f'stamp {ahead:.3f} s ahead of the clock')
-            return
-        finite = np.ones(len(recs), dtype=bool)
-        for name in nonfinite_fields(recs):
-            finite &= np.isfinite(recs[name])
-        if not np.all(finite):
-            self._ignore('nonfinite_record', f'{int(np.sum(~finite))} record(s) with NaN/Inf')
-            recs = recs[finite]
+        recs = passed.records
         mine = (msg.header.stamp.sec, msg.header.stamp.nanosec) == \
             (self.stamp.sec, self.stamp.nanosec)
         same_id = recs[recs['beacon_id'] == self.beacon_id]
@@ -194,7 +185,8 @@ class BeaconNode(ContainedNode):
         # (impossible code, power, phase, position) is no other beacon.
         problems = beacon_record_problems(same_id)
         for problem in filter(None, problems):
-            self._ignore('invalid_record', f'a record with id {self.beacon_id}: {problem}')
+            self.drop_log.drop('beacons', 'invalid_record',
+                               f'a record with id {self.beacon_id}: {problem}')
         for rec in same_id[[p is None for p in problems]]:
             same = mine and np.isclose(rec['phase'], self.phase, rtol=0, atol=1e-15) and \
                 (float(rec['x']), float(rec['y']), float(rec['z'])) == self.position

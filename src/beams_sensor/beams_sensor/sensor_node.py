@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -44,6 +43,7 @@ from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stamp_to_seconds
 from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.drop_log import DropLog
 from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.pose_history import TwistPoseHistory
@@ -219,6 +219,7 @@ class TurretSensorNode(ContainedNode):
         # (a latched beacon record is stamped when its beacon started: only the future is
         # refused), empty, NaN/Inf records, order.
         self.drops = DropLedger(('beacons', 'edges', 'ground_truth'))
+        self.drop_log = DropLog(self, self.drops)      # counted, logged (throttled)
         window = dict(max_future_s=self.MAX_FUTURE_STAMP_S, max_age_s=self.MAX_STAMP_AGE_S)
         self.gates = {
             'beacons': InputGate('beacons', frames=(frames.MAP,),
@@ -255,23 +256,6 @@ class TurretSensorNode(ContainedNode):
     # Plausibility limits of the input checks (a message's stamp against this node's clock) [s].
     MAX_FUTURE_STAMP_S = 0.5
     MAX_STAMP_AGE_S = 5.0
-    def _drop(self, source: str, reason: str, detail: str, n: int = 1) -> None:
-        """Count ``n`` dropped inputs of ``source`` under ``reason`` (diagnostics
-        '<source>.dropped.<reason>') and log, throttled per (source, reason) (a logger object
-        each: rclpy throttles per object)."""
-        self.drops.count(source, reason, n)
-        loggers = self.__dict__.setdefault('_drop_loggers', {})
-        if (source, reason) not in loggers:
-            loggers[(source, reason)] = rclpy.logging.get_logger(self.get_logger().name)
-        loggers[(source, reason)].warning(f'dropped {source} input ({reason}): {detail}',
-                                          throttle_duration_sec=5.0)
-
-    def _gate(self, source: str, result):
-        """Count the drops of an ``InputGate`` result; the result when it passed, else None."""
-        for d in result.drops:
-            self._drop(source, d.reason, d.detail, d.n)
-        return result if result.ok else None
-
     def _clock_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -280,8 +264,8 @@ class TurretSensorNode(ContainedNode):
         an old stamp is normal; a stamp ahead of the clock, another frame, NaN/Inf or an
         impossible code is dropped. Two beacons claiming one id: the one that started first
         stays (beacon_node's rule); the same beacon re-announced later (a restart) replaces it."""
-        passed = self._gate('beacons', self.gates['beacons'].cloud(msg, self._clock_s(),
-                                                                   layouts.BEACONS))
+        passed = self.drop_log.admit('beacons', self.gates['beacons'].cloud(
+            msg, self._clock_s(), layouts.BEACONS))
         if passed is None:
             return
         recs, stamp = passed.records, passed.stamp
@@ -308,8 +292,8 @@ class TurretSensorNode(ContainedNode):
 
         update = self.beacon_map.update(recs, stamp, accept)
         for reason, bid, detail in update.refused:
-            self._drop('beacons', 'invalid_record' if reason == 'invalid'
-                       else 'conflicting_beacon_id', f'beacon {bid}: {detail}')
+            self.drop_log.drop('beacons', 'invalid_record' if reason == 'invalid'
+                               else 'conflicting_beacon_id', f'beacon {bid}: {detail}')
         for bid in update.changed:
             e = built[self.beacon_map.beacons[bid]]     # the record the map kept
             if abs(e.bit_period_s - self.bit_period_s) > 1e-3 * self.bit_period_s:
@@ -328,7 +312,7 @@ class TurretSensorNode(ContainedNode):
         """The simulated robot's true pose and twist (map). NaN/Inf, a non-unit quaternion,
         another frame, a stamp off the clock or older than the last sample: dropped and counted,
         so that one bad message cannot freeze or teleport the simulated world."""
-        passed = self._gate('ground_truth', self.gates['ground_truth'].pose(
+        passed = self.drop_log.admit('ground_truth', self.gates['ground_truth'].pose(
             msg, self._clock_s(), _ground_truth))
         if passed is None:
             return
@@ -336,7 +320,7 @@ class TurretSensorNode(ContainedNode):
         try:
             self.pose.add(p.t, (p.x, p.y, p.yaw), vals)
         except ValueError as exc:
-            self._drop('ground_truth', 'malformed', str(exc))
+            self.drop_log.drop('ground_truth', 'malformed', str(exc))
             return
         self._simulate()
 
@@ -346,9 +330,8 @@ class TurretSensorNode(ContainedNode):
         NaN/Inf or fractional tick fails the codec's integer check), frame, stamp, empty; then
         the decoder's stream gate: ticks going back ('out_of_order': a duplicated or late
         message) and ticks that do not follow the stamps ('tick_jump')."""
-        passed = self._gate('edges', self.gates['edges'].cloud(msg, self._clock_s(),
-                                                               layouts.EDGES,
-                                                               validate=_edge_values))
+        passed = self.drop_log.admit('edges', self.gates['edges'].cloud(
+            msg, self._clock_s(), layouts.EDGES, validate=_edge_values))
         if passed is None:
             return None
         ev, stamp = passed.records, passed.stamp
@@ -356,7 +339,8 @@ class TurretSensorNode(ContainedNode):
         restarts = self.bearings.counts['edges_stream_restarts']
         reason = self.bearings.accept(ticks, ev['kind'], stamp, self._clock_s())
         if reason is not None:
-            self._drop('edges', reason, f'ticks from {ticks[0]} do not follow the stream')
+            self.drop_log.drop('edges', reason,
+                               f'ticks from {ticks[0]} do not follow the stream')
             return None
         if self.bearings.counts['edges_stream_restarts'] > restarts:
             self.get_logger().warning(f'{topics.EDGES}: stream restarted (ticks went back to '

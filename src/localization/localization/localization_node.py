@@ -29,7 +29,6 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
@@ -44,6 +43,7 @@ from interfaces_py.conversions import (cov3_to_cov6, fill_pose, odometry_to_pose
                                        stamp_to_seconds)
 from interfaces_py.diagnostics import ERROR, OK, WARN, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.drop_log import DropLog
 from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.runner import run_node
@@ -201,7 +201,7 @@ class LocalizationNode(ContainedNode):
         self.last_arrival = {k: None for k in self.drops}
         self.last_published_t = -math.inf
         self.published = 0
-        self._drop_loggers: dict[tuple[str, str], object] = {}
+        self.drop_log = DropLog(self, self.drops, throttle_s=2.0)   # counted, logged
         # The one input gate (interfaces_py.input_gate) of each input: decode, frame, stamp
         # window, empty batch, NaN/Inf records, duplicates (the last 256 messages). The odometry
         # order and the content checks (ids, variances, rewind window) are LocalizationInputs'.
@@ -275,40 +275,19 @@ class LocalizationNode(ContainedNode):
         xyz = np.asarray(positions, dtype=float).reshape(-1, 3)
         return {int(i): xyz[k] for k, i in enumerate(ids)}
 
-    def _drop(self, source: str, reason: str, detail: str = '', n: int = 1) -> None:
-        """Count ``n`` dropped messages/records of ``source`` under ``reason`` and log it,
-        throttled per (source, reason) so that one fault cannot hide another in the log."""
-        self.drops.count(source, reason, n)
-        logger = self._drop_loggers.get((source, reason))
-        if logger is None:
-            # a logger object of its own (same name): rclpy throttles per object and call site
-            logger = rclpy.logging.get_logger(self.get_logger().name)
-            self._drop_loggers[(source, reason)] = logger
-        logger.warning(f'{source}: dropped {n} ({reason}){": " + detail if detail else ""}',
-                       throttle_duration_sec=2.0)
-
     def _now(self) -> float:
         return stamp_to_seconds(self.get_clock().now().to_msg())
-
-    def _gate(self, source: str, result):
-        """Count the drops of an ``InputGate`` result; the result when it passed, else None."""
-        for d in result.drops:
-            self._drop(source, d.reason, d.detail, d.n)
-        return result if result.ok else None
-
-    def _drops(self, source: str, outcome) -> None:
-        for d in outcome.drops:
-            self._drop(source, d.reason, d.detail, d.n)
 
     # -- callbacks -------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
-        passed = self._gate('odom', self.gates['odom'].pose(msg, self._now(), _odometry))
+        passed = self.drop_log.admit('odom', self.gates['odom'].pose(msg, self._now(),
+                                                                     _odometry))
         if passed is None:
             return
         p = passed.value
         out = self.inputs.odometry(p.t, p.x, p.y, p.yaw, self._now())
-        self._drops('odom', out)
+        self.drop_log.drops('odom', out.drops)
         if not out.fused:
             return
         self.last_arrival['odom'] = self._now()
@@ -321,18 +300,18 @@ class LocalizationNode(ContainedNode):
         beacons claiming one id: the one announced first (the earliest stamp) stays, the rule
         every node applies (``interfaces_py.beacon_map``; 'conflicting_beacon_id')."""
         self.received['beacons'] += 1
-        passed = self._gate('beacons', self.gates['beacons'].cloud(msg, self._now(),
-                                                                   layouts.BEACONS))
+        passed = self.drop_log.admit('beacons', self.gates['beacons'].cloud(
+            msg, self._now(), layouts.BEACONS))
         if passed is None:
             return
         batch, t = passed.records, passed.stamp
         update = self.beacon_map.update(batch, t)
         for reason, bid, detail in update.refused:
             if reason == 'invalid':   # e.g. an id > 2^31-1: bearings carry an int32 id
-                self._drop('beacons', 'invalid_record', f'beacon {bid}: {detail}')
+                self.drop_log.drop('beacons', 'invalid_record', f'beacon {bid}: {detail}')
             else:
                 self.get_logger().error(detail, throttle_duration_sec=5.0)
-                self._drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
+                self.drop_log.drop('beacons', 'conflicting_beacon_id', f'beacon {bid}')
         if update.changed:
             self.core.set_beacon_map(self.beacon_map.xy())
         self.used['beacons'] += update.usable
@@ -347,12 +326,12 @@ class LocalizationNode(ContainedNode):
     def _on_bearings(self, msg: PointCloud2) -> None:
         arrived = time.time_ns()
         self.received['bearings'] += 1
-        passed = self._gate('bearings', self.gates['bearings'].cloud(msg, self._now(),
-                                                        layouts.BEARINGS))
+        passed = self.drop_log.admit('bearings', self.gates['bearings'].cloud(
+            msg, self._now(), layouts.BEARINGS))
         if passed is None:
             return
         out = self.inputs.bearings(passed.stamp, passed.records)
-        self._drops('bearings', out)
+        self.drop_log.drops('bearings', out.drops)
         if not out.fused:
             return
         self._fused('bearings', arrived)
@@ -364,12 +343,12 @@ class LocalizationNode(ContainedNode):
     def _on_dpoa(self, msg: PointCloud2) -> None:
         arrived = time.time_ns()
         self.received['dpoa'] += 1
-        passed = self._gate('dpoa', self.gates['dpoa'].cloud(msg, self._now(),
-                                                        layouts.DPOA))
+        passed = self.drop_log.admit('dpoa', self.gates['dpoa'].cloud(
+            msg, self._now(), layouts.DPOA))
         if passed is None:
             return
         out = self.inputs.dpoa(passed.stamp, passed.records)
-        self._drops('dpoa', out)
+        self.drop_log.drops('dpoa', out.drops)
         if not out.fused:
             return
         self._fused('dpoa', arrived)
@@ -389,14 +368,14 @@ class LocalizationNode(ContainedNode):
         # Stamp 0 (tools that leave it unset) means "now"; a set stamp must be plausible: a pose
         # stamped ahead of the clock would move the filter into the future, one older than
         # max_stamp_age_s (or negative) no longer says where the robot is.
-        passed = self._gate('initialpose', self.gates['initialpose'].pose(
+        passed = self.drop_log.admit('initialpose', self.gates['initialpose'].pose(
             msg, self._now(), pose_with_covariance_to_pose2d))
         if passed is None:
             return
         p = passed.value
         problem = covariance_problem(p.cov)
         if problem is not None:
-            self._drop('initialpose', problem, f'x, y, yaw covariance {p.cov.tolist()}')
+            self.drop_log.drop('initialpose', problem, f'x, y, yaw covariance {p.cov.tolist()}')
             return
         t = p.t if p.t != 0 else max(self.core.latest_time, self._now())
         self.core.set_pose(t, p.x, p.y, p.yaw, p.cov)

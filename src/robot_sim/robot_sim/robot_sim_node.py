@@ -4,9 +4,12 @@ Topics (relative, so a namespace applies):
 - ``ground_truth/odom`` nav_msgs/Odometry in ``map`` -- evaluation and the sensor simulators only
 - ``odom`` nav_msgs/Odometry ``odom`` -> ``base_link`` with twist -- what a real base driver gives
 - ``ground_truth/teleport`` geometry_msgs/PoseWithCovarianceStamped in ``map`` -- moves the true
-  robot (kidnapping tests); odometry does not see it, as on a real robot. A pose that does not
-  convert, or in another frame, is dropped and counted
+  robot (kidnapping tests); odometry does not see it, as on a real robot. A request the input
+  gate refuses (``interfaces_py.input_gate``: a pose that does not convert -- NaN/Inf, beyond
+  range, not a unit quaternion, a non-finite covariance -- or in another frame) is dropped and
+  counted; its stamp is not checked (a request is acted on when it arrives)
 - ``/diagnostics``: ticks published and the dropped teleport requests by reason
+  (``teleport.dropped.<reason>``)
 """
 
 from __future__ import annotations
@@ -19,8 +22,10 @@ from nav_msgs.msg import Odometry
 from interfaces_py import frames, qos, topics
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import fill_pose, pose_with_covariance_to_pose2d
-from interfaces_py.diagnostics import OK, DropCounter, make_array, make_status
-from interfaces_py.errors import ConfigError, LayoutError
+from interfaces_py.diagnostics import OK, make_array, make_status
+from interfaces_py.drop_log import DropLog
+from interfaces_py.errors import ConfigError
+from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
@@ -53,7 +58,9 @@ class RobotSimNode(ContainedNode):
         self.base = SimulatedBase(t.waypoints, t.speed_mps, t.loop, t.max_yaw_rate_rps,
                                   robot.initial_pose, OdometryNoise(**sc.noise['odometry']),
                                   np.random.default_rng(None if seed < 0 else seed))
-        self.drops = DropCounter()
+        self.gate = InputGate('teleport', frames=(frames.MAP,))   # the true pose lives in map
+        self.drops = DropLedger(('teleport',))
+        self.drop_log = DropLog(self, self.drops)
         self.truth_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH, qos.RELIABLE)
         self.odom_pub = self.create_publisher(Odometry, topics.ODOM, qos.SENSOR_PUB)
         self.create_subscription(PoseWithCovarianceStamped, TELEPORT, self._teleport,
@@ -68,17 +75,11 @@ class RobotSimNode(ContainedNode):
                                f'{t.speed_mps} m/s, start ({x0:.2f}, {y0:.2f}, {yaw0:.2f})')
 
     def _teleport(self, msg: PoseWithCovarianceStamped) -> None:
-        try:
-            p = pose_with_covariance_to_pose2d(msg)
-        except LayoutError as exc:
-            self.drops.count('malformed_teleport')
-            self.get_logger().warn(f'teleport dropped: {exc}', throttle_duration_sec=5.0)
+        passed = self.drop_log.admit('teleport', self.gate.pose(
+            msg, self.get_clock().now().nanoseconds * 1e-9, pose_with_covariance_to_pose2d))
+        if passed is None:
             return
-        if p.frame_id != frames.MAP:      # the true pose lives in map; another frame is a mistake
-            self.drops.count('wrong_frame_teleport')
-            self.get_logger().warn(f'teleport dropped: frame_id {p.frame_id!r}, expected '
-                                   f'{frames.MAP!r}', throttle_duration_sec=5.0)
-            return
+        p = passed.value
         self.get_logger().warn(f'teleported to ({p.x:.2f}, {p.y:.2f}, {p.yaw:.2f})')
         self.base.teleport(p.x, p.y, p.yaw)
 
