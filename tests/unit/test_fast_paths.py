@@ -1,14 +1,19 @@
-"""The optimised turret, decoder and localization paths against their straightforward versions.
+"""The optimised turret, decoder and localization paths against independent references.
 
-Each ``_reference_*`` function below is the code as it was before it was optimised (issue 10's
-offline speed, issue 14's Table II time), kept here verbatim as the specification: the fast path
-must give the same outputs on random cases (bit-identical where the arithmetic is the same,
-within rounding where only the evaluation order changed). No timing here: speed is measured by
-``bench/bench_sim.py``.
+The fast paths (issue 10's offline speed, issue 14's Table II time) are checked on random cases
+against something written another way, so that the two can disagree: the bursts of a window
+walked bit by bit (gate_code), the decoder's rules applied group by group from the code strings
+(classify_groups), the receiver output sampled at every tick from the model's equations
+(simulate_counts), each BEARINGS field from the layout's definition (the decoder's records), the
+analytic-derivative Newton against the finite-difference one (find_windows), a pose history's
+state against its own vectorised evaluation and finite differences. No timing here: speed is
+measured by ``bench/bench_sim.py``.
 """
 
 from __future__ import annotations
 
+import collections
+import itertools
 import math
 
 import numpy as np
@@ -16,59 +21,37 @@ import pytest
 
 from beams_beacons.codes import beams_code
 from beams_sensor.bearings import STATUS_CODE
-from beams_sensor.decoder import (STATUS_COLLISION, STATUS_INVALID, STATUS_OK, CodeBook,
-                                  GroupClassification)
-from beams_sensor.turret import (Capture, CodeRuns, capture_margin, code_runs, find_windows,
-                                 gate_code, merge_bursts, receiver_response)
+from beams_sensor.decoder import STATUS_COLLISION, STATUS_INVALID, STATUS_OK
+from beams_sensor.turret import code_runs, gate_code
 from interfaces_py import layouts
+from interfaces_py.planar import mount_point
 
 RNG_SEEDS = range(40)
 
 
 # --------------------------------------------------------------------------------------------
-# turret.gate_code: searchsorted of the cut runs instead of a grid and a stable argsort
+# turret.gate_code: searchsorted of the cut runs, checked against the bits one by one
 # --------------------------------------------------------------------------------------------
 
-def _reference_compact(keep, *arrays):
-    if keep.size == 0:
-        return arrays
-    order = np.argsort(~keep, axis=1, kind='stable')
-    n = keep.sum(axis=1)
-    width = int(n.max()) if n.size else 0
-    order = order[:, :width]
-    pad = np.arange(width)[None, :] >= n[:, None]
-    out = []
-    for a in arrays:
-        b = np.take_along_axis(a, order, axis=1)
-        b[pad] = np.nan
-        out.append(b)
-    return tuple(out)
-
-
-def _reference_gate_code(c_rise, c_fall, u_rise, u_fall, runs: CodeRuns):
-    c_r = np.atleast_1d(np.asarray(c_rise, dtype=float))
-    c_f = np.atleast_1d(np.asarray(c_fall, dtype=float))
-    u_r = np.atleast_1d(np.asarray(u_rise, dtype=float))
-    u_f = np.atleast_1d(np.asarray(u_fall, dtype=float))
-    M = c_r.size
-    if M == 0:
-        return np.zeros((0, 0)), np.zeros((0, 0))
-    if runs.constant:
-        return c_r[:, None].copy(), c_f[:, None].copy()
-    L = runs.length
-    base = np.floor(u_r / L) * L
-    ur, uf = u_r - base, u_f - base
-    n_rep = int(np.ceil(np.max(uf) / L)) + 2
-    reps = (np.arange(n_rep, dtype=float) - 1.0) * L
-    S = (reps[:, None] + runs.on_start[None, :]).reshape(-1)[None, :]
-    E = (reps[:, None] + runs.on_end[None, :]).reshape(-1)[None, :]
-    s = np.maximum(S, ur[:, None])
-    e = np.minimum(E, uf[:, None])
-    valid = e > s
-    scale = (c_f - c_r) / (uf - ur)
-    s = c_r[:, None] + (s - ur[:, None]) * scale[:, None]
-    e = c_r[:, None] + (e - ur[:, None]) * scale[:, None]
-    return _reference_compact(valid, s, e)
+def _bursts_bit_by_bit(c_r: float, c_f: float, u_r: float, u_f: float, code: str) -> list:
+    """E AND R_0 of one window from the definition (Section VI-A): during bit k (emission
+    position u in [k, k+1)) the carrier is on when the code's symbol k mod L is 1; a burst is a
+    maximal stretch of 'on' inside the window [u_r, u_f], mapped to counts along the window
+    (u and the count are both linear in time). A plain walk over the bits the window covers."""
+    out, start, end = [], None, None
+    k = math.floor(u_r)
+    while k < u_f:
+        if code[k % len(code)] == '1':          # every bit visited overlaps the window
+            start = max(float(k), u_r) if start is None else start
+            end = min(k + 1.0, u_f)
+        elif start is not None:
+            out.append((start, end))
+            start = None
+        k += 1
+    if start is not None:
+        out.append((start, end))
+    per_bit = (c_f - c_r) / (u_f - u_r)
+    return [(c_r + (a - u_r) * per_bit, c_r + (b - u_r) * per_bit) for a, b in out]
 
 
 CODES = ['110', '1011', beams_code(1, 5), beams_code(3, 5), beams_code(2, 7), '1' * 5 + '0',
@@ -76,7 +59,7 @@ CODES = ['110', '1011', beams_code(1, 5), beams_code(3, 5), beams_code(2, 7), '1
 
 
 @pytest.mark.parametrize('seed', RNG_SEEDS)
-def test_gate_code_equals_the_grid_version(seed):
+def test_gate_code_cuts_the_bursts_the_bits_give(seed):
     rng = np.random.default_rng(seed)
     code = CODES[seed % len(CODES)]
     M = int(rng.integers(1, 300))
@@ -88,102 +71,106 @@ def test_gate_code_equals_the_grid_version(seed):
     if seed % 3 == 0:
         u_r = np.round(u_r)                       # windows opening exactly on a bit boundary
     u_f = u_r + width_bits
-    got = gate_code(c_r, c_f, u_r, u_f, code_runs(code))
-    want = _reference_gate_code(c_r, c_f, u_r, u_f, code_runs(code))
-    for g, w in zip(got, want):
-        assert g.shape == w.shape
-        np.testing.assert_array_equal(g, w)
+    start, end = gate_code(c_r, c_f, u_r, u_f, code_runs(code))
+    assert start.shape == end.shape and start.shape[0] == M
+    widest = 0
+    for m in range(M):
+        want = _bursts_bit_by_bit(*(float(v[m]) for v in (c_r, c_f, u_r, u_f)), code)
+        n = int(np.isfinite(start[m]).sum())
+        assert n == len(want), m
+        assert np.all(np.isnan(start[m, n:])) and np.all(np.isnan(end[m, n:]))   # padding
+        np.testing.assert_allclose(start[m, :n], [w[0] for w in want], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(end[m, :n], [w[1] for w in want], rtol=0, atol=1e-6)
+        widest = max(widest, n)
+    assert start.shape[1] == widest                # no column of padding only
 
 
 # --------------------------------------------------------------------------------------------
-# decoder.classify_groups: (K, G) layout, bincount votes instead of np.add.at
+# decoder.classify_groups: (K, G) arrays, lookup tables and bincount votes, checked against a
+# walk over each group's durations with the code family's runs
 # --------------------------------------------------------------------------------------------
 
-_NONE, _AMBIGUOUS = -1, -2
+def _cyclic_runs(code: str) -> list[tuple[str, int]]:
+    """(symbol, length) of the runs of a code emitted in a loop, from a burst after a gap."""
+    k = next(i for i in range(len(code)) if code[i] == '1' and code[i - 1] == '0')
+    return [(sym, len(list(grp))) for sym, grp in itertools.groupby(code[k:] + code[:k])]
 
 
-def _reference_classify_groups(rise: np.ndarray, fall: np.ndarray, n_bursts: np.ndarray,
-                                book: CodeBook, *,
-                    max_bad: int = 0, min_votes: int = 1, min_checksums: int = 0,
-                    extra_bad: np.ndarray | None = None) -> GroupClassification:
-    rise = np.asarray(rise, dtype=float)
-    fall = np.asarray(fall, dtype=float)
-    nb = np.asarray(n_bursts, dtype=np.int64)
-    G = nb.size
-    K = rise.shape[1] if rise.ndim == 2 else 0
-    n_codes = len(book.ids)
-    votes = np.zeros((G, n_codes), dtype=np.int64)
-    checks = np.zeros((G, n_codes), dtype=np.int64)
-    bad = (np.zeros(G, dtype=np.int64) if extra_bad is None
-           else np.asarray(extra_bad, np.int64).copy())
-    if G == 0:
-        return GroupClassification(np.zeros(0, np.int8), np.zeros(0, np.int64), votes, bad,
-                                   checks)
-    col = np.arange(K)[None, :]
-    valid_b = col < nb[:, None]
-    burst = np.where(valid_b, fall - rise, 0.0)
-    if K > 1:
-        gap = np.where(col[:, :-1] < (nb[:, None] - 1), rise[:, 1:] - fall[:, :-1], 0.0)
-        valid_g = col[:, :-1] < (nb[:, None] - 1)
-    else:
-        gap = np.zeros((G, 0))
-        valid_g = np.zeros((G, 0), dtype=bool)
-    cb = book.classify(burst)
-    cg = book.classify(gap)
-    interior = valid_b & (col >= 1) & (col <= nb[:, None] - 2)
-    first_b = valid_b & (col == 0) & (nb[:, None] >= 2)
-    last_b = valid_b & (col == nb[:, None] - 1) & (nb[:, None] >= 2)
-    # Durations that fit no code of the family.
-    bad += np.sum(valid_g & ~book.valid_gap[cg], axis=1)
-    bad += np.sum(interior & ~book.valid_burst[cb], axis=1)
-    # Bursts longer than any run of the family: carriers of several beacons merged (OR).
-    too_long = (book.max_burst_bits + book.tolerance_bits) * book.bit_ticks
-    long_cut = np.sum(last_b & (burst > too_long), axis=1) + \
-        np.sum(first_b & (burst > too_long + book.first_edge_slack_bits * book.bit_ticks), axis=1)
-    long_b = long_cut + np.sum(interior & (burst > too_long), axis=1)  # interior: already bad
-    if book.constant_index >= 0:
-        long_cut[:] = 0    # a constant-carrier code has no maximum burst
-        long_b[:] = 0
-    bad += long_cut
-    C = book.n_classes
-    if K >= 3:
-        # (gap, burst, gap) around every complete burst k = 1..nb−2.
-        key = (cg[:, :-1] * C + cb[:, 1:-1]) * C + cg[:, 1:]
-        m = interior[:, 1:-1]
-        comps_ok = (cg[:, :-1] > 0) & (cb[:, 1:-1] > 0) & (cg[:, 1:] > 0)
-        _reference_vote(book.table_gbg[key], m, comps_ok, votes, bad)
-        # (burst, gap, burst) around every gap k = 1..nb−3 between two complete bursts.
-        key2 = (cb[:, 1:-2] * C + cg[:, 1:-1]) * C + cb[:, 2:-1] if K >= 4 else None
-        if key2 is not None:
-            m2 = interior[:, 1:-2] & interior[:, 2:-1]
-            comps2 = (cb[:, 1:-2] > 0) & (cg[:, 1:-1] > 0) & (cb[:, 2:-1] > 0)
-            _reference_vote(book.table_bgb[key2], m2, comps2, votes, bad, checks)
-    if book.constant_index >= 0:
-        # A single unbroken burst is the constant carrier (test code C_k).
-        votes[:, book.constant_index] += (nb == 1)
-    n_voted = np.sum(votes > 0, axis=1)
-    best = np.where(n_voted > 0, np.argmax(votes, axis=1), -1) if n_codes else \
-        np.full(G, -1, dtype=np.int64)
-    status = np.full(G, 2, dtype=np.int8)
-    one = n_voted == 1
-    rows = np.arange(G)
-    checked = checks[rows, np.maximum(best, 0)] >= min_checksums if n_codes else \
-        np.zeros(G, dtype=bool)
-    status[one & (bad <= max_bad) & (votes.max(axis=1, initial=0) >= min_votes) & checked] = 0
-    status[one & (bad > max_bad)] = 3                   # one code, bad durations: invalid
-    status[(n_voted >= 2) | (long_b > 0)] = 1           # several codes or merged carriers
-    return GroupClassification(status, best, votes, bad, checks)
+def _classify_one_by_one(rise, fall, n_bursts, codes: dict, bit: float, tol: float,
+                         slack_bits: float, *, max_bad: int, min_votes: int, min_checksums: int,
+                         extra_bad) -> dict:
+    """The decoder's rules (module doc of beams_sensor.decoder) for one group at a time, from
+    the code strings: durations in whole bits; a triple (gap, burst, gap) around each complete
+    burst votes for the one code holding it, or is a bad duration in none; (burst, gap, burst)
+    around each gap between complete bursts votes and counts as a checksum; a burst longer
+    than any of the family's is a collision of merged carriers."""
+    names = list(codes)
+    cyclic = {i: _cyclic_runs(c) for i, c in enumerate(codes.values()) if '0' in c}
+    constant = [i for i, c in enumerate(codes.values()) if '0' not in c]
+    longest = max((n for runs in cyclic.values() for _, n in runs), default=1)
+    bursts_ok = {n for runs in cyclic.values() for sym, n in runs if sym == '1'}
+    gaps_ok = {n for runs in cyclic.values() for sym, n in runs if sym == '0'}
+    triples = {'1': {}, '0': {}}        # centre symbol -> {(before, centre, after): codes}
+    for i, runs in cyclic.items():
+        for j, (sym, n) in enumerate(runs):
+            key = (runs[j - 1][1], n, runs[(j + 1) % len(runs)][1])
+            triples[sym].setdefault(key, set()).add(i)
+    too_long = (max(bursts_ok, default=0) + tol) * bit
 
+    def bits(d: float) -> int:
+        n = round(d / bit)
+        return n if 1 <= n < longest + 2 and abs(d - n * bit) <= tol * bit else 0
 
-def _reference_vote(found: np.ndarray, mask: np.ndarray, comps_ok: np.ndarray, votes: np.ndarray,
-          bad: np.ndarray, checks: np.ndarray | None = None) -> None:
-    use = mask & comps_ok
-    bad += np.sum(use & (found == _NONE), axis=1)
-    hit = use & (found >= 0)
-    g, k = np.nonzero(hit)
-    np.add.at(votes, (g, found[g, k]), 1)
-    if checks is not None:
-        np.add.at(checks, (g, found[g, k]), 1)
+    out = {k: [] for k in ('status', 'code_index', 'votes', 'bad', 'checksums')}
+    for g, nb in enumerate(int(v) for v in n_bursts):
+        rs, fs = rise[g].tolist(), fall[g].tolist()      # Python floats
+        raw = [fs[k] - rs[k] for k in range(nb)]
+        b = [bits(d) for d in raw]
+        gap = [bits(rs[k + 1] - fs[k]) for k in range(nb - 1)]
+        votes, checks = [0] * len(names), [0] * len(names)
+        bad = 0 if extra_bad is None else int(extra_bad[g])
+        bad += sum(n not in gaps_ok for n in gap)
+        bad += sum(b[k] not in bursts_ok for k in range(1, nb - 1))
+        merged = sum(raw[k] > too_long for k in range(1, nb - 1))
+        cut = 0
+        if nb >= 2:
+            cut = (raw[-1] > too_long) + (raw[0] > too_long + slack_bits * bit)
+        if len(constant) == 1:          # a constant carrier has no longest burst
+            cut = merged = 0
+        bad += cut
+        for k in range(1, nb - 1):      # (gap, burst, gap)
+            key = (gap[k - 1], b[k], gap[k])
+            if 0 in key:
+                continue
+            holders = triples['1'].get(key, set())
+            bad += not holders
+            if len(holders) == 1:
+                votes[next(iter(holders))] += 1
+        for k in range(1, nb - 2):      # (burst, gap, burst)
+            key = (b[k], gap[k], b[k + 1])
+            if 0 in key:
+                continue
+            holders = triples['0'].get(key, set())
+            bad += not holders
+            if len(holders) == 1:
+                i = next(iter(holders))
+                votes[i] += 1
+                checks[i] += 1
+        if len(constant) == 1 and nb == 1:
+            votes[constant[0]] += 1
+        voted = [i for i, v in enumerate(votes) if v > 0]
+        best = votes.index(max(votes)) if voted else -1
+        status = 2
+        if len(voted) == 1:
+            if bad > max_bad:
+                status = 3
+            elif votes[best] >= min_votes and checks[best] >= min_checksums:
+                status = 0
+        if len(voted) >= 2 or cut + merged > 0:
+            status = 1
+        for k, v in zip(out, (status, best, votes, bad, checks)):
+            out[k].append(v)
+    return out
 
 
 def _random_groups(rng, book_bits, n_groups, K):
@@ -204,7 +191,7 @@ def _random_groups(rng, book_bits, n_groups, K):
 
 
 @pytest.mark.parametrize('seed', RNG_SEEDS)
-def test_classify_groups_equals_the_row_major_version(seed):
+def test_classify_groups_follows_the_rules_group_by_group(seed):
     from beams_sensor.decoder import CodeBook, classify_groups
 
     rng = np.random.default_rng(100 + seed)
@@ -235,11 +222,13 @@ def test_classify_groups_equals_the_row_major_version(seed):
               min_checksums=int(rng.integers(0, 3)))
     extra = rng.integers(0, 2, nb.size) if seed % 2 else None
     got = classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
-    want = _reference_classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
-    for name in ('status', 'code_index', 'votes', 'bad', 'checksums'):
-        g, w = getattr(got, name), getattr(want, name)
-        assert g.dtype == w.dtype, name
-        np.testing.assert_array_equal(g, w, err_msg=name)
+    want = _classify_one_by_one(rise, fall, nb, codes, 19.25, book.tolerance_bits,
+                                book.first_edge_slack_bits, extra_bad=extra, **kw)
+    for name, dtype in (('status', np.int8), ('code_index', np.int64), ('votes', np.int64),
+                        ('bad', np.int64), ('checksums', np.int64)):
+        g = getattr(got, name)
+        assert g.dtype == dtype, name
+        assert g.tolist() == want[name], name
 
 
 # --------------------------------------------------------------------------------------------
@@ -327,17 +316,16 @@ def _compare_find_windows(seed):
 
 
 @pytest.mark.parametrize('seed', RNG_SEEDS)
-def test_compact_of_one_row_equals_the_argsort_version(seed):
+def test_compact_of_one_row_keeps_the_kept_entries_in_order(seed):
     from beams_sensor.turret import _compact
 
     rng = np.random.default_rng(400 + seed)
     n = int(rng.integers(0, 50))
     keep = rng.random((1, n)) < rng.uniform(0, 1)
     a, b = rng.normal(size=(1, n)), rng.normal(size=(1, n))
-    got, want = _compact(keep, a, b), _reference_compact(keep, a, b)
-    for g, w in zip(got, want):
-        assert g.shape == w.shape
-        np.testing.assert_array_equal(g, w)
+    for got, row in zip(_compact(keep, a, b), (a, b)):
+        want = [v for v, k in zip(row[0].tolist(), keep[0].tolist()) if k]
+        assert got.shape == (1, len(want)) and got[0].tolist() == want
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,84 +348,89 @@ def test_truth_at_equals_the_per_event_interpolator(seed):
 
 
 # --------------------------------------------------------------------------------------------
-# turret.simulate_counts: a chunk without windows returns at once (nothing latched, no draw)
+# turret.simulate_counts (windows by Newton, bursts by the code's runs, a chunk without windows
+# returning at once) against the receiver output sampled at every tick from its definition
 # --------------------------------------------------------------------------------------------
 
-def _reference_simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float, *,
-                    timing: TurretTiming, receiver: ReceiverModel,
-                    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                    rng: np.random.Generator | None = None,
-                    windows: list[WindowTruth] | None = None) -> Capture:
-    if not c1 > c0:
-        raise ValueError(f'c1 ({c1}) must be after c0 ({c0})')
-    mount = tuple(float(v) for v in mount)
-    f_hz = timing.timer_hz
-    margin = capture_margin(receiver, f_hz)
-    if windows is None:
-        windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
-                               receiver=receiver, mount=mount)
-    by_id = {b.beacon_id: b for b in beacons}
-    starts, ends = [], []
-    for bid in sorted({w.beacon_id for w in windows}):
-        b = by_id[bid]
-        ws = [w for w in windows if w.beacon_id == bid]
-        c_r = np.array([w.rise_count for w in ws])
-        c_f = np.array([w.fall_count for w in ws])
-        dt0 = timing.t0_s - b.ref_time_s
-        s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz),
-                         b.bit_position(dt0 + c_f / f_hz), code_runs(b.code))
-        starts.append(s.reshape(-1))
-        ends.append(e.reshape(-1))
-    if receiver.noise_burst_rate_hz > 0 and rng is not None:
-        lo, hi = c0 - margin, c1 + margin
-        n = rng.poisson(receiver.noise_burst_rate_hz * (hi - lo) / f_hz)
-        ns = rng.uniform(lo, hi, n)
-        starts.append(ns)
-        ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
-    if starts:
-        s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
-    else:
-        s, e = np.zeros(0), np.zeros(0)
-    resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
-    r_t, f_t = resp.ticks()
-    ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
-    edges_tick = np.concatenate([r_t[0][ok_r], f_t[0][ok_f]])
-    edges_level = np.concatenate([np.ones(ok_r.sum(), np.uint8), np.zeros(ok_f.sum(), np.uint8)])
-    nominal = np.concatenate([resp.nominal_rise[0][ok_r], resp.nominal_fall[0][ok_f]])
-    jittered = np.concatenate([resp.rise[0][ok_r], resp.fall[0][ok_f]])
-    order = np.argsort(jittered, kind='stable')
-    edges_tick, edges_level = edges_tick[order], edges_level[order]
-    nominal = np.sort(nominal)             # ownership by the nominal (noise-free) instant
-    own = (nominal >= c0) & (nominal < c1)
-    win = [w for w in windows if c0 <= w.rise_count < c1]
-    return Capture(edges_tick[own], edges_level[own], timing.zero_references(c0, c1), win, (c0, c1))
+def _receiver_output_per_tick(beacons, pose, ticks: np.ndarray, timing, receiver, mount):
+    """The ideal receiver's output E AND R_0 at each (integer) count of ``ticks``, straight from
+    the model: the turret at its offset on base_link, turned by eq. 1; a beacon is in the window
+    while the power it sends into the receiver is at least P_th (eq. 2-4, the window at most
+    ±max_half_window); it emits while its code's current symbol is 1 (Section VI-A); beacons
+    in view at once add (OR)."""
+    t = timing.time_at(ticks)
+    x, y, yaw = pose(t)
+    tx, ty, _, _ = mount_point(x, y, yaw, mount[0], mount[1])
+    level = np.zeros(ticks.shape, dtype=bool)
+    for b in beacons:
+        dist = np.sqrt((b.x - tx) ** 2 + (b.y - ty) ** 2 + (b.z - mount[2]) ** 2)
+        off = np.angle(np.exp(1j * (yaw + timing.turret_angle(ticks)
+                                    - np.arctan2(b.y - ty, b.x - tx))))
+        seen = (receiver.received_power(b.power_w_sr, dist, off) >= receiver.threshold_w_m2) \
+            & (np.abs(off) <= receiver.max_half_window_rad)
+        level |= seen & b.emitting(t - b.ref_time_s)
+    return level
 
 
 @pytest.mark.parametrize('seed', RNG_SEEDS[:20])
-def test_simulate_counts_equals_the_previous_version(seed):
+def test_simulate_counts_latches_the_output_sampled_tick_by_tick(seed):
     from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_counts
 
     rng = np.random.default_rng(600 + seed)
     hist = _random_history(rng)
     timing = TurretTiming(zero_tick=int(rng.integers(0, 62_400)))
-    rx = ReceiverModel(noise_burst_rate_hz=float(rng.choice([0.0, 0.0, 300.0])))
+    rx = ReceiverModel.ideal()
     beacons = [BeaconEmitter(i, float(rng.uniform(0, 3)), float(rng.uniform(0, 2)), 0.4,
-                             beams_code(i + 1, 5), phase_s=float(rng.uniform(0, 1e-3)))
+                             beams_code(i + 1, 5), phase_s=float(rng.uniform(0, 1e-3)),
+                             power_w_sr=float(rng.choice([0.04, 0.6])))   # some windows wide
                for i in range(int(rng.integers(1, 6)))]
-    c = float(timing.count_at(hist.last_time - 0.5))
-    seed_rng = int(rng.integers(2 ** 32))
-    for _ in range(12):                      # consecutive chunks, some of them without windows
-        c1 = c + float(rng.uniform(200.0, 20_000.0))
-        got = simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
-                              rng=np.random.default_rng(seed_rng))
-        want = _reference_simulate_counts(beacons, hist, c, c1, timing=timing, receiver=rx,
-                                          rng=np.random.default_rng(seed_rng))
-        for name in ('ticks', 'levels', 'zero_ticks'):
-            g, w = getattr(got, name), getattr(want, name)
-            assert g.dtype == w.dtype and g.shape == w.shape, name
-            np.testing.assert_array_equal(g, w)
-        assert got.windows == want.windows and got.count_range == want.count_range
-        c = c1
+    mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+    start = int(timing.count_at(hist.last_time - 0.5))
+    limits = np.cumsum([start, *rng.integers(200, 20_000, 12)])   # consecutive chunks
+    ticks = np.arange(limits[0], limits[-1] + 1)
+    level = _receiver_output_per_tick(beacons, hist, ticks.astype(float), timing, rx, mount)
+    ticks, level = ticks[np.argmax(~level):], level[np.argmax(~level):]   # start in the dark
+    limits = np.concatenate([[ticks[0]], limits[limits > ticks[0]]])
+    edges, empty = [], 0
+    for c0, c1 in zip(limits[:-1].tolist(), limits[1:].tolist()):
+        cap = simulate_counts(beacons, hist, float(c0), float(c1), timing=timing, receiver=rx,
+                              mount=mount)
+        assert np.all((cap.ticks >= c0) & (cap.ticks < c1))          # its own edges only
+        switch = np.arange(c0, c1)
+        switch = switch[(switch - timing.zero_tick) % timing.ticks_per_turn == 0]
+        assert cap.zero_ticks.tolist() == switch.tolist()            # tripping mid-tick
+        edges += list(zip(cap.ticks.tolist(), cap.levels.tolist()))
+        empty += cap.ticks.size == 0
+    # An edge latched at tick k happened in (k, k + 1]: the level from count k + 1 on.
+    rebuilt = np.zeros(ticks.shape, dtype=bool)
+    at = dict(edges)                  # the last edge of a tick is the level after it
+    current = False
+    for i, k in enumerate(ticks.tolist()):
+        rebuilt[i] = current
+        current = bool(at.get(k, current))
+    assert np.array_equal(rebuilt, level), np.flatnonzero(rebuilt != level)[:5]
+    assert edges and empty > 0                 # windows, and chunks without any
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_a_chunk_without_windows_latches_nothing_and_draws_nothing(seed):
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel, TurretTiming, simulate_counts
+
+    rng = np.random.default_rng(650 + seed)
+    hist = _random_history(rng)
+    timing = TurretTiming(zero_tick=int(rng.integers(0, 62_400)))
+    far = [BeaconEmitter(1, 500.0, 500.0, 0.4, beams_code(1, 5))]     # out of range: no window
+    c0 = float(timing.count_at(hist.last_time - 0.5))
+    draws = np.random.default_rng(seed)
+    state = draws.bit_generator.state
+    cap = simulate_counts(far, hist, c0, c0 + 62_400.0, timing=timing, receiver=ReceiverModel(),
+                          rng=draws)
+    assert cap.ticks.size == 0 and cap.windows == [] and draws.bit_generator.state == state
+    # spurious bursts are drawn (and latched) even where no beacon is in view
+    noisy = ReceiverModel(noise_burst_rate_hz=300.0)
+    cap = simulate_counts(far, hist, c0, c0 + 62_400.0, timing=timing, receiver=noisy,
+                          rng=draws)
+    assert cap.ticks.size > 0 and draws.bit_generator.state != state
 
 
 # --------------------------------------------------------------------------------------------
@@ -460,51 +453,50 @@ def test_known_status_equals_isin(seed):
 # decoder.EdgeStreamDecoder.feed: Python ints skip the per-value check
 # --------------------------------------------------------------------------------------------
 
-def _reference_angles(self, det):
-    import dataclasses
-
-    corrected = self.turn_rate_correction
-    return dataclasses.replace(
-        det, bearing=self.turn_rate.angle(det.mid_tick + self.origin, corrected),
-        window=self.turn_rate.span(det.falling_tick - det.rising_tick, corrected))
+_COUNTED_AS = {STATUS_OK: 'detections_ok', STATUS_COLLISION: 'collisions_rejected',
+               STATUS_INVALID: 'invalid_rejected'}
 
 
-def _reference_records(self, dets: list[Detection], stamp: float) -> np.ndarray:
-    origin = self.origin if self.origin is not None else 0
-    if self.turn_rate.started and self.origin is not None:
-        dets = [_reference_angles(self, det) for det in dets]
-    rec = layouts.BEARINGS.empty(len(dets))
-    worst = max(self.variance.values(), default=math.nan)
-    for i, det in enumerate(dets):
-        bid = det.beacon_id if det.beacon_id is not None else -1
-        rec['beacon_id'][i] = bid
-        rec['bearing'][i] = det.bearing
-        rec['x'][i], rec['y'][i] = math.cos(det.bearing), math.sin(det.bearing)
-        rec['window'][i] = det.window
-        rec['rising'][i] = det.rising_tick + origin
-        rec['falling'][i] = det.falling_tick + origin
-        rec['variance'][i] = self.variance.get(bid, worst) if det.status == STATUS_OK \
-            else worst
-        rec['status'][i] = STATUS_CODE[det.status]
-        if self._anchor is not None:
-            t_a, tick_a = self._anchor
-            rec['time'][i] = t_a + (det.mid_tick + origin - tick_a) / self.timer_hz - stamp
-        if det.status == STATUS_OK:
-            self.counts['detections_ok'] += 1
-            self.seen.add(bid)
-        elif det.status == STATUS_COLLISION:     # overlapping beacons
-            self.counts['collisions_rejected'] += 1
-        elif det.status == STATUS_INVALID:       # one code, bad durations
-            self.counts['invalid_rejected'] += 1
+def _check_records(decoder, dets, stamp: float, rec: np.ndarray, counts_before: dict) -> None:
+    """``rec`` against the BEARINGS layout's definition of each field, detection by detection
+    (the angles from the measured ticks per turn once a zero reference anchors them, the
+    detector's nominal ones before; ticks absolute; the variance of the beacon's code, the worst
+    one for what is not 'ok'; the time of the window's middle from the stamp), and the
+    counters by status."""
+    assert rec.dtype == layouts.BEARINGS.dtype and len(rec) == len(dets)
+    anchored = decoder.origin is not None
+    origin = decoder.origin if anchored else 0
+    worst = max(decoder.variance.values(), default=math.nan)
+    unset = layouts.BEARINGS.empty(1)[0]
+    for row, det in zip(rec, dets):
+        if anchored and decoder.turn_rate.started:
+            fix = decoder.turn_rate_correction
+            bearing = decoder.turn_rate.angle(det.mid_tick + origin, fix)
+            window = decoder.turn_rate.span(det.falling_tick - det.rising_tick, fix)
         else:
-            self.counts['unknown_groups'] += 1
-    return rec
+            bearing, window = det.bearing, det.window
+        bid = -1 if det.beacon_id is None else det.beacon_id
+        if decoder._anchor is None:
+            time = unset['time']
+        else:
+            t_a, tick_a = decoder._anchor
+            time = t_a + (det.mid_tick + origin - tick_a) / decoder.timer_hz - stamp
+        want = {'beacon_id': bid, 'bearing': bearing, 'x': math.cos(bearing),
+                'y': math.sin(bearing), 'window': window, 'rising': det.rising_tick + origin,
+                'falling': det.falling_tick + origin, 'status': STATUS_CODE[det.status],
+                'variance': decoder.variance.get(bid, worst) if det.ok else worst,
+                'time': time}
+        for name, value in want.items():
+            assert np.array_equal(row[name], np.asarray(value, rec.dtype[name]), equal_nan=True), \
+                name
+        assert not det.ok or bid in decoder.seen
+    by_status = collections.Counter(_COUNTED_AS.get(d.status, 'unknown_groups') for d in dets)
+    assert {k: decoder.counts[k] - counts_before.get(k, 0) for k in decoder.counts
+            if decoder.counts[k] != counts_before.get(k, 0)} == dict(by_status)
 
 
 @pytest.mark.parametrize('seed', RNG_SEEDS[:6])
-def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
-    import types
-
+def test_bearings_decoder_records_hold_what_the_layout_defines(seed):
     from beams_sensor.bearings import BearingsDecoder
     from beams_sensor.decoder import EdgeStreamDecoder
     from beams_sensor.motor import SlippingTurretTiming
@@ -520,32 +512,33 @@ def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
     emitters = {i: BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)), float(rng.uniform(-0.5, 2.5)),
                                  0.4, codes[i], phase_s=float(rng.uniform(0, 1e-3)))
                 for i in codes}
-    sim = TurretSimulator(timing, rx, (0.05, 0.0, 0.3), np.random.default_rng(seed),
+    noisy = ReceiverModel(noise_burst_rate_hz=400.0)   # spurious bursts: groups not 'ok'
+    sim = TurretSimulator(timing, noisy, (0.05, 0.0, 0.3), np.random.default_rng(seed),
                           np.random.default_rng(seed + 1), max_catch_up=10 ** 9)
     sim.emitters = emitters
-    fast, slow = BearingsDecoder(receiver=rx), BearingsDecoder(receiver=rx)
-    slow.records = types.MethodType(_reference_records, slow)
-    for d in (fast, slow):
-        d.set_codes(codes)
+    decoder = BearingsDecoder(receiver=rx)
+    decoder.set_codes(codes)
+    checked = []
+
+    def records(dets, stamp):               # every call checked where it happens
+        before = dict(decoder.counts)
+        rec = BearingsDecoder.records(decoder, dets, stamp)
+        _check_records(decoder, dets, stamp, rec, before)
+        checked.extend(d.status for d in dets)
+        return rec
+
+    decoder.records = records
     hist = TwistPoseHistory()
     x, y, yaw, t = 1.5, 1.0, 0.3, 0.0
-    n_records = 0
     for _ in range(100):
         t += 0.02
         x, y, yaw = x + 0.004 * math.cos(yaw), y + 0.004 * math.sin(yaw), yaw + 0.02
         hist.add(t, (x, y, yaw), (0.2, 0.0, 1.0))
         for chunk in sim.step(t, hist):
             events, stamp, end = sim.edges_message(chunk)
-            a = fast.feed(events, stamp, until_tick=end)
-            b = slow.feed(events, stamp, until_tick=end)
-            assert len(a) == len(b)
-            for ba, bb in zip(a, b):
-                assert ba.stamp == bb.stamp
-                assert ba.records.dtype == bb.records.dtype
-                for name in ba.records.dtype.names:
-                    np.testing.assert_array_equal(ba.records[name], bb.records[name])
-                n_records += len(ba.records)
-    assert fast.counts == slow.counts and n_records > 20
+            decoder.feed(events, stamp, until_tick=end)
+    assert checked.count(STATUS_OK) > 20 and len(set(checked)) > 1, \
+        collections.Counter(checked)
     # the stream decoder's ints: Python ints (no check) and numpy ints (checked) decode alike
     edges = [(int(k), int(v)) for k, v in zip(np.cumsum(rng.integers(5, 200, 400)),
                                                np.arange(400) % 2 == 0)]
