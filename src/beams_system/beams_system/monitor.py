@@ -3,13 +3,15 @@
 It never publishes: it only observes what the system does, as a user's tool would. What it scores
 against must be the simulator's truth, so a ground-truth message another publisher could have sent
 (another frame, a stamp not after the last one or ahead of the clock) is not taken as truth, and a
-beacon record that describes no possible beacon is not mapped; such messages are counted in
+beacon record that describes no possible beacon is not mapped: both pass the input gate the nodes
+reading them apply (``interfaces_py.input_gate``), and what it refuses is counted in
 ``malformed``. Its callbacks are contained like every node's (a bug in scoring must not stop the
 orchestrator that runs it).
 """
 
 from __future__ import annotations
 
+import functools
 import time
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -22,6 +24,7 @@ from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
 from interfaces_py.errors import LayoutError
+from interfaces_py.input_gate import InputGate
 from interfaces_py.pointcloud import unpack
 
 from .evaluation import TrackEvaluator, bearing_records, range_difference_records
@@ -60,6 +63,11 @@ class SystemMonitor(ContainedNode):
         self.coverage: OccupancyGrid | None = None
         self.malformed = 0
         self.implausible = 0
+        self.truth_gates = {r: InputGate('ground_truth', frames=('', frames.MAP),
+                                         max_future_s=self.MAX_FUTURE_STAMP_S,
+                                         order='increasing') for r in self.robots}
+        self.beacons_gate = InputGate('beacons', frames=(frames.MAP,),
+                                      max_future_s=self.MAX_FUTURE_STAMP_S)
         for r in self.robots:
             self.create_subscription(Odometry, _join(r, topics.GROUND_TRUTH),
                                      lambda m, r=r: self._truth(r, m), qos.RELIABLE)
@@ -80,44 +88,46 @@ class SystemMonitor(ContainedNode):
     # not the simulator's.
     MAX_FUTURE_STAMP_S = 0.5
 
-    def _truth(self, robot: str, msg: Odometry) -> None:
+    def _decode(self, decode, msg):
+        """``decode(msg)``, or None (counted in ``malformed``) when it refuses the message."""
         try:
-            p = odometry_to_pose2d(msg)
+            return decode(msg)
         except LayoutError:
             self.malformed += 1
+            return None
+
+    def _admit(self, result):
+        """Count what an input gate refused in ``malformed``; the result when it passed."""
+        self.malformed += sum(d.n for d in result.drops)
+        return result if result.ok else None
+
+    def _truth(self, robot: str, msg: Odometry) -> None:
+        passed = self._admit(self.truth_gates[robot].pose(msg, self.stamp_now(),
+                                                          odometry_to_pose2d))
+        if passed is None:
             return
-        track = self.tracks[robot].truth
-        if msg.header.frame_id not in ('', frames.MAP) or (track and p.t <= track[-1][0]) \
-                or p.t > self.stamp_now() + self.MAX_FUTURE_STAMP_S:
-            self.malformed += 1
-            return
+        p = passed.value
         self.tracks[robot].add_truth(p.t, p.x, p.y, p.yaw)
         for track in self.fix_tracks[robot].values():
             track.add_truth(p.t, p.x, p.y, p.yaw)
         self.truth_path[robot].append((p.t, p.x, p.y))
 
     def _pose(self, robot: str, msg: PoseWithCovarianceStamped) -> None:
-        try:
-            p = pose_with_covariance_to_pose2d(msg)
-        except LayoutError:
-            self.malformed += 1
+        p = self._decode(pose_with_covariance_to_pose2d, msg)
+        if p is None:
             return
         self.tracks[robot].add_estimate(p.t, p.x, p.y, p.yaw, p.cov, time.monotonic())
         self.estimate_path[robot].append((p.t, p.x, p.y))
 
     def _fix(self, robot: str, kind: str, msg: PoseWithCovarianceStamped) -> None:
-        try:
-            p = pose_with_covariance_to_pose2d(msg)
-        except LayoutError:
-            self.malformed += 1
+        p = self._decode(pose_with_covariance_to_pose2d, msg)
+        if p is None:
             return
         self.fix_tracks[robot][kind].add_estimate(p.t, p.x, p.y, p.yaw, p.cov, time.monotonic())
 
     def _bearings(self, robot: str, msg: PointCloud2) -> None:
-        try:
-            batch = unpack(layouts.BEARINGS, msg)
-        except LayoutError:
-            self.malformed += 1
+        batch = self._decode(functools.partial(unpack, layouts.BEARINGS), msg)
+        if batch is None:
             return
         self.bearing_messages[robot] += 1
         self.bearings_received[robot] += int((batch['status'] == layouts.STATUS_OK).sum())
@@ -127,10 +137,8 @@ class SystemMonitor(ContainedNode):
         self.bearing_log[robot] += bearing_records(stamp_to_seconds(msg.header.stamp), batch)
 
     def _dpoa(self, robot: str, msg: PointCloud2) -> None:
-        try:
-            batch = unpack(layouts.DPOA, msg)
-        except LayoutError:
-            self.malformed += 1
+        batch = self._decode(functools.partial(unpack, layouts.DPOA), msg)
+        if batch is None:
             return
         self.dpoa_received[robot] += len(batch)
         records = range_difference_records(stamp_to_seconds(msg.header.stamp), batch) \
@@ -146,16 +154,10 @@ class SystemMonitor(ContainedNode):
                                                         float(rec['ref_z']))
 
     def _beacons(self, msg: PointCloud2) -> None:
-        try:
-            batch = unpack(layouts.BEACONS, msg)
-        except LayoutError:
-            self.malformed += 1
+        passed = self._admit(self.beacons_gate.cloud(msg, self.stamp_now(), layouts.BEACONS))
+        if passed is None:
             return
-        if msg.header.frame_id != frames.MAP or \
-                stamp_to_seconds(msg.header.stamp) > self.stamp_now() + self.MAX_FUTURE_STAMP_S:
-            self.malformed += 1
-            return
-        update = self.beacon_map.update(batch, stamp_to_seconds(msg.header.stamp))
+        update = self.beacon_map.update(passed.records, passed.stamp)
         self.malformed += sum(reason == 'invalid' for reason, _, _ in update.refused)
 
     def _coverage(self, msg: OccupancyGrid) -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from beams_beacons.codes import bits_to_code
 from beams_sensor.bearings import BearingsDecoder
 from interfaces_py import layouts, topics
+from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
                                        stamp_to_seconds)
 from interfaces_py.errors import LayoutError
@@ -77,7 +78,7 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
         name['edges'] = None
     fused, live = TrackEvaluator(), TrackEvaluator()    # windowed below, on common stamps
     counts = {k: 0 for k in ('odom', 'bearings', 'dpoa', 'beacons', 'initialpose', 'truth')}
-    beacons: dict[int, tuple[float, float]] = {}
+    beacon_map = BeaconMap()     # the one rule of every node (a contested id: the earliest)
     last_pose_t = -math.inf
 
     def publish_pose() -> None:
@@ -100,14 +101,12 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
                 p = pose_with_covariance_to_pose2d(msg)
                 live.add_estimate(p.t, p.x, p.y, p.yaw, p.cov, p.t)
             elif m.topic == name['beacons']:
-                codes = dict(decoder.codes) if decoder is not None else {}
-                for rec in _finite(unpack(layouts.BEACONS, msg)):
-                    bid = int(rec['beacon_id'])
-                    beacons[bid] = (float(rec['x']), float(rec['y']))
-                    codes[bid] = bits_to_code(int(rec['code_bits']), int(rec['code_length']))
+                beacon_map.update(_finite(unpack(layouts.BEACONS, msg)),
+                                  stamp_to_seconds(msg.header.stamp))
                 if decoder is not None:
-                    decoder.set_codes(codes)
-                core.set_beacon_map(beacons)
+                    decoder.set_codes({b.beacon_id: bits_to_code(b.code_bits, b.code_length)
+                                       for b in beacon_map.beacons.values()})
+                core.set_beacon_map(beacon_map.xy())
                 counts['beacons'] += 1
             elif m.topic == name['odom']:
                 p = odometry_to_pose2d(msg)

@@ -323,37 +323,32 @@ class LocalizationNode(ContainedNode):
         self.last_arrival[source] = self._now()
         self._pending.append((source, arrived_ns))
 
-    def _on_bearings(self, msg: PointCloud2) -> None:
+    def _measurement(self, source: str, msg: PointCloud2, layout, consume):
+        """One batch of an absolute sensor: its input gate, then ``consume(stamp, records)``
+        (LocalizationInputs' content checks and the filter); the outcome when it was fused,
+        after the refined pose is published, else None."""
         arrived = time.time_ns()
-        self.received['bearings'] += 1
-        passed = self.drop_log.admit('bearings', self.gates['bearings'].cloud(
-            msg, self._now(), layouts.BEARINGS))
+        self.received[source] += 1
+        passed = self.drop_log.admit(source, self.gates[source].cloud(msg, self._now(), layout))
         if passed is None:
-            return
-        out = self.inputs.bearings(passed.stamp, passed.records)
-        self.drop_log.drops('bearings', out.drops)
+            return None
+        out = consume(passed.stamp, passed.records)
+        self.drop_log.drops(source, out.drops)
         if not out.fused:
-            return
-        self._fused('bearings', arrived)
+            return None
+        self._fused(source, arrived)
         self._publish_pose(None)            # the refined pose first, then the by-product
-        if out.fix is not None:
+        return out
+
+    def _on_bearings(self, msg: PointCloud2) -> None:
+        out = self._measurement('bearings', msg, layouts.BEARINGS, self.inputs.bearings)
+        if out is not None and out.fix is not None:
             f = out.fix
             self.fix_pub.publish(pose_with_covariance_msg(f.t, self.map_frame, *f.pose, f.cov))
 
     def _on_dpoa(self, msg: PointCloud2) -> None:
-        arrived = time.time_ns()
-        self.received['dpoa'] += 1
-        passed = self.drop_log.admit('dpoa', self.gates['dpoa'].cloud(
-            msg, self._now(), layouts.DPOA))
-        if passed is None:
-            return
-        out = self.inputs.dpoa(passed.stamp, passed.records)
-        self.drop_log.drops('dpoa', out.drops)
-        if not out.fused:
-            return
-        self._fused('dpoa', arrived)
-        self._publish_pose(None)            # the refined pose first, then the by-product
-        if out.fix is not None:
+        out = self._measurement('dpoa', msg, layouts.DPOA, self.inputs.dpoa)
+        if out is not None and out.fix is not None:
             f = out.fix
             cov = np.array(f.cov, dtype=float)
             if not np.isfinite(cov[2, 2]):
