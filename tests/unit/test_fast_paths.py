@@ -550,3 +550,124 @@ def test_bearings_decoder_records_equal_the_row_by_row_version(seed):
     assert EdgeStreamDecoder(codes).feed(edges) == EdgeStreamDecoder(codes).feed(as_np)
     with pytest.raises(ValueError):
         EdgeStreamDecoder(codes).feed([(10, True)])
+
+
+# --------------------------------------------------------------------------------------------
+# turret.find_windows: the grid searched where a crossing can be (_screened_crossings) against
+# every grid count evaluated (_grid_crossings)
+# --------------------------------------------------------------------------------------------
+
+def test_screened_crossings_equal_the_whole_grid():
+    from beams_sensor.motor import SlippingTurretTiming
+    from beams_sensor.turret import (BeaconEmitter, ReceiverModel, _grid_crossings,
+                                     _refine_windows, _screened_crossings)
+
+    screened = crossings = 0
+    for seed in range(400):
+        rng = np.random.default_rng(900 + seed)
+        hist = _random_history(rng)
+        timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
+                                      t0_s=float(rng.uniform(-1, 1)),
+                                      speed_error=float(rng.uniform(-0.02, 0.02)))
+        rx = ReceiverModel(fov_sigma_rad=math.radians(rng.uniform(0.5, 2.0)),
+                           max_half_window_rad=math.radians(rng.choice([3.0, 20.0])))
+        beacons = [BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)),
+                                 float(rng.uniform(-0.5, 2.5)), float(rng.uniform(0, 0.5)),
+                                 power_w_sr=float(rng.uniform(0.005, 0.2)))
+                   for i in range(int(rng.integers(1, 7)))]
+        mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+        c_lo = float(timing.count_at(hist.last_time - rng.uniform(0.0, 1.0)))
+        c_hi = c_lo + float(rng.choice([rng.uniform(100.0, 20_000.0),
+                                        rng.uniform(100.0, 2 * 62_400)]))
+        T = timing.ticks_per_turn
+        w_max = 2.0 * rx.max_half_window_rad / (2 * math.pi) * T * 1.5
+        step = T / 64.0
+        grid = np.arange(c_lo - w_max - step, c_hi + step, step)
+        got = _screened_crossings(hist, timing, mount, beacons, rx, grid.tolist(), step)
+        want = _grid_crossings(hist, timing, mount, beacons, rx, grid, step)
+        if got is None:          # the bounds could not rule the rest of the grid out
+            continue
+        screened += 1
+        crossings += len(want[0])
+        assert got[0] == want[0]
+        # the same brackets; the values there on floats (atan2, log: libm against numpy's)
+        assert got[1] == pytest.approx(want[1], rel=1e-13, abs=1e-6)
+        wa = _refine_windows(hist, timing, mount, beacons, rx, *got, c_lo, c_hi)
+        wb = _refine_windows(hist, timing, mount, beacons, rx, *want, c_lo, c_hi)
+        assert [w.beacon_id for w in wa] == [w.beacon_id for w in wb]
+        for a, b in zip(wa, wb):
+            assert a.rise_count == pytest.approx(b.rise_count, rel=1e-14, abs=1e-9)
+            assert a.fall_count == pytest.approx(b.fall_count, rel=1e-14, abs=1e-9)
+    assert screened > 300 and crossings > 500
+
+
+def test_pose_history_motion_bound():
+    rng = np.random.default_rng(17)
+    hist = _random_history(rng)
+    t_last = hist.last_time
+    for _ in range(200):
+        t0 = float(rng.uniform(hist._times[0] - 0.2, t_last + 0.1))
+        t1 = t0 + float(rng.uniform(0.0, 0.3))
+        v, w = hist.motion_bound(t0, t1)
+        ts = np.linspace(t0, t1, 301)
+        st = np.array([hist.state(float(t)) for t in ts])
+        assert np.all(np.hypot(st[:, 3], st[:, 4]) <= v * (1 + 1e-12) + 1e-15)
+        assert np.all(np.abs(st[:, 5]) <= w * (1 + 1e-12) + 1e-15)
+
+
+# --------------------------------------------------------------------------------------------
+# turret.simulate_counts: one row of bursts on floats (_gate_code_row, _merge_bursts_row,
+# _receiver_response_row) against the batch forms
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_gate_code_row_equals_gate_code(seed):
+    from beams_sensor.turret import (BeaconEmitter, TurretTiming, WindowTruth, _gate_code_row)
+
+    rng = np.random.default_rng(1000 + seed)
+    code = CODES[seed % len(CODES)]
+    b = BeaconEmitter(3, 1.0, 1.0, 0.0, code, phase_s=float(rng.uniform(0, 1e-3)),
+                      drift_ppm=float(rng.uniform(-50, 50)), ref_time_s=float(rng.uniform(-1, 1)))
+    timing = TurretTiming(t0_s=float(rng.uniform(-2, 2)))
+    M = int(rng.integers(1, 4))
+    c_r = np.sort(rng.uniform(0, 3e7, M))
+    c_f = c_r + np.where(rng.random(M) > 0.1, rng.uniform(0.0, 1500.0, M), 1e-6)
+    ws = [WindowTruth(3, float(r), float(f), 0.0, 1.0, 0.0) for r, f in zip(c_r, c_f)]
+    starts, ends = [], []
+    _gate_code_row(b, ws, timing, starts, ends)
+    dt0 = timing.t0_s - b.ref_time_s
+    f_hz = timing.timer_hz
+    s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz), b.bit_position(dt0 + c_f / f_hz),
+                     code_runs(code))
+    s, e = s.reshape(-1), e.reshape(-1)
+    ok = np.isfinite(s) & np.isfinite(e)
+    assert starts == s[ok].tolist() and ends == e[ok].tolist()
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_merge_and_receiver_rows_equal_the_batch_forms(seed):
+    from beams_sensor.turret import (ReceiverModel, _merge_bursts_row, _receiver_response_row)
+
+    rng = np.random.default_rng(1100 + seed)
+    n = int(rng.integers(0, 40))
+    s = rng.uniform(0, 5000.0, n)
+    e = s + rng.uniform(0.0, 80.0, n)
+    if seed % 5 == 0 and n:
+        s[: n // 3] = np.round(s[: n // 3])          # ties
+    ms, me = _merge_bursts_row(s.tolist(), e.tolist())
+    ws, we = merge_bursts(s, e)
+    assert ms == ws.tolist() and me == we.tolist()
+    rx = ReceiverModel(and_hypothesis=bool(seed % 2),
+                       first_edge_sigma_s=float(rng.choice([0.0, 25e-6])),
+                       edge_sigma_s=float(rng.choice([0.0, 1.5e-6, 20e-6])),
+                       first_edge_delay_s=float(rng.choice([0.0, 0.0, 3e-6])))
+    for use_rng in (True, False):
+        r1 = np.random.default_rng(seed) if use_rng else None
+        r2 = np.random.default_rng(seed) if use_rng else None
+        got = _receiver_response_row(ms, me, rx, 625_000.0, r1)
+        want = receiver_response(np.array(ms)[None, :], np.array(me)[None, :], receiver=rx,
+                                 timer_hz=625_000.0, rng=r2)
+        for g, w in zip(got, (want.rise, want.fall, want.nominal_rise, want.nominal_fall)):
+            assert g == w[0].tolist()
+        if use_rng:                  # the same draws: both streams are at the same place
+            assert r1.random() == r2.random()

@@ -423,6 +423,26 @@ class PoseHistory:
             yaw[late] = th
         return x, y, yaw
 
+    def motion_bound(self, t0: float, t1: float) -> tuple[float, float]:
+        """(speed [m/s], |yaw rate| [rad/s]): the largest the pose function reaches over
+        [t0, t1] (its segments between samples, the twist after the last one; still before the
+        first), e.g. to bound how far the robot gets within that span."""
+        rows, times = self._rows, self._times
+        if not rows:
+            raise ValueError('pose history is empty')
+        v = w = 0.0
+        if t1 > times[-1]:
+            _, _, _, _, vx, vy, wz = rows[-1]
+            v, w = math.hypot(vx, vy), abs(wz)
+        i = max(bisect.bisect_right(times, t0) - 1, 0)
+        j = min(bisect.bisect_left(times, t1), len(rows) - 1)
+        for k in range(i, j):
+            a, b = rows[k], rows[k + 1]
+            dt = b[0] - a[0]
+            v = max(v, math.hypot(b[1] - a[1], b[2] - a[2]) / dt)
+            w = max(w, abs(b[3] - a[3]) / dt)
+        return v, w
+
     def state(self, t: float) -> tuple[float, float, float, float, float, float]:
         """(x, y, yaw, dx/dt, dy/dt, dyaw/dt) at one time ``t`` [s]: the pose as ``self(t)``
         gives it (same arithmetic), and the velocity it moves with there (the segment's between
@@ -701,19 +721,46 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
 
     The threshold crossings are bracketed on a grid of 1/64 turn, then refined by Newton's method
     on δ(c) ± h(c) = 0, which accounts for the robot's rotation and translation and the change of
-    distance during the window.
+    distance during the window. For a :class:`PoseHistory` the grid is searched where a crossing
+    can be (:func:`_screened_crossings`: the same brackets, a few grid counts evaluated instead
+    of all of them); elsewhere, or when its bounds cannot rule the rest out, every grid count is
+    evaluated (:func:`_grid_crossings`).
     """
     pose = _as_pose_function(pose)
     if not beacons:
         return []
-    bx = np.array([b.x for b in beacons], dtype=float)
-    by = np.array([b.y for b in beacons], dtype=float)
-    bz = np.array([b.z for b in beacons], dtype=float)
-    pw = np.array([b.power_w_sr for b in beacons], dtype=float)
     T = timing.ticks_per_turn
     w_max = 2.0 * receiver.max_half_window_rad / (2 * math.pi) * T * 1.5
     step = T / 64.0
     grid = np.arange(c_lo - w_max - step, c_hi + step, step)
+    found = None
+    if hasattr(pose, 'motion_bound') and hasattr(pose, 'state'):
+        found = _screened_crossings(pose, timing, mount, beacons, receiver, grid.tolist(), step)
+    if found is None:
+        found = _grid_crossings(pose, timing, mount, beacons, receiver, grid, step)
+    b_idx, c = found
+    if not b_idx:
+        return []
+    if hasattr(pose, 'state'):
+        out = _refine_windows(pose, timing, mount, beacons, receiver, b_idx, c, c_lo, c_hi)
+    else:
+        bx, by, bz, pw = (np.array([getattr(b, k) for b in beacons], dtype=float)
+                          for k in ('x', 'y', 'z', 'power_w_sr'))
+        out = _refine_windows_fd(pose, timing, mount, beacons, bx, by, bz, pw, receiver,
+                                 np.asarray(b_idx), np.asarray(c), c_lo, c_hi)
+    out.sort(key=lambda w: w.rise_count)
+    return out
+
+
+def _grid_crossings(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
+                    grid: np.ndarray, step: float) -> tuple[list, list]:
+    """The rising crossings f = δ + h: from < 0 to ≥ 0 between consecutive grid counts (δ
+    increasing by less than π: not the wrap), every grid count evaluated: (beacon indices, the
+    crossing interpolated linearly between the two counts), beacon by beacon, in count order."""
+    bx = np.array([b.x for b in beacons], dtype=float)
+    by = np.array([b.y for b in beacons], dtype=float)
+    bz = np.array([b.z for b in beacons], dtype=float)
+    pw = np.array([b.power_w_sr for b in beacons], dtype=float)
     B = len(beacons)
     # (1, N) counts against (B, 1) beacons: the pose is evaluated once per grid count
     delta, h, _, _, _ = _geometry(pose, timing, mount, bx, by, bz, pw, receiver, grid[None, :],
@@ -723,17 +770,146 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0) & (d_delta > 0) & (d_delta < np.pi)
     b_idx, k_idx = np.nonzero(cross)
     if b_idx.size == 0:
-        return []
+        return [], []
     f0, f1 = f[b_idx, k_idx], f[b_idx, k_idx + 1]
     c = grid[k_idx] + step * (-f0) / (f1 - f0)
-    if hasattr(pose, 'state'):
-        out = _refine_windows(pose, timing, mount, beacons, receiver, b_idx.tolist(), c.tolist(),
-                              c_lo, c_hi)
-    else:
-        out = _refine_windows_fd(pose, timing, mount, beacons, bx, by, bz, pw, receiver, b_idx,
-                                 c, c_lo, c_hi)
-    out.sort(key=lambda w: w.rise_count)
-    return out
+    return b_idx.tolist(), c.tolist()
+
+
+def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
+                        grid: list, step: float) -> tuple[list, list] | None:
+    """:func:`_grid_crossings` evaluating only the grid counts next to a crossing; None when
+    the bounds below cannot exclude crossings elsewhere (the caller then evaluates the grid).
+
+    Why it finds the same crossings: between consecutive grid counts the turret angle advances
+    by Δ = 2π·step / (true ticks per turn) ≈ 0.1 rad, while the robot's heading changes by at
+    most W·δt and a beacon's direction by at most asin(U·δt / r) (W, U: bounds of the yaw rate
+    and of the turret's speed over the grid's span, ``pose.motion_bound``; r ≥ the beacon's
+    least distance there), and the half window h by at most η (its range over the distances
+    the turret can reach). When Δ − W·δt − asin(U·δt / r) − η > 0, f = wrap(δ) + h increases
+    at every grid step but at the wraps of δ (which the crossing test excludes), so f
+    crosses zero once per turn, at the step where the unwrapped δ + h passes a multiple of 2π;
+    the bounds on its increments bracket that step, and it is found by evaluating the grid
+    counts there (the same formulas as :func:`_geometry`, on floats)."""
+    global _TURRET_ANGLE_FORMS
+    if _TURRET_ANGLE_FORMS is None:
+        from .motor import SlippingTurretTiming     # (motor imports this module)
+        _TURRET_ANGLE_FORMS = (TurretTiming.turret_angle, SlippingTurretTiming.turret_angle)
+    if type(timing).turret_angle not in _TURRET_ANGLE_FORMS:
+        return None                      # an angle law the float formulas below do not know
+    f_hz, t0 = timing.timer_hz, timing.t0_s
+    zc = timing.zero_count
+    Tt = float(getattr(timing, 'true_ticks_per_turn', timing.ticks_per_turn))
+    two_pi, pi = 2.0 * math.pi, math.pi
+    mx, my, mz = mount
+    sigma, p_th = receiver.fov_sigma_rad, receiver.threshold_w_m2
+    h_max = receiver.max_half_window_rad
+    state = pose.state
+    n = len(grid)
+    if n < 2:
+        return [], []
+    t_first, t_last = t0 + grid[0] / f_hz, t0 + grid[-1] / f_hz
+    v_max, w_max = pose.motion_bound(t_first, t_last)
+    slack = 1.0 + 1e-9
+    dt_step = step / f_hz * slack
+    u_max = (v_max + math.hypot(mx, my) * w_max) * slack        # the turret's speed bound
+    reach = u_max * (t_last - t_first) * slack + 1e-12           # how far the turret gets [m]
+    step_move = u_max * dt_step + 1e-15
+    dpsi = two_pi * step / Tt
+
+    poses: dict[int, tuple] = {}
+
+    def pose_at(k: int):
+        p = poses.get(k)
+        if p is None:
+            x, y, yaw = state(t0 + grid[k] / f_hz)[:3]
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            p = poses[k] = (x + cy * mx - sy * my, y + sy * mx + cy * my, yaw)
+        return p
+
+    def half_window(power: float, dist: float) -> float:
+        ratio = power / (dist * dist * p_th)
+        if ratio > 1.0:
+            return min(sigma * math.sqrt(2.0 * math.log(ratio)), h_max)
+        return math.nan
+
+    def evaluate(k: int, b: BeaconEmitter) -> tuple[float, float]:
+        """(δ, h) at grid count k, as _geometry computes them."""
+        tx, ty, yaw = pose_at(k)
+        dx, dy, dz = b.x - tx, b.y - ty, b.z - mz
+        beta = math.atan2(dy, dx)
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        psi = yaw + 2.0 * math.pi * (grid[k] - zc) / Tt
+        return (psi - beta + pi) % two_pi - pi, half_window(b.power_w_sr, dist)
+
+    b_out: list[int] = []
+    c_out: list[float] = []
+    for i, b in enumerate(beacons):
+        tx, ty, _ = pose_at(0)
+        r_a = math.hypot(b.x - tx, b.y - ty)
+        d_a = math.sqrt(r_a * r_a + (b.z - mz) ** 2)
+        r_min = r_a - reach
+        if not (r_min > 0.0 and step_move < r_min and d_a - reach > 0.0):
+            return None
+        h_near = half_window(b.power_w_sr, d_a - reach)
+        h_far = half_window(b.power_w_sr, d_a + reach)
+        if math.isnan(h_near):
+            continue                      # out of range wherever the turret can be: no window
+        eta = h_near - (0.0 if math.isnan(h_far) else h_far)
+        eps = w_max * dt_step + math.asin(step_move / r_min) + eta + 1e-9
+        inc_lo, inc_hi = dpsi - eps, dpsi + eps       # bounds of one step of δ + h
+        if not (inc_lo > 0.0 and inc_hi < pi and (n - 1) * eps < 1.0):
+            return None
+        delta0, h0 = evaluate(0, b)
+        s0 = delta0 + (0.0 if math.isnan(h0) else h0)
+
+        def s(k: int) -> tuple[float, float, float]:
+            """(unwrapped δ + h, δ, h) at grid count k (h = NaN out of range, 0 in the sum)."""
+            d, h = (delta0, h0) if k == 0 else evaluate(k, b)
+            d_unwrapped = d + two_pi * round((delta0 + k * dpsi - d) / two_pi)
+            return d_unwrapped + (0.0 if math.isnan(h) else h), d, h
+
+        level = 0.0 if s0 < 0.0 else two_pi
+        cache: dict[int, tuple] = {}
+        while True:
+            rise = level - s0
+            k_lo = math.floor(rise / inc_hi) - 2             # the step [k, k+1] crossing level
+            k_hi = math.ceil(rise / inc_lo) + 1
+            if k_lo > n - 2:
+                break
+            lo, hi = max(k_lo, 0), min(k_hi, n - 2)
+            k = min(max(int(rise / dpsi), lo), hi)
+            while True:
+                a = cache.get(k) or cache.setdefault(k, s(k))
+                if a[0] >= level:
+                    if k == lo:
+                        if lo == k_lo:
+                            return None           # the bounds did not hold
+                        break                     # crossed before the grid
+                    k -= 1
+                    continue
+                z = cache.get(k + 1) or cache.setdefault(k + 1, s(k + 1))
+                if z[0] < level:
+                    if k == hi:
+                        if hi == k_hi:
+                            return None
+                        break                     # crosses after the grid
+                    k += 1
+                    continue
+                # the step crossing the level: the grid test on the values there
+                f0, f1 = a[1] + a[2], z[1] + z[2]
+                d_delta = z[1] - a[1]
+                if f0 < 0 and f1 >= 0 and 0 < d_delta < pi:
+                    b_out.append(i)
+                    c_out.append(grid[k] + step * (-f0) / (f1 - f0))
+                break
+            level += two_pi
+    # the grid path lists its crossings beacon by beacon, in count order (as here)
+    return b_out, c_out
+
+
+# The turret angle laws _screened_crossings writes out on floats (resolved at the first call).
+_TURRET_ANGLE_FORMS: tuple | None = None
 
 
 def _refine_windows(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
@@ -884,38 +1060,148 @@ def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float
     if windows is None:
         windows = find_windows(beacons, pose, c0 - margin, c1 + margin, timing=timing,
                                receiver=receiver, mount=mount)
-    by_id = {b.beacon_id: b for b in beacons}
-    starts, ends = [], []
-    for bid in sorted({w.beacon_id for w in windows}):
-        b = by_id[bid]
-        ws = [w for w in windows if w.beacon_id == bid]
-        c_r = np.array([w.rise_count for w in ws])
-        c_f = np.array([w.fall_count for w in ws])
-        dt0 = timing.t0_s - b.ref_time_s
-        s, e = gate_code(c_r, c_f, b.bit_position(dt0 + c_r / f_hz),
-                         b.bit_position(dt0 + c_f / f_hz), code_runs(b.code))
-        starts.append(s.reshape(-1))
-        ends.append(e.reshape(-1))
-    if receiver.noise_burst_rate_hz > 0 and rng is not None:
+    # One row of bursts (a handful per window): the gating, the OR, the receiver and the latch
+    # on floats, with the arithmetic of gate_code, merge_bursts and receiver_response (the
+    # batch forms, tested equal in tests/unit/test_fast_paths.py) and the same random draws.
+    starts: list[float] = []
+    ends: list[float] = []
+    if windows:
+        by_id = {b.beacon_id: b for b in beacons}
+        for bid in sorted({w.beacon_id for w in windows}):
+            _gate_code_row(by_id[bid], [w for w in windows if w.beacon_id == bid], timing,
+                           starts, ends)
+    noise = receiver.noise_burst_rate_hz > 0 and rng is not None
+    if noise:
         lo, hi = c0 - margin, c1 + margin
         n = rng.poisson(receiver.noise_burst_rate_hz * (hi - lo) / f_hz)
         ns = rng.uniform(lo, hi, n)
-        starts.append(ns)
-        ends.append(ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n))
-    if not starts:              # no window, no spurious burst: nothing to latch, no noise drawn
+        starts += ns.tolist()
+        ends += (ns + rng.uniform(0.0, receiver.noise_burst_max_s * f_hz, n)).tolist()
+    if not (windows or noise):  # no window, no spurious burst: nothing to latch, no noise drawn
         return Capture(np.zeros(0, np.int64), np.zeros(0, np.uint8),
                        timing.zero_references(c0, c1), [], (c0, c1))
-    s, e = merge_bursts(np.concatenate(starts), np.concatenate(ends))
-    resp = receiver_response(s[None, :], e[None, :], receiver=receiver, timer_hz=f_hz, rng=rng)
-    r_t, f_t = resp.ticks()
-    ok_r, ok_f = r_t[0] >= 0, f_t[0] >= 0
-    edges_tick = np.concatenate([r_t[0][ok_r], f_t[0][ok_f]])
-    edges_level = np.concatenate([np.ones(ok_r.sum(), np.uint8), np.zeros(ok_f.sum(), np.uint8)])
-    nominal = np.concatenate([resp.nominal_rise[0][ok_r], resp.nominal_fall[0][ok_f]])
-    jittered = np.concatenate([resp.rise[0][ok_r], resp.fall[0][ok_f]])
-    order = np.argsort(jittered, kind='stable')
-    edges_tick, edges_level = edges_tick[order], edges_level[order]
-    nominal = np.sort(nominal)             # ownership by the nominal (noise-free) instant
-    own = (nominal >= c0) & (nominal < c1)
+    s, e = _merge_bursts_row(starts, ends)
+    rise, fall, n_rise, n_fall = _receiver_response_row(s, e, receiver, f_hz, rng)
+    # latched ticks (a negative count is no tick: dropped, as the batch form's pads)
+    ticks, levels, nominal, jittered = [], [], [], []
+    for edges, nominal_edges, level in ((rise, n_rise, 1), (fall, n_fall, 0)):
+        for x, x_n in zip(edges, nominal_edges):
+            tick = math.floor(x)
+            if tick >= 0:
+                ticks.append(tick)
+                levels.append(level)
+                nominal.append(x_n)
+                jittered.append(x)
+    order = sorted(range(len(jittered)), key=jittered.__getitem__)     # stable
+    nominal.sort()                         # ownership by the nominal (noise-free) instant
+    own = [i for i, x_n in zip(order, nominal) if c0 <= x_n < c1]
     win = [w for w in windows if c0 <= w.rise_count < c1]
-    return Capture(edges_tick[own], edges_level[own], timing.zero_references(c0, c1), win, (c0, c1))
+    return Capture(np.array([ticks[i] for i in own], dtype=np.int64),
+                   np.array([levels[i] for i in own], dtype=np.uint8),
+                   timing.zero_references(c0, c1), win, (c0, c1))
+
+
+def _gate_code_row(b: BeaconEmitter, ws: list, timing: TurretTiming, starts: list,
+                   ends: list) -> None:
+    """:func:`gate_code` of beacon ``b``'s windows ``ws`` on floats: the bursts of E AND R_0
+    appended to ``starts``/``ends`` [counts], window after window, in time order."""
+    f_hz = timing.timer_hz
+    dt0 = timing.t0_s - b.ref_time_s
+    rate = 1.0 + 1e-6 * b.drift_ppm
+    phase, bit = b.phase_s, b.bit_period_s
+    c_r = [w.rise_count for w in ws]
+    c_f = [w.fall_count for w in ws]
+    runs = code_runs(b.code)
+    if runs.constant:
+        starts += c_r
+        ends += c_f
+        return
+    u_r = [(phase + (dt0 + c / f_hz) * rate) / bit for c in c_r]     # bit_position
+    u_f = [(phase + (dt0 + c / f_hz) * rate) / bit for c in c_f]
+    L = runs.length
+    bases = [math.floor(u / L) * L for u in u_r]
+    ur = [u - base for u, base in zip(u_r, bases)]
+    uf = [u - base for u, base in zip(u_f, bases)]
+    S, E = _run_table(b.code, int(math.ceil(max(uf) / L)) + 2)
+    last = len(S) - 1
+    for cr, cf, r0, f0 in zip(c_r, c_f, ur, uf):
+        if not f0 > r0:
+            continue
+        first = bisect.bisect_right(E, r0)
+        n = bisect.bisect_left(S, f0) - first
+        if n <= 0:
+            continue
+        scale = (cf - cr) / (f0 - r0)
+        for q in range(first, first + n):
+            q = min(q, last)
+            starts.append(cr + (max(S[q], r0) - r0) * scale)
+            ends.append(cr + (min(E[q], f0) - r0) * scale)
+
+
+@functools.lru_cache(maxsize=256)
+def _run_table(code: str, n_rep: int) -> tuple[list, list]:
+    """The ON runs of ``code`` over n_rep periods from one period before 0 [bits]: (starts,
+    ends) as :func:`gate_code` lays them out."""
+    runs = code_runs(code)
+    L = runs.length
+    S, E = [], []
+    for j in range(n_rep):
+        rep = (j - 1.0) * L
+        S += [rep + v for v in runs.on_start.tolist()]
+        E += [rep + v for v in runs.on_end.tolist()]
+    return S, E
+
+
+def _merge_bursts_row(start: list, end: list) -> tuple[list, list]:
+    """:func:`merge_bursts` of one row of finite bursts, on floats."""
+    if not start:
+        return [], []
+    order = sorted(range(len(start)), key=start.__getitem__)           # stable
+    out_s, out_e = [], []
+    run_max = -math.inf
+    for i in order:
+        s, e = start[i], end[i]
+        if not out_s or s > run_max:
+            out_s.append(s)
+            out_e.append(e)
+        elif e > out_e[-1]:
+            out_e[-1] = e
+        if e > run_max:
+            run_max = e
+    return out_s, out_e
+
+
+def _receiver_response_row(s: list, e: list, receiver: ReceiverModel, timer_hz: float,
+                           rng: np.random.Generator | None) -> tuple[list, list, list, list]:
+    """:func:`receiver_response` of one row of time-ordered, disjoint bursts, on floats:
+    (rise, fall, nominal rise, nominal fall) [counts], the same random draws."""
+    if receiver.and_hypothesis and s:
+        shortest = receiver.min_burst_s * timer_hz
+        kept = [(a, b) for a, b in zip(s, e) if (b - a) >= shortest]
+        s, e = [a for a, _ in kept], [b for _, b in kept]
+    ns, ne = list(s), list(e)
+    if not s:
+        return s, e, ns, ne
+    silence = receiver.agc_silence_s * timer_hz
+    first = [(a - p) >= silence for a, p in zip(s, [-math.inf] + e[:-1])]
+    jitter = (receiver.first_edge_sigma_s > 0 or receiver.edge_sigma_s > 0) and rng is not None
+    delay = receiver.first_edge_delay_s
+    if delay:
+        s = [a + (delay * timer_hz if f else 0.0) for a, f in zip(s, first)]
+    if jitter:
+        n = len(s)
+        z = rng.standard_normal(2 * n).tolist()       # = the rise draws, then the fall draws
+        sig_first = receiver.first_edge_sigma_s * timer_hz
+        sig = receiver.edge_sigma_s * timer_hz
+        s = [a + (sig_first if f else sig) * g for a, f, g in zip(s, first, z)]
+        sig_e = receiver.edge_sigma_s * timer_hz
+        e = [b + sig_e * g for b, g in zip(e, z[n:])]
+    if jitter or delay:
+        keep = [i for i, (a, b) in enumerate(zip(s, e)) if math.isfinite(a) and b > a]
+        if len(keep) < len(s):
+            s, e = [s[i] for i in keep], [e[i] for i in keep]
+            ns, ne = [ns[i] for i in keep], [ne[i] for i in keep]
+        # Keep the output a valid alternating signal even if jitter reordered neighbouring edges.
+        inter = sorted(s + e)
+        s, e = inter[0::2], inter[1::2]
+    return s, e, ns, ne
