@@ -671,3 +671,39 @@ def test_merge_and_receiver_rows_equal_the_batch_forms(seed):
             assert g == w[0].tolist()
         if use_rng:                  # the same draws: both streams are at the same place
             assert r1.random() == r2.random()
+
+
+# --------------------------------------------------------------------------------------------
+# decoder.classify_group: one group on Python numbers (the stream decoder) against its row of
+# classify_groups
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS)
+def test_classify_group_equals_its_row_of_classify_groups(seed):
+    from beams_sensor.decoder import CodeBook, classify_group, classify_groups
+
+    rng = np.random.default_rng(1200 + seed)
+    families = [{0: beams_code(1, 5)},
+                {i: beams_code(i, 5) for i in range(1, 5)},
+                {i: beams_code(i, 7) for i in range(1, 6)},
+                {0: '1', 1: beams_code(2, 5)},
+                {7: '1011', 8: '110'}]
+    codes = families[seed % len(families)]
+    book = CodeBook(codes, bit_ticks=19.25, tolerance_bits=float(rng.uniform(0.2, 0.45)))
+    K = int(rng.integers(1, 14))
+    rise, fall, nb = _random_groups(rng, 19.25, 300, K)
+    if seed % 3 == 0:                          # integer ticks, as the stream decoder has them
+        rise, fall = np.floor(rise), np.floor(fall)
+    keep = nb > 0
+    rise, fall, nb = rise[keep], fall[keep], nb[keep]
+    kw = dict(max_bad=int(rng.integers(0, 3)), min_votes=int(rng.integers(1, 3)),
+              min_checksums=int(rng.integers(0, 3)))
+    extra = rng.integers(0, 2, nb.size)
+    want = classify_groups(rise, fall, nb, book, extra_bad=extra, **kw)
+    for i in range(nb.size):
+        bursts = list(zip(rise[i, :nb[i]].tolist(), fall[i, :nb[i]].tolist()))
+        status, best, votes, bad, checks = classify_group(bursts, book, extra_bad=int(extra[i]),
+                                                          **kw)
+        assert status == want.status[i] and best == want.code_index[i]
+        assert votes == want.votes[i].tolist() and checks == want.checksums[i].tolist()
+        assert bad == want.bad[i]

@@ -37,6 +37,10 @@ from .motor import TurnRateEstimator
 from .turret import BIT_PERIOD_S, TICKS_PER_TURN, TIMER_HZ, ReceiverModel
 from .variance import bearing_variance
 
+_BEARINGS_DTYPE = layouts.BEARINGS.dtype
+assert _BEARINGS_DTYPE.names == ('x', 'y', 'z', 'beacon_id', 'bearing', 'window', 'rising',
+                                 'falling', 'variance', 'status', 'time')
+
 STATUS_CODE = {'ok': layouts.STATUS_OK, 'collision': layouts.STATUS_COLLISION,
                'unknown': layouts.STATUS_UNKNOWN, 'invalid': layouts.STATUS_INVALID}
 
@@ -173,33 +177,34 @@ class BearingsDecoder:
         ``until_tick``: the capture is known to be complete up to this tick (an end-of-batch
         event in the message says the same; without either, a live stream only knows its last
         event and a window closes at the next message)."""
-        ticks = events['tick'].astype(np.int64)
-        kinds = events['kind']
+        # a message is a few dozen events: Python lists (numpy's per-call cost would dominate)
+        ticks = events['tick'].astype(np.int64).tolist()
+        kinds = events['kind'].tolist()
         self.counts['edge_messages'] += 1
-        marks = ticks[kinds == layouts.EDGE_END_OF_BATCH]
-        if marks.size:               # the driver says the capture is complete up to there
-            until_tick = max(int(marks.max()), until_tick if until_tick is not None else 0)
-        if ticks.size == 0 and until_tick is None:
+        marks = [t for t, k in zip(ticks, kinds) if k == layouts.EDGE_END_OF_BATCH]
+        if marks:                    # the driver says the capture is complete up to there
+            until_tick = max(max(marks), until_tick if until_tick is not None else 0)
+        if not ticks and until_tick is None:
             return []
-        if ticks.size:
-            self._last_tick = int(ticks[-1])
-            zeros = ticks[kinds == layouts.EDGE_ZERO_REFERENCE]
-            self._anchor = (float(stamp), float(zeros[0] if zeros.size else ticks[0]))
-            for z in zeros.tolist():
-                self._zero_reference(int(z))
-        capture = kinds == layouts.EDGE_CAPTURE
-        keep = capture & (ticks >= self.origin) if self.origin is not None else \
-            np.zeros_like(capture)
-        lost = int(np.sum(capture & ~keep))
+        if ticks:
+            self._last_tick = ticks[-1]
+            zeros = [t for t, k in zip(ticks, kinds) if k == layouts.EDGE_ZERO_REFERENCE]
+            self._anchor = (float(stamp), float(zeros[0] if zeros else ticks[0]))
+            for z in zeros:
+                self._zero_reference(z)
+        origin = self.origin
+        captured = kinds.count(layouts.EDGE_CAPTURE)
+        edges = []
+        if origin is not None and captured:
+            edges = [(t - origin, lv) for t, k, lv in zip(ticks, kinds, events['level'].tolist())
+                     if k == layouts.EDGE_CAPTURE and t >= origin]
+        lost = captured - len(edges)
         if lost:
             self._drop('before_zero_reference', lost)
-        if self.origin is None or self._anchor is None:
+        if origin is None or self._anchor is None:
             return []
-        rel = ticks[keep] - self.origin
-        end = max(int(ticks[-1]) if ticks.size else 0,
-                  int(until_tick) if until_tick is not None else 0)
-        dets = self.decoder.feed(zip(rel.tolist(), events['level'][keep].tolist()),
-                                 now_tick=end - self.origin)
+        end = max(ticks[-1] if ticks else 0, int(until_tick) if until_tick is not None else 0)
+        dets = self.decoder.feed(edges, now_tick=end - origin)
         return self._batches(dets)
 
     def flush(self) -> list[BearingBatch]:
@@ -246,11 +251,9 @@ class BearingsDecoder:
         origin = self.origin if self.origin is not None else 0
         measured = self.turn_rate.started and self.origin is not None   # else: nominal angles
         corrected = self.turn_rate_correction
-        rec = layouts.BEARINGS.empty(len(dets))
         worst = max(self.variance.values(), default=math.nan)
-        cols: dict[str, list] = {k: [] for k in ('beacon_id', 'bearing', 'x', 'y', 'window',
-                                                 'rising', 'falling', 'variance', 'status',
-                                                 'time')}
+        anchor = self._anchor
+        rows = []
         for det in dets:
             bid = det.beacon_id if det.beacon_id is not None else -1
             if measured:        # Φ_b, Φ_w from the measured ticks per turn (_angles)
@@ -258,20 +261,17 @@ class BearingsDecoder:
                 window = self.turn_rate.span(det.falling_tick - det.rising_tick, corrected)
             else:
                 bearing, window = det.bearing, det.window
-            cols['beacon_id'].append(bid)
-            cols['bearing'].append(bearing)
-            cols['x'].append(math.cos(bearing))
-            cols['y'].append(math.sin(bearing))
-            cols['window'].append(window)
-            cols['rising'].append(det.rising_tick + origin)
-            cols['falling'].append(det.falling_tick + origin)
-            cols['variance'].append(self.variance.get(bid, worst) if det.status == STATUS_OK
-                                    else worst)
-            cols['status'].append(STATUS_CODE[det.status])
-            if self._anchor is not None:
-                t_a, tick_a = self._anchor
-                cols['time'].append(t_a + (det.mid_tick + origin - tick_a) / self.timer_hz
-                                    - stamp)
+            if anchor is not None:
+                t_a, tick_a = anchor
+                time = t_a + (det.mid_tick + origin - tick_a) / self.timer_hz - stamp
+            else:
+                time = 0.0
+            # (the BEARINGS field order: x, y, z, beacon_id, bearing, window, rising, falling,
+            # variance, status, time)
+            rows.append((math.cos(bearing), math.sin(bearing), 0.0, bid, bearing, window,
+                         det.rising_tick + origin, det.falling_tick + origin,
+                         self.variance.get(bid, worst) if det.status == STATUS_OK else worst,
+                         STATUS_CODE[det.status], time))
             if det.status == STATUS_OK:
                 self.counts['detections_ok'] += 1
                 self.seen.add(bid)
@@ -281,11 +281,7 @@ class BearingsDecoder:
                 self.counts['invalid_rejected'] += 1
             else:
                 self.counts['unknown_groups'] += 1
-        if dets:                # one column at a time (the values as a per-row fill gives them)
-            for k, v in cols.items():
-                if v:
-                    rec[k] = v
-        return rec
+        return np.array(rows, dtype=_BEARINGS_DTYPE) if rows else layouts.BEARINGS.empty(0)
 
     def take_seen(self) -> list[int]:
         """The beacon ids decoded since the last call, sorted."""

@@ -146,6 +146,9 @@ class CodeBook:
                 (table_gbg if lvl else table_bgb).setdefault(key, set()).add(k)
         self.table_gbg = self._dense(table_gbg)
         self.table_bgb = self._dense(table_bgb)
+        # the same tables as Python lists (classify_group: one group at a time, on ints)
+        self._lists = (self.table_gbg.tolist(), self.table_bgb.tolist(),
+                       self.valid_gap.tolist(), self.valid_burst.tolist())
 
     def _dense(self, table: dict) -> np.ndarray:
         C = self.n_classes
@@ -283,6 +286,74 @@ def _vote(found: np.ndarray, use: np.ndarray, votes: np.ndarray, bad: np.ndarray
         checks += hits
 
 
+def classify_group(bursts: list[tuple[int, int]], book: CodeBook, *, max_bad: int = 0,
+                   min_votes: int = 1, min_checksums: int = 0, extra_bad: int = 0
+                   ) -> tuple[int, int, list[int], int, list[int]]:
+    """:func:`classify_groups` of one group, on Python numbers: ``bursts`` the (rise, fall)
+    ticks of its bursts in time order. Returns (status, code index, votes per code, bad
+    durations, checksums per code), the values of that group's row there (the stream decoder
+    closes a group or two at a time: numpy's per-call cost would dominate)."""
+    table_gbg, table_bgb, valid_gap, valid_burst = book._lists
+    bit = book.bit_ticks
+    tol = book.tolerance_bits * bit
+    C = book.n_classes
+    nb = len(bursts)
+    n_codes = len(book.ids)
+    votes = [0] * n_codes
+    checks = [0] * n_codes
+    bad = int(extra_bad)
+
+    def cls(d: float) -> int:              # _classes / CodeBook.classify
+        n = round(d / bit)
+        return n if 1 <= n < C and abs(d - n * bit) <= tol else 0
+
+    burst = [float(f - r) for r, f in bursts]
+    gap = [float(bursts[k + 1][0] - bursts[k][1]) for k in range(nb - 1)]
+    cb = [cls(d) for d in burst]
+    cg = [cls(d) for d in gap]
+    bad += sum(not valid_gap[c] for c in cg)
+    bad += sum(not valid_burst[cb[k]] for k in range(1, nb - 1))
+    too_long = (book.max_burst_bits + book.tolerance_bits) * bit
+    long_cut = 0
+    if nb >= 2:
+        long_cut = int(burst[nb - 1] > too_long) + int(
+            burst[0] > too_long + book.first_edge_slack_bits * bit)
+    long_b = long_cut + sum(burst[k] > too_long for k in range(1, nb - 1))
+    if book.constant_index >= 0:
+        long_cut = long_b = 0
+    bad += long_cut
+
+    def vote(found: int, check: bool) -> None:
+        nonlocal bad
+        if found == _NONE:
+            bad += 1
+        elif found >= 0 and (n_codes > 1 or found == 0):
+            votes[found] += 1
+            if check:
+                checks[found] += 1
+
+    for k in range(1, nb - 1):            # (gap, burst, gap) around every complete burst
+        if cg[k - 1] > 0 and cb[k] > 0 and cg[k] > 0:
+            vote(table_gbg[(cg[k - 1] * C + cb[k]) * C + cg[k]], False)
+    for k in range(1, nb - 2):            # (burst, gap, burst) between two complete bursts
+        if cb[k] > 0 and cg[k] > 0 and cb[k + 1] > 0:
+            vote(table_bgb[(cb[k] * C + cg[k]) * C + cb[k + 1]], True)
+    if book.constant_index >= 0 and nb == 1:
+        votes[book.constant_index] += 1
+    n_voted = sum(v != 0 for v in votes)
+    best = votes.index(max(votes)) if n_voted > 0 else -1
+    status = 2
+    one = n_voted == 1
+    checked = n_codes > 0 and checks[max(best, 0)] >= min_checksums
+    if one and bad <= max_bad and max(votes, default=0) >= min_votes and checked:
+        status = 0
+    if one and bad > max_bad:
+        status = 3                                       # one code, bad durations: invalid
+    if n_voted >= 2 or long_b > 0:
+        status = 1                                       # several codes or merged carriers
+    return status, best, votes, bad, checks
+
+
 class EdgeStreamDecoder:
     """Incremental decoder for a continuous capture stream (the sensor node's path).
 
@@ -390,27 +461,18 @@ class EdgeStreamDecoder:
         if not self._closed:
             return []
         groups, self._closed = self._closed, []
-        G = len(groups)
-        K = max(len(g) for g, _ in groups)
-        rise = np.zeros((G, K))
-        fall = np.zeros((G, K))
-        nb = np.zeros(G, dtype=np.int64)
-        extra = np.zeros(G, dtype=np.int64)
-        for i, (g, x) in enumerate(groups):
-            arr = np.asarray(g, dtype=float)
-            rise[i, :len(g)], fall[i, :len(g)] = arr[:, 0], arr[:, 1]
-            nb[i], extra[i] = len(g), x
-        res = classify_groups(rise, fall, nb, self.book, max_bad=self.max_bad,
-                              min_votes=self.min_votes, min_checksums=self.min_checksums,
-                              extra_bad=extra)
+        book = self.book
         out = []
-        for i, (g, _) in enumerate(groups):
+        for g, extra in groups:
+            status, best, votes, bad, _ = classify_group(
+                g, book, max_bad=self.max_bad, min_votes=self.min_votes,
+                min_checksums=self.min_checksums, extra_bad=extra)
             r, f = g[0][0], g[-1][1]
-            st = STATUS_NAMES[res.status[i]]
-            bid = self.book.ids[res.code_index[i]] if st == STATUS_OK else None
-            votes = {self.book.ids[k]: int(v) for k, v in enumerate(res.votes[i]) if v}
+            st = STATUS_NAMES[status]
+            bid = book.ids[best] if st == STATUS_OK else None
             out.append(Detection(bid, st, r, f, self.bearing_of(r, f), self.window_of(r, f),
-                                 2 * len(g), int(res.bad[i]), votes))
+                                 2 * len(g), bad,
+                                 {book.ids[k]: v for k, v in enumerate(votes) if v}))
         return out
 
     def bearing_of(self, rising_tick: float, falling_tick: float) -> float:

@@ -12,6 +12,7 @@ This module imports no ROS package: ``render_markdown()`` writes the README tabl
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,9 +50,9 @@ class Layout:
     description: str
     fields: tuple[Field, ...]
 
-    @property
+    @functools.cached_property
     def dtype(self) -> np.dtype:
-        """The packed numpy structured dtype of one record."""
+        """The packed numpy structured dtype of one record (built once: dtypes are immutable)."""
         return np.dtype([(f.name, f.numpy) for f in self.fields])
 
     @property
