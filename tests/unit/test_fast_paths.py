@@ -439,18 +439,57 @@ def test_simulate_counts_equals_the_previous_version(seed):
 
 
 # --------------------------------------------------------------------------------------------
-# localization.measurements: the status check without np.isin
+# localization.measurements.LocalizationInputs.bearings: the record rules on Python lists
+# against the array version
 # --------------------------------------------------------------------------------------------
 
+def _reference_bearing_rules(batch, history_s):
+    """(drops [(reason, n)], the records passed on) as the array version selected them."""
+    from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE
+
+    drops = []
+    status_known = np.isin(batch['status'], list(layouts.STATUS_NAMES))
+    if not np.all(status_known):
+        drops.append(('invalid_record', int(np.sum(~status_known))))
+    ok = batch[batch['status'] == layouts.STATUS_OK]
+    valid = (ok['variance'] >= MIN_VARIANCE) & (ok['variance'] <= MAX_VARIANCE) \
+        & (ok['bearing'] >= 0) & (ok['bearing'] < 2 * math.pi + 1e-9) \
+        & (np.abs(ok['time']) <= history_s)
+    if not np.all(valid):
+        drops.append(('invalid_record', int(np.sum(~valid))))
+        ok = ok[valid]
+    return drops, ok
+
+
 @pytest.mark.parametrize('seed', RNG_SEEDS[:10])
-def test_known_status_equals_isin(seed):
-    from interfaces_py import layouts
-    from localization.measurements import _known_status
+def test_bearing_record_rules_equal_the_array_version(seed):
+    from localization.consistency import ConsistencyMonitor
+    from localization.fusion import FusionCore
+    from localization.measurements import LocalizationInputs
 
     rng = np.random.default_rng(700 + seed)
-    status = rng.integers(-2, 7, int(rng.integers(0, 30))).astype(np.int8)
-    np.testing.assert_array_equal(_known_status(status),
-                                  np.isin(status, list(layouts.STATUS_NAMES)))
+    for _ in range(30):
+        n = int(rng.integers(0, 6))
+        batch = layouts.BEARINGS.empty(n)
+        batch['status'] = rng.choice([0, 0, 0, 1, 2, 3, 4, 200], n)
+        batch['variance'] = rng.choice([1e-7, 1e-5, 0.0, 10.0, np.nan], n)
+        batch['bearing'] = rng.choice([0.0, 1.0, 2 * math.pi, 2 * math.pi + 1e-10, -1e-3], n)
+        batch['time'] = rng.choice([0.01, -0.02, 5.0, np.nan], n)
+        batch['beacon_id'] = rng.integers(1, 4, n)
+        core = FusionCore()
+        core.set_beacon_map({1: (0.0, 0.0), 2: (3.0, 0.0), 3: (0.0, 2.0)})
+        seen = []
+        core.add_bearings = lambda t0, *cols, _seen=seen, _core=core: (
+            _seen.append([np.asarray(c).tolist() for c in cols]),
+            FusionCore.add_bearings(_core, t0, *cols))[1]
+        out = LocalizationInputs(core, ConsistencyMonitor()).bearings(1.0, batch)
+        drops, ok = _reference_bearing_rules(batch, core.config.history_s)
+        assert [(d.reason, d.n) for d in out.drops][:len(drops)] == drops
+        if len(ok):
+            assert seen == [[ok[k].tolist() for k in ('time', 'beacon_id', 'bearing',
+                                                        'variance')]]
+        else:
+            assert seen == [] and not out.fused
 
 
 # --------------------------------------------------------------------------------------------

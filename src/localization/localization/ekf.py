@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg import inv as _scipy_inv
 from scipy.stats import chi2
 
 from interfaces_py.planar import compose, wrap_angle
@@ -84,10 +85,46 @@ def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
     return rho_i - rho_0, J
 
 
+_EYE3 = np.eye(3)
+
+
+def predict_floats(x: tuple, P: tuple, inc: tuple, dt: float,
+                   noise: OdometryNoise) -> tuple[tuple, tuple]:
+    """One EKF prediction on floats: x ⊕ u and F·P·Fᵀ + G·Σ_u·Gᵀ (F, G the Jacobians of ⊕,
+    Σ_u from ``noise``) for x = (x, y, θ), P the 9 row-major covariance entries, inc = (dx, dy,
+    dθ) that took dt [s]. Returns (x⁺, P⁺) as tuples (θ wrapped)."""
+    # filterpy's predict (x ⊕ u, F·P·Fᵀ + G·Σ·Gᵀ) written out on floats, like update_bearing:
+    # 24 µs → ~5 µs (bench_localization.py), four times per revolution; the same numbers to
+    # 1e-12 (tests/unit/test_ekf.py)
+    u0, u1, u2 = inc
+    x, y, th = x
+    c, s = math.cos(th), math.sin(th)
+    f02 = -s * u0 - c * u1  # F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]] (compose_jacobians)
+    f12 = c * u0 - s * u1
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = P
+    # F·P
+    q00, q01, q02 = p00 + f02 * p20, p01 + f02 * p21, p02 + f02 * p22
+    q10, q11, q12 = p10 + f12 * p20, p11 + f12 * p21, p12 + f12 * p22
+    # G·Σ·Gᵀ, G = R(θ) ⊕ 1: the increment's xy covariance rotated to map
+    uc, us, v_long, v_lat, v_th = noise._components((u0, u1, u2), dt)
+    sxx = uc * uc * v_long + us * us * v_lat
+    syy = us * us * v_long + uc * uc * v_lat
+    sxy = uc * us * (v_long - v_lat)
+    g00 = c * (c * sxx - s * sxy) - s * (c * sxy - s * syy)
+    g01 = s * (c * sxx - s * sxy) + c * (c * sxy - s * syy)
+    g11 = s * (s * sxx + c * sxy) + c * (s * sxy + c * syy)
+    return ((x + c * u0 - s * u1, y + s * u0 + c * u1, wrap_angle(th + u2)),
+            (q00 + f02 * q02 + g00, q01 + f12 * q02 + g01, q02,
+             q10 + f02 * q12 + g01, q11 + f12 * q12 + g11, q12,
+             p20 + f02 * p22, p21 + f12 * p22, p22 + v_th))
+
+
 class PoseEKF:
     """EKF on (x [m], y [m], θ [rad]) in map. See the module doc.
 
-    noise: odometry increment noise model; gate_probability: default χ² gate probability."""
+    noise: odometry increment noise model; gate_probability: default χ² gate probability.
+    The state lives as Python floats (every bearing predicts and updates it: 3 × 3 numpy
+    temporaries would dominate); ``kf`` gives it as a filterpy ExtendedKalmanFilter."""
 
     def __init__(self, noise: OdometryNoise | None = None,
                  gate_probability: float = 0.999) -> None:
@@ -95,19 +132,29 @@ class PoseEKF:
             raise ValueError(f'gate_probability must be in (0, 1), got {gate_probability!r}')
         self.noise = noise if noise is not None else OdometryNoise()
         self.gate_probability = float(gate_probability)
-        self.kf = _SE2ExtendedKalmanFilter(dim_x=3, dim_z=1)
-        self.kf.P = np.eye(3)
+        self._kf = _SE2ExtendedKalmanFilter(dim_x=3, dim_z=1)
+        self._x = (0.0, 0.0, 0.0)                       # x, y, θ
+        self._P = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)   # row-major
 
     # ---- state -------------------------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
         """State (x, y, θ) as a (3,) copy."""
-        return self.kf.x.reshape(3).copy()
+        return np.array(self._x)
 
     @property
     def P(self) -> np.ndarray:
         """Covariance (3, 3) copy."""
-        return self.kf.P.copy()
+        p = self._P
+        return np.array([p[0:3], p[3:6], p[6:9]])
+
+    @property
+    def kf(self) -> ExtendedKalmanFilter:
+        """The state as filterpy's ExtendedKalmanFilter (x (3, 1), P (3, 3): copies; setting
+        them there does not change this filter, set_state does)."""
+        self._kf.x = np.array(self._x).reshape(3, 1)
+        self._kf.P = self.P
+        return self._kf
 
     def initialise(self, pose, cov) -> None:
         """Set the state to pose (3,) with covariance cov (3, 3) (symmetric positive definite)."""
@@ -118,13 +165,14 @@ class PoseEKF:
         C = 0.5 * (C + C.T)
         if np.min(np.linalg.eigvalsh(C)) <= 0.0:
             raise ValueError('initialise: cov must be positive definite')
-        self.kf.x = np.array([[p[0]], [p[1]], [wrap_angle(float(p[2]))]])
-        self.kf.P = C
+        x, y, th = p.tolist()
+        self._x = (x, y, wrap_angle(th))
+        self._P = tuple(C.reshape(9).tolist())
 
     def set_state(self, x, P) -> None:
         """Restore a stored (x, P) without checks (used when rewinding)."""
-        self.kf.x = np.asarray(x, dtype=float).reshape(3, 1).copy()
-        self.kf.P = np.asarray(P, dtype=float).copy()
+        self._x = tuple(np.asarray(x, dtype=float).reshape(3).tolist())
+        self._P = tuple(np.asarray(P, dtype=float).reshape(9).tolist())
 
     # ---- predict -----------------------------------------------------------------------------
     def predict(self, inc, dt: float = 0.0) -> None:
@@ -133,34 +181,15 @@ class PoseEKF:
         # filterpy's predict (x ⊕ u, F·P·Fᵀ + G·Σ·Gᵀ) written out on floats, like update_bearing:
         # 24 µs → ~5 µs (bench_localization.py), four times per revolution; the same numbers to
         # 1e-12 (tests/unit/test_ekf.py)
-        u0, u1, u2 = (float(v) for v in np.asarray(inc, dtype=float).reshape(3))
-        xs = self.kf.x
-        x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
-        c, s = math.cos(th), math.sin(th)
-        f02 = -s * u0 - c * u1  # F = [[1, 0, f02], [0, 1, f12], [0, 0, 1]] (compose_jacobians)
-        f12 = c * u0 - s * u1
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
-        # F·P
-        q00, q01, q02 = p00 + f02 * p20, p01 + f02 * p21, p02 + f02 * p22
-        q10, q11, q12 = p10 + f12 * p20, p11 + f12 * p21, p12 + f12 * p22
-        # G·Σ·Gᵀ, G = R(θ) ⊕ 1: the increment's xy covariance rotated to map
-        uc, us, v_long, v_lat, v_th = self.noise._components((u0, u1, u2), dt)
-        sxx = uc * uc * v_long + us * us * v_lat
-        syy = us * us * v_long + uc * uc * v_lat
-        sxy = uc * us * (v_long - v_lat)
-        g00 = c * (c * sxx - s * sxy) - s * (c * sxy - s * syy)
-        g01 = s * (c * sxx - s * sxy) + c * (c * sxy - s * syy)
-        g11 = s * (s * sxx + c * sxy) + c * (s * sxy + c * syy)
-        self.kf.P = np.array([
-            [q00 + f02 * q02 + g00, q01 + f12 * q02 + g01, q02],
-            [q10 + f02 * q12 + g01, q11 + f12 * q12 + g11, q12],
-            [p20 + f02 * p22, p21 + f12 * p22, p22 + v_th]])
-        self.kf.x = np.array([[x + c * u0 - s * u1], [y + s * u0 + c * u1],
-                              [wrap_angle(th + u2)]])
+        if type(inc) is tuple:
+            u0, u1, u2 = (float(v) for v in inc)
+        else:
+            u0, u1, u2 = np.asarray(inc, dtype=float).reshape(3).tolist()
+        self._x, self._P = predict_floats(self._x, self._P, (u0, u1, u2), dt, self.noise)
 
     # ---- updates -----------------------------------------------------------------------------
-    def _gate(self, nu, H, R, gate):
-        S = H @ self.kf.P @ H.T + R
+    def _gate(self, nu, H, R, gate, P):
+        S = H @ P @ H.T + R
         try:
             d2 = float(nu @ np.linalg.solve(S, nu))
         except np.linalg.LinAlgError:
@@ -181,10 +210,15 @@ class PoseEKF:
         # here on 3×3 / 1×1 numpy temporaries, linalg.inv of a 1×1 S and deepcopies (measured,
         # bench_localization.py); the fast path takes ~10 µs and equals it to 1e-12
         # (tests/unit/test_ekf.py). predict and the vector DPOA update keep filterpy.
-        bx, by = (float(v) for v in np.asarray(beacon_xy, dtype=float).reshape(2))
-        ox, oy, oyaw = (float(v) for v in np.asarray(turret_offset, dtype=float).reshape(3))
-        xs = self.kf.x
-        x, y, th = float(xs[0, 0]), float(xs[1, 0]), float(xs[2, 0])
+        if type(beacon_xy) is tuple and len(beacon_xy) == 2:
+            bx, by = float(beacon_xy[0]), float(beacon_xy[1])
+        else:
+            bx, by = np.asarray(beacon_xy, dtype=float).reshape(2).tolist()
+        if type(turret_offset) is tuple and len(turret_offset) == 3:
+            ox, oy, oyaw = (float(v) for v in turret_offset)
+        else:
+            ox, oy, oyaw = np.asarray(turret_offset, dtype=float).reshape(3).tolist()
+        x, y, th = self._x
         # bearing_ls.bearing_model for one beacon (h and its Jacobian row H)
         c, s = math.cos(th), math.sin(th)
         dx = bx - (x + c * ox - s * oy)
@@ -195,7 +229,7 @@ class PoseEKF:
         h = wrap_angle(math.atan2(dy, dx) - th - oyaw)
         h0, h1 = dy / q, -dx / q
         h2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self.kf.P.tolist()
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
         r = float(variance)
         # P·Hᵀ, S = H·P·Hᵀ + R
         a0 = p00 * h0 + p01 * h1 + p02 * h2
@@ -225,17 +259,16 @@ class PoseEKF:
         b21 = m20 * p01 + m21 * p11 + m22 * p21
         b22 = m20 * p02 + m21 * p12 + m22 * p22
         rk0, rk1, rk2 = k0 * r, k1 * r, k2 * r
-        self.kf.P = np.array([
-            [b00 * m00 + b01 * m01 + b02 * m02 + rk0 * k0,
-             b00 * m10 + b01 * m11 + b02 * m12 + rk0 * k1,
-             b00 * m20 + b01 * m21 + b02 * m22 + rk0 * k2],
-            [b10 * m00 + b11 * m01 + b12 * m02 + rk1 * k0,
-             b10 * m10 + b11 * m11 + b12 * m12 + rk1 * k1,
-             b10 * m20 + b11 * m21 + b12 * m22 + rk1 * k2],
-            [b20 * m00 + b21 * m01 + b22 * m02 + rk2 * k0,
-             b20 * m10 + b21 * m11 + b22 * m12 + rk2 * k1,
-             b20 * m20 + b21 * m21 + b22 * m22 + rk2 * k2]])
-        self.kf.x = np.array([[x + k0 * nu], [y + k1 * nu], [wrap_angle(th + k2 * nu)]])
+        self._P = (b00 * m00 + b01 * m01 + b02 * m02 + rk0 * k0,
+                   b00 * m10 + b01 * m11 + b02 * m12 + rk0 * k1,
+                   b00 * m20 + b01 * m21 + b02 * m22 + rk0 * k2,
+                   b10 * m00 + b11 * m01 + b12 * m02 + rk1 * k0,
+                   b10 * m10 + b11 * m11 + b12 * m12 + rk1 * k1,
+                   b10 * m20 + b11 * m21 + b12 * m22 + rk1 * k2,
+                   b20 * m00 + b21 * m01 + b22 * m02 + rk2 * k0,
+                   b20 * m10 + b21 * m11 + b22 * m12 + rk2 * k1,
+                   b20 * m20 + b21 * m21 + b22 * m22 + rk2 * k2)
+        self._x = (x + k0 * nu, y + k1 * nu, wrap_angle(th + k2 * nu))
         return GateResult(True, d2, thr, 1, innovation)
 
     def update_range_differences(self, receivers_xyz, ref_xyz, range_diffs, R,
@@ -261,12 +294,22 @@ class PoseEKF:
             d, ri, Rm = d[keep], ri[keep], Rm[np.ix_(keep, keep)]
         if not np.all(np.isfinite(Rm)):
             raise ValueError('update_range_differences: R must be finite')
-        h, J = range_difference_model(self.kf.x.reshape(3), ri, ref_xyz, emitter_offset_xyz)
+        h, J = range_difference_model(self._x, ri, ref_xyz, emitter_offset_xyz)
         nu = d - h
-        d2, thr, dof = self._gate(nu, J, Rm, gate)
+        P = self.P
+        d2, thr, dof = self._gate(nu, J, Rm, gate, P)
         if not d2 <= thr:
             return GateResult(False, d2, thr, dof, nu)
-        self.kf.update(d.reshape(-1, 1), HJacobian=lambda _x: J, Hx=lambda _x: h.reshape(-1, 1),
-                       R=Rm)
-        self.kf.x[2, 0] = wrap_angle(float(self.kf.x[2, 0]))
+        # filterpy's ExtendedKalmanFilter.update (Joseph form), its numpy and scipy calls in its
+        # order, without the copies it keeps for inspection
+        x = np.array(self._x).reshape(3, 1)
+        PHT = np.dot(P, J.T)
+        S = np.dot(J, PHT) + Rm
+        K = PHT.dot(_scipy_inv(S))
+        x = x + np.dot(K, np.subtract(d.reshape(-1, 1), h.reshape(-1, 1)))
+        I_KH = _EYE3 - np.dot(K, J)
+        P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(K, Rm).dot(K.T)
+        x0, x1, x2 = x.reshape(3).tolist()
+        self._x = (x0, x1, wrap_angle(x2))
+        self._P = tuple(P.reshape(9).tolist())
         return GateResult(True, d2, thr, dof, nu)

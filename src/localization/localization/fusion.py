@@ -73,7 +73,7 @@ import numpy as np
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
 from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
 
-from .ekf import PoseEKF
+from .ekf import PoseEKF, predict_floats
 from .fixes import Fix, revolution_fix, tdoa_fix, tdoa_fix_at_base
 from .fusion_config import FusionConfig
 from .initialisation import Initialisation
@@ -267,22 +267,28 @@ class FusionCore:
         if not (tm.shape == ids.shape == v.shape == (n,)):
             raise ValueError(f'add_bearings: times {tm.shape}, beacon_ids {ids.shape}, bearings '
                              f'{z.shape} and variances {v.shape} must all have shape (N,)')
-        v = np.maximum(v, self.config.bearing_variance_floor)
+        # a revolution's part is a bearing or two: Python floats from here (np.maximum's
+        # NaN-propagating floor written out)
+        floor = self.config.bearing_variance_floor
+        tm, ids, z = tm.tolist(), ids.tolist(), z.tolist()
+        v = [x if not x < floor else floor for x in v.tolist()]
         outcomes: list[str | None] = [None] * n
         usable = []
+        beacons = self._beacons
+        t0_ok = abs(t0) <= MAX_TIME_S
         for i in range(n):
-            if not (abs(t0) <= MAX_TIME_S and abs(tm[i]) <= MAX_TIME_S and math.isfinite(z[i])
+            if not (t0_ok and abs(tm[i]) <= MAX_TIME_S and math.isfinite(z[i])
                     and MIN_VARIANCE <= v[i] <= MAX_VARIANCE):
                 outcomes[i] = 'invalid'
-            elif int(ids[i]) not in self._beacons:
+            elif int(ids[i]) not in beacons:
                 outcomes[i] = 'unknown_beacon'
             else:
                 usable.append(i)
-        for i, o in enumerate(outcomes):
+        for o in outcomes:
             if o is not None:
                 self._count(BEARING, o)
         if usable:
-            self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
+            self._latest_t = max(self._latest_t, t0 + max(tm[i] for i in usable))
         fix = None
         rev = self._revolution
         if rev is not None and t0 > rev[0] + self.SAME_REVOLUTION_S:
@@ -291,8 +297,7 @@ class FusionCore:
                        or t0 >= self._revolution[0] - self.SAME_REVOLUTION_S):
             if self._revolution is None:
                 self._revolution = (t0, [])
-            self._revolution[1].extend((t0 + float(tm[i]), int(ids[i]), float(z[i]), float(v[i]))
-                                       for i in usable)
+            self._revolution[1].extend((t0 + tm[i], int(ids[i]), z[i], v[i]) for i in usable)
         if revolution_complete and self._init.needs_fix \
                 and self._revolution is not None:
             inits = self._events['initialisations'] + self._events['reinitialisations']
@@ -307,11 +312,8 @@ class FusionCore:
                 outcomes[i] = 'uninitialised'
                 self._count(BEARING, 'uninitialised')
             return BearingsResult(tuple(outcomes), fix)
-        entries = []
-        for i in usable:
-            b = self._beacons[int(ids[i])]
-            entries.append(self._log.new_entry(t0 + float(tm[i]), BEARING,
-                                           (np.array(b), float(z[i]), float(v[i]))))
+        entries = [self._log.new_entry(t0 + tm[i], BEARING, (beacons[int(ids[i])], z[i], v[i]))
+                   for i in usable]
         self._insert(entries)
         for i, e in zip(usable, entries):
             outcomes[i] = e.outcome
@@ -549,10 +551,10 @@ class FusionCore:
         """Prediction without touching the filter (for pose())."""
         a, _ = self._odom.at(t_from)
         b, _ = self._odom.at(t_to)
-        inc = relative(a, b)
-        F, G = compose_jacobians(x, inc)
-        Pn = F @ P @ F.T + G @ self.config.noise.increment_covariance(inc, t_to - t_from) @ G.T
-        return compose(x, inc), Pn
+        xn, Pn = predict_floats(tuple(np.asarray(x, dtype=float).reshape(3).tolist()),
+                                tuple(np.asarray(P, dtype=float).reshape(9).tolist()),
+                                tuple(relative(a, b).tolist()), t_to - t_from, self.config.noise)
+        return np.array(xn), np.array(Pn).reshape(3, 3)
 
     # ================================================================ internals: log / replay
     def _count(self, sensor: str, reason: str, k: int = 1) -> None:
@@ -593,8 +595,7 @@ class FusionCore:
         res = self._update(e)
         outcome = 'accepted' if res.accepted else 'gated'
         self._count(self._sensor(e), outcome)
-        return outcome, res.d2, self._ekf.kf.x.reshape(3).copy(), self._ekf.kf.P.copy(), \
-            provisional
+        return outcome, res.d2, self._ekf.x, self._ekf.P, provisional
 
     def _predict(self, t_from: float, t_to: float) -> bool:
         """Predict the filter from t_from to t_to with odometry; True if odometry was

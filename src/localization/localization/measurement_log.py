@@ -80,6 +80,7 @@ class MeasurementLog:
         """max_entries: at most this many entries are kept (older ones are finalised)."""
         self.max_entries = max_entries
         self._entries: list[Entry] = []
+        self._n_provisional = 0      # entries with provisional set (first_provisional's count)
         self._seq = 0
         self.base_t = -math.inf
         self.base_x: np.ndarray | None = None
@@ -136,6 +137,7 @@ class MeasurementLog:
                 i = bisect.bisect_right(keys, e.key)
                 keys.insert(i, e.key)
                 log.insert(i, e)
+            self._n_provisional += bool(e.provisional)
             first = i if first is None else min(first, i)
         return first, first is not None and first < n_old
 
@@ -153,17 +155,23 @@ class MeasurementLog:
         restore(x, P)
         t_state = t
         for e in self._entries[i:]:
+            was = e.provisional
             e.outcome, e.d2, e.x, e.P, e.provisional = fuse(t_state, e)
+            self._n_provisional += bool(e.provisional) - bool(was)
             t_state = e.t
 
     def first_provisional(self) -> int | None:
         """Index of the oldest provisional entry, or None."""
+        if not self._n_provisional:          # the usual case: odometry covered every entry
+            return None
         return next((i for i, e in enumerate(self._entries) if e.provisional), None)
 
     def _finalise(self, k: int) -> None:
         for e in self._entries[:k]:
             if e.outcome == 'accepted':
                 self.finalised_accept_t = max(self.finalised_accept_t, e.t)
+            if e.provisional:
+                self._n_provisional -= 1
         del self._entries[:k]
 
     def prune(self, horizon: float) -> None:

@@ -117,36 +117,43 @@ class LocalizationInputs:
     def bearings(self, t0: float, batch: np.ndarray) -> Outcome:
         """One revolution's BEARINGS records (finite values) stamped t0 [s]."""
         out = Outcome()
-        status_known = _known_status(batch['status'])
-        if not np.all(status_known):
+        # a batch is a detection or two: its columns as Python lists (numpy's per-call cost
+        # would dominate), the same tests
+        status = batch['status'].tolist()
+        n_bad = sum(st not in layouts.STATUS_NAMES for st in status)
+        if n_bad:
             out.drops.append(Drop('invalid_record', 'status not 0 (ok), 1 (collision), '
-                                  '2 (unknown) or 3 (invalid)', int(np.sum(~status_known))))
-        ok = batch[batch['status'] == layouts.STATUS_OK]     # collision/unknown/invalid: none
-        valid = (ok['variance'] >= MIN_VARIANCE) & (ok['variance'] <= MAX_VARIANCE) \
-            & (ok['bearing'] >= 0) & (ok['bearing'] < 2 * math.pi + 1e-9) \
-            & (np.abs(ok['time']) <= self.core.config.history_s)
-        if not np.all(valid):
+                                  '2 (unknown) or 3 (invalid)', n_bad))
+        ok = [i for i, st in enumerate(status) if st == layouts.STATUS_OK]
+        if not ok:                           # collision/unknown/invalid: none
+            return out
+        var, bearing = batch['variance'].tolist(), batch['bearing'].tolist()
+        time, beacon = batch['time'].tolist(), batch['beacon_id'].tolist()
+        history_s = self.core.config.history_s
+        top = 2 * math.pi + 1e-9
+        valid = [i for i in ok if MIN_VARIANCE <= var[i] <= MAX_VARIANCE
+                 and 0 <= bearing[i] < top and abs(time[i]) <= history_s]
+        if len(valid) < len(ok):
             out.drops.append(Drop('invalid_record', f'variance outside [{MIN_VARIANCE:g}, '
                                   f'{MAX_VARIANCE:g}], bearing outside [0, 2pi) or time offset '
-                                  f'beyond history_length', int(np.sum(~valid))))
-            ok = ok[valid]
-        if len(ok) == 0:
+                                  f'beyond history_length', len(ok) - len(valid)))
+        if not valid:
             return out
-        old = self._too_old(t0 + float(np.max(ok['time'])))
+        times = [time[i] for i in valid]
+        old = self._too_old(t0 + max(times))
         if old is not None:
             out.drops.append(old)
             return out
-        result = self.core.add_bearings(t0, ok['time'], ok['beacon_id'], ok['bearing'],
-                                        ok['variance'])
+        ids = [beacon[i] for i in valid]
+        result = self.core.add_bearings(t0, times, ids, [bearing[i] for i in valid],
+                                        [var[i] for i in valid])
         known = self.core.beacon_map
-        self.consistency.add_bearings(t0, ok['beacon_id'],
-                                      [int(i) in known for i in ok['beacon_id']])
+        self.consistency.add_bearings(t0, ids, [i in known for i in ids])
         self._feed_innovations()
         unknown = sum(o == 'unknown_beacon' for o in result.outcomes)
         if unknown:
             out.drops.append(Drop('unknown_beacon_id', f'{unknown} detection(s) of beacon(s) '
-                                  f'{sorted(set(ok["beacon_id"].tolist()) - set(known))}',
-                                  unknown))
+                                  f'{sorted(set(ids) - set(known))}', unknown))
         if result.fix is not None:
             f = result.fix
             self.consistency.add_revolution_fix(
@@ -230,12 +237,3 @@ class LocalizationInputs:
         self._feed_innovations()
         out.fix, out.fused = result.fix, True
         return out
-
-
-def _known_status(status: np.ndarray) -> np.ndarray:
-    """np.isin(status, layouts.STATUS_NAMES) for a revolution's few records (one comparison
-    per status instead of isin's sort)."""
-    known = np.zeros(status.shape, dtype=bool)
-    for code in layouts.STATUS_NAMES:
-        known |= status == code
-    return known
