@@ -746,3 +746,171 @@ def test_classify_group_equals_its_row_of_classify_groups(seed):
         assert status == want.status[i] and best == want.code_index[i]
         assert votes == want.votes[i].tolist() and checks == want.checksums[i].tolist()
         assert bad == want.bad[i]
+
+
+# --------------------------------------------------------------------------------------------
+# localization.ekf: the DPOA update written out (filterpy's calls) against filterpy's update;
+# FusionCore.pose's prediction on floats against the matrix products it replaced
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_range_difference_update_equals_filterpy(seed):
+    from localization.ekf import PoseEKF, _SE2ExtendedKalmanFilter, range_difference_model
+    from interfaces_py.planar import wrap_angle
+
+    rng = np.random.default_rng(1300 + seed)
+    for _ in range(20):
+        pose = np.array([rng.uniform(0, 3), rng.uniform(0, 2), rng.uniform(-math.pi, math.pi)])
+        A = rng.normal(0.0, 1.0, (3, 3)) * rng.uniform(1e-3, 0.1, 3)
+        P = A @ A.T + 1e-8 * np.eye(3)
+        n = int(rng.integers(1, 5))
+        ri = np.column_stack([rng.uniform(0, 3, n), rng.uniform(0, 2, n), np.full(n, 2.5)])
+        r0 = np.array([1.5, 1.0, 2.5])
+        off = (0.02, -0.01, 0.3)
+        Q = np.diag(rng.uniform(1e-6, 1e-4, n)) + rng.uniform(0, 1e-5)
+        h, _ = range_difference_model(pose, ri, r0, off)
+        d = h + rng.normal(0.0, 1e-3, n)
+        ekf = PoseEKF()
+        ekf.initialise(pose, P)
+        res = ekf.update_range_differences(ri, r0, d, Q, off, gate=math.inf)
+        ref = _SE2ExtendedKalmanFilter(dim_x=3, dim_z=1)
+        ref.x = np.array([[pose[0]], [pose[1]], [wrap_angle(float(pose[2]))]])
+        ref.P = 0.5 * (P + P.T)
+        hh, J = range_difference_model(ref.x.reshape(3), ri, r0, off)
+        ref.update(d.reshape(-1, 1), HJacobian=lambda _x: J, Hx=lambda _x: hh.reshape(-1, 1),
+                   R=Q)
+        ref.x[2, 0] = wrap_angle(float(ref.x[2, 0]))
+        assert res.accepted
+        np.testing.assert_array_equal(ekf.x, ref.x.reshape(3))
+        np.testing.assert_array_equal(ekf.P, ref.P)
+
+
+def test_pose_prediction_equals_the_matrix_form():
+    from interfaces_py.planar import compose, compose_jacobians, relative
+    from localization.fusion import FusionCore
+
+    rng = np.random.default_rng(1400)
+    core = FusionCore()
+    t = 0.0
+    for _ in range(50):
+        t += 0.02
+        core.add_odometry(t, float(rng.uniform(0, 3)), float(rng.uniform(0, 2)),
+                          float(rng.uniform(-3, 3)))
+    for _ in range(200):
+        x = np.array([rng.uniform(0, 3), rng.uniform(0, 2), rng.uniform(-math.pi, math.pi)])
+        A = rng.normal(0.0, 1.0, (3, 3)) * rng.uniform(1e-3, 0.1, 3)
+        P = A @ A.T + 1e-9 * np.eye(3)
+        t0 = float(rng.uniform(0.05, 0.9))
+        t1 = t0 + float(rng.uniform(0.0, 0.2))
+        got_x, got_P = core._propagate(t0, t1, x, P)
+        inc = relative(core.odometry_pose(t0), core.odometry_pose(t1))
+        F, G = compose_jacobians(x, inc)
+        want_P = F @ P @ F.T + G @ core.config.noise.increment_covariance(inc, t1 - t0) @ G.T
+        np.testing.assert_array_equal(got_x, compose(x, inc))
+        assert np.all(np.abs(got_P - want_P) <= 4e-16 * np.abs(want_P).max())
+
+
+# --------------------------------------------------------------------------------------------
+# localization.bearing_ls.sensor_offsets: a revolution's rows on floats against the array form
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_sensor_offsets_rows_equal_the_array_form(seed):
+    from interfaces_py.planar import compose, relative
+    from localization.bearing_ls import sensor_offsets
+
+    rng = np.random.default_rng(1500 + seed)
+    n = int(rng.integers(0, 12))
+    od = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n),
+                          rng.uniform(-4, 4, n)])
+    ref = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-4, 4)])
+    off = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-3.2, 3.2)])
+    got = sensor_offsets(od, ref, off)
+    want = compose(relative(ref[None, :], od), off[None, :])
+    assert got.shape == want.shape == (n, 3)
+    np.testing.assert_array_equal(got, want)
+
+
+# --------------------------------------------------------------------------------------------
+# beams_system.evaluation: the bound's records of many batches in one pass against the
+# per-batch versions
+# --------------------------------------------------------------------------------------------
+
+def _reference_bearing_records(t0, batch):
+    from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE
+    from interfaces_py.layouts import STATUS_OK
+
+    if not np.isfinite(t0):
+        return []
+    ok = (batch['status'] == STATUS_OK) & np.isfinite(batch['time']) \
+        & np.isfinite(batch['bearing']) & (batch['variance'] >= MIN_VARIANCE) \
+        & (batch['variance'] <= MAX_VARIANCE) & (np.abs(batch['time']) < 60.0)
+    return [(t0 + float(t), int(i), float(v), float(z), float(t0)) for t, i, v, z in
+            zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok],
+                batch['bearing'][ok])]
+
+
+def _reference_range_difference_records(t0, batch):
+    from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE, coordinates_ok
+    from localization.bounds import RangeDifferenceRecord
+
+    if len(batch) == 0 or not np.isfinite(t0) or len(np.unique(batch['reference_id'])) != 1:
+        return []
+    fields = ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z', 'range_difference', 'variance',
+              'reference_variance', 'time')
+    if not all(np.all(np.isfinite(batch[f])) for f in fields) or not np.all(coordinates_ok(
+            batch['x'], batch['y'], batch['z'], batch['ref_x'], batch['ref_y'], batch['ref_z'])):
+        return []
+    own = batch['variance'] - batch['reference_variance']
+    if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
+            or np.any(batch['variance'] < MIN_VARIANCE) or np.any(batch['variance'] > MAX_VARIANCE) \
+            or np.any(np.abs(batch['time']) > 60.0):
+        return []
+    return [RangeDifferenceRecord(
+        t=t0 + float(np.mean(batch['time'])),
+        receivers_xyz=np.column_stack([batch['x'], batch['y'], batch['z']]).astype(float),
+        ref_xyz=np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]], dtype=float),
+        variances=(batch['variance'] - batch['reference_variance']).astype(float),
+        reference_variance=float(batch['reference_variance'][0]),
+        range_differences=batch['range_difference'].astype(float))]
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_record_batches_equal_the_per_batch_versions(seed):
+    from beams_system.evaluation import (bearing_records_batches,
+                                         range_difference_records_batches)
+
+    rng = np.random.default_rng(1600 + seed)
+    bear, dpoa = [], []
+    for _ in range(60):
+        n = int(rng.integers(0, 5))
+        b = layouts.BEARINGS.empty(n)
+        b['status'] = rng.choice([0, 0, 1, 3], n)
+        b['time'] = rng.choice([0.01, -0.03, 70.0, np.nan], n)
+        b['bearing'] = rng.uniform(0, 6.3, n)
+        b['variance'] = rng.choice([1e-7, 1e-6, 0.0, 1e7], n)
+        b['beacon_id'] = rng.integers(-1, 5, n)
+        bear.append((float(rng.choice([rng.uniform(0, 100), np.nan, np.inf], p=[.9, .05, .05])),
+                     b))
+        m = int(rng.integers(0, 5))
+        d = layouts.DPOA.empty(m)
+        for f in ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z', 'range_difference'):
+            d[f] = rng.uniform(-3, 3, m)
+        d['reference_id'] = rng.choice([5, 6], m, p=[.95, .05])
+        d['reference_variance'] = rng.choice([1e-6, -1e-9], m, p=[.95, .05])
+        d['variance'] = d['reference_variance'] + rng.choice([1e-5, -1e-3], m, p=[.95, .05])
+        d['time'] = rng.choice([0.0, 0.001, 61.0], m, p=[.6, .35, .05])
+        if m and rng.random() < 0.05:
+            d['x'][0] = rng.choice([np.nan, 2e6])
+        dpoa.append((float(rng.choice([rng.uniform(0, 100), np.nan], p=[.95, .05])), d))
+    want_b = [r for t0, b in bear for r in _reference_bearing_records(t0, b)]
+    assert bearing_records_batches(bear) == want_b and len(want_b) > 3
+    got = range_difference_records_batches(dpoa)
+    want = [r for t0, d in dpoa for r in _reference_range_difference_records(t0, d)]
+    assert len(got) == len(want) > 3
+    for g, w in zip(got, want):
+        assert g.t == w.t and g.reference_variance == w.reference_variance
+        for name in ('receivers_xyz', 'ref_xyz', 'variances', 'range_differences'):
+            a, b = getattr(g, name), getattr(w, name)
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)

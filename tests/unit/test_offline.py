@@ -69,3 +69,29 @@ def test_cli_refuses_a_bad_scenario_naming_it(tmp_path, capsys):
     bad.write_text('name: x\n')
     assert sim_main(['--scenario', str(bad), '--duration', '1']) == 2
     assert 'bad.yaml' in capsys.readouterr().err
+
+
+def test_the_offline_backend_records_what_it_measured(tmp_path):
+    """validation.Offline.record: the measurements of a run in the live report's form, from
+    which the single-instant fixes of a static robot are solved like the live backend's."""
+    import numpy as np
+    import yaml
+
+    from beams_system.validation import Offline, run_static
+
+    doc = yaml.safe_load((REPO / 'config' / 'scenario_default.yaml').read_text())
+    r = simulate(load_system(SYSTEM), 3.0, seed=2, record=True)
+    rec = r.recording
+    assert rec['truth'].shape == (150, 4) and rec['beacons'].keys() == {1, 2, 3, 4}
+    assert len(rec['bearings']) >= r.bearings_fused > 80
+    assert all(len(row) == 5 and row[0] == pytest.approx(row[4], abs=0.2)
+               for row in rec['bearings'])
+    assert len(rec['dpoa']) >= r.dpoa_batches > 20
+    assert all(d.range_differences is not None and d.range_differences.size >= 1
+               for d in rec['dpoa'])
+    assert simulate(load_system(SYSTEM), 3.0, seed=2).recording is None
+    assert simulate(load_system(SYSTEM), 3.0, seed=2).fused == r.fused     # recording changes nothing
+    cmp, _ = run_static(Offline(SYSTEM, seeds=(4,)), doc, (1.5, 1.0), 0.3, 4.0, tmp_path)
+    assert np.hypot(cmp.pose[0] - 1.5, cmp.pose[1] - 1.0) < 0.02
+    assert cmp.simulated['beams_n'] > 10 and cmp.simulated['fused_n'] > 10
+    assert 0.3 < cmp.ratio['beams'] < 3.0

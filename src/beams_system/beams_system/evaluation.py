@@ -98,49 +98,78 @@ class TrackEvaluator:
 def bearing_records(t0: float, batch: np.ndarray) -> list[tuple[float, int, float, float, float]]:
     """(instant [s], beacon id, variance [rad²], bearing [rad], revolution stamp t0 [s]) of every
     valid (status ok) bearing of one ``beams/bearings`` batch (decoded records)."""
+    return bearing_records_batches([(t0, batch)])
+
+
+def bearing_records_batches(batches) -> list[tuple[float, int, float, float, float]]:
+    """:func:`bearing_records` of every (t0, batch) of ``batches``, in order, concatenated: one
+    pass over all of them (a run's worth at its end)."""
     from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE
     from interfaces_py.layouts import STATUS_OK
 
-    if not np.isfinite(t0):
+    batches = [(float(t0), b) for t0, b in batches if math.isfinite(t0) and len(b)]
+    if not batches:
         return []
+    col = {f: np.concatenate([b[f] for _, b in batches])
+           for f in ('status', 'time', 'bearing', 'variance', 'beacon_id')}
+    t0 = np.repeat(np.array([t for t, _ in batches]), [len(b) for _, b in batches])
     # The bearings the localization would fuse: status ok, finite, a variance it accepts (a
     # misbehaving driver's records must not reach the bound either).
-    ok = (batch['status'] == STATUS_OK) & np.isfinite(batch['time']) \
-        & np.isfinite(batch['bearing']) & (batch['variance'] >= MIN_VARIANCE) \
-        & (batch['variance'] <= MAX_VARIANCE) & (np.abs(batch['time']) < 60.0)
-    return [(t0 + float(t), int(i), float(v), float(z), float(t0)) for t, i, v, z in
-            zip(batch['time'][ok], batch['beacon_id'][ok], batch['variance'][ok],
-                batch['bearing'][ok])]
+    time, var = col['time'], col['variance']
+    ok = (col['status'] == STATUS_OK) & np.isfinite(time) & np.isfinite(col['bearing']) \
+        & (var >= MIN_VARIANCE) & (var <= MAX_VARIANCE) & (np.abs(time) < 60.0)
+    t0 = t0[ok]
+    return list(zip((t0 + time[ok].astype(float)).tolist(), col['beacon_id'][ok].tolist(),
+                    var[ok].astype(float).tolist(), col['bearing'][ok].astype(float).tolist(),
+                    t0.tolist()))
+
+
+_RD_FIELDS = ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z', 'range_difference', 'variance',
+              'reference_variance', 'time')
 
 
 def range_difference_records(t0: float, batch: np.ndarray) -> list:
     """One ``irlps/dpoa`` batch as the bound needs it (a list of at most one
     ``localization.bounds.RangeDifferenceRecord``): its instant (stamp + mean ``time``, as the
     localization dates it), the receivers, the reference and the own / shared variances."""
+    return range_difference_records_batches([(t0, batch)])
+
+
+def range_difference_records_batches(batches) -> list:
+    """:func:`range_difference_records` of every (t0, batch) of ``batches``, in order,
+    concatenated: the checks in one pass over all of them."""
     from interfaces_py.checks import MAX_VARIANCE, MIN_VARIANCE, coordinates_ok
     from localization.bounds import RangeDifferenceRecord
 
     # Only a batch the localization would fuse: finite, in the map's domain, one reference, a
     # variance split it accepts (a misbehaving driver's records must not reach the bound).
-    if len(batch) == 0 or not np.isfinite(t0) or len(np.unique(batch['reference_id'])) != 1:
+    batches = [(float(t0), b) for t0, b in batches if len(b) and math.isfinite(t0)]
+    if not batches:
         return []
-    fields = ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z', 'range_difference', 'variance',
-              'reference_variance', 'time')
-    if not all(np.all(np.isfinite(batch[f])) for f in fields) or not np.all(coordinates_ok(
-            batch['x'], batch['y'], batch['z'], batch['ref_x'], batch['ref_y'], batch['ref_z'])):
-        return []
-    own = batch['variance'] - batch['reference_variance']
-    if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
-            or np.any(batch['variance'] < MIN_VARIANCE) or np.any(batch['variance'] > MAX_VARIANCE) \
-            or np.any(np.abs(batch['time']) > 60.0):
-        return []
-    return [RangeDifferenceRecord(
-        t=t0 + float(np.mean(batch['time'])),
-        receivers_xyz=np.column_stack([batch['x'], batch['y'], batch['z']]).astype(float),
-        ref_xyz=np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]], dtype=float),
-        variances=(batch['variance'] - batch['reference_variance']).astype(float),
-        reference_variance=float(batch['reference_variance'][0]),
-        range_differences=batch['range_difference'].astype(float))]
+    sizes = np.array([len(b) for _, b in batches])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    col = {f: np.concatenate([b[f] for _, b in batches]) for f in _RD_FIELDS + ('reference_id',)}
+    ref = col['reference_id']
+    with np.errstate(invalid='ignore'):
+        own = col['variance'] - col['reference_variance']
+        good = np.logical_and.reduce([np.isfinite(col[f]) for f in _RD_FIELDS]) \
+            & coordinates_ok(col['x'], col['y'], col['z'], col['ref_x'], col['ref_y'],
+                             col['ref_z']) \
+            & (ref == np.repeat(ref[starts], sizes)) \
+            & ~(own < 0) & ~(col['reference_variance'] < 0) & ~(col['variance'] < MIN_VARIANCE) \
+            & ~(col['variance'] > MAX_VARIANCE) & ~(np.abs(col['time']) > 60.0)
+    out = []
+    for k in np.flatnonzero(np.logical_and.reduceat(good, starts)).tolist():
+        t0, batch = batches[k]
+        out.append(RangeDifferenceRecord(
+            t=t0 + float(np.mean(batch['time'])),
+            receivers_xyz=np.column_stack([batch['x'], batch['y'], batch['z']]).astype(float),
+            ref_xyz=np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]],
+                             dtype=float),
+            variances=(batch['variance'] - batch['reference_variance']).astype(float),
+            reference_variance=float(batch['reference_variance'][0]),
+            range_differences=batch['range_difference'].astype(float)))
+    return out
 
 
 def posterior_bound_figures(truth, errors: np.ndarray, noise_odometry: dict,

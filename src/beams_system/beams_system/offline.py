@@ -41,8 +41,8 @@ from robot_sim.drive import OdometryNoise as WheelNoise
 from robot_sim.drive import SimulatedBase
 
 from .cli import params_file_values
-from .evaluation import (TrackEvaluator, bearing_records, posterior_bound_figures,
-                         range_difference_records)
+from .evaluation import (TrackEvaluator, bearing_records_batches, posterior_bound_figures,
+                         range_difference_records_batches)
 from .system_file import SystemSpec
 
 
@@ -71,6 +71,11 @@ class RunResult:
     bearings_fused: int
     dpoa_batches: int
     counters: dict
+    # simulate(..., record=True): what the run measured, as the live run report records it
+    # (validation.Recording's fields: 'truth' rows (t, x, y, θ), 'bearings'
+    # (evaluation.bearing_records rows of every decoded batch), 'dpoa' (RangeDifferenceRecord of
+    # every DPOA batch), 'beacons' {id: (x, y)})
+    recording: dict | None = None
 
 
 def _receiver(p: dict) -> ReceiverModel:
@@ -122,8 +127,9 @@ def localization(system: SystemSpec, robot) -> tuple[FusionCore, LocalizationInp
 
 
 def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
-             warmup_s: float = 2.0) -> RunResult:
-    """Run ``system``'s scenario for ``duration_s`` simulated seconds (see the module doc)."""
+             warmup_s: float = 2.0, record: bool = False) -> RunResult:
+    """Run ``system``'s scenario for ``duration_s`` simulated seconds (see the module doc);
+    ``record``: also return what was measured (``RunResult.recording``)."""
     sc = system.scenario
     if sc is None:
         raise ValueError(f'{system.path}: the offline pipeline needs a scenario')
@@ -210,8 +216,12 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     fixes = {'bearings': TrackEvaluator(warmup_s=warmup_s), 'tdoa': TrackEvaluator(warmup_s)}
     last_pose_t = -math.inf
     n_bearings = n_dpoa = 0
-    bearing_log: list = []       # what was fused, for the posterior bound (as the report's)
-    dpoa_log: list = []
+    # what was fused, for the posterior bound: the batches, made the run report's records at
+    # the end (evaluation.bearing_records / range_difference_records, in one pass)
+    fused_bearings: list = []
+    fused_dpoa: list = []
+    measured_bearings: list = []      # with record: every batch, fused or not
+    measured_dpoa: list = []
 
     def publish_pose(t_wall: float) -> None:
         nonlocal last_pose_t
@@ -250,10 +260,12 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
                 if len(batch.records) == 0:
                     continue
                 rec = batch.records
+                if record:
+                    measured_bearings.append((batch.stamp, rec))
                 rec = rec[np.isfinite(rec['variance'])]     # the node drops NaN records too
                 out = inputs.bearings(batch.stamp, rec)
                 if out.fused:
-                    bearing_log += bearing_records(batch.stamp, rec)
+                    fused_bearings.append((batch.stamp, rec))
                     n_bearings += int(np.sum(rec['status'] == 0))
                     score_fix(out.fix)
                     publish_pose(t)
@@ -261,9 +273,11 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
             next_rx += rx_period
             records = cell.measure(t, emitter_position(st.x, st.y, st.yaw, 0.0, emitter_offset))
             if records is not None:
+                if record:
+                    measured_dpoa.append((t, records))
                 out = inputs.dpoa(t, records)
                 if out.fused:
-                    dpoa_log += range_difference_records(t, records)
+                    fused_dpoa.append((t, records))
                     n_dpoa += 1
                     score_fix(out.fix)
                     publish_pose(t)
@@ -273,11 +287,19 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     # report's figures, beams_system.supervisor.run_bound).
     summary = fused.summary(duration_s)
     t_off, e_off = core.config.turret_offset, core.config.emitter_offset
+    bearing_log = bearing_records_batches(fused_bearings)
+    dpoa_log = range_difference_records_batches(fused_dpoa)
     bound, _, _ = posterior_bound_figures(
         fused.truth, fused.errors(), sc.noise['odometry'], bearings=bearing_log,
         beacons={b.id: (b.x, b.y) for b in sc.beacons}, range_differences=dpoa_log,
         turret_offset=(t_off[0], t_off[1], 0.0), emitter_offset=tuple(e_off))
     summary.update(bound)
+    recording = None
+    if record:
+        recording = {'truth': np.array(fused.truth, dtype=float).reshape(-1, 4),
+                     'bearings': bearing_records_batches(measured_bearings),
+                     'dpoa': range_difference_records_batches(measured_dpoa),
+                     'beacons': {b.id: (b.x, b.y) for b in sc.beacons}}
     return RunResult(seed, duration_s, time.perf_counter() - wall0, summary,
                      fixes['bearings'].summary(duration_s), fixes['tdoa'].summary(duration_s),
-                     n_bearings, n_dpoa, counters)
+                     n_bearings, n_dpoa, counters, recording)

@@ -17,8 +17,8 @@ miss) are counted apart, not solved.
 The pure part (``static_site``, ``single_instant_fixes``, ``compare``) takes recorded
 measurements in the run report's form (``evaluation.bearing_records`` rows,
 ``localization.bounds.RangeDifferenceRecord``), so any simulator that records them can feed it:
-``Backend`` is the one thing to implement (``LiveGraph`` today; a ``beams-sim`` backend when the
-offline pipeline lands). ``bench/validate_bounds.py`` runs it on generated layouts and on a
+``Backend`` is the one thing to implement (``LiveGraph``: the live graph in this process;
+``Offline``: ``beams-sim``'s pipeline). ``bench/validate_bounds.py`` runs it on generated layouts and on a
 planned layout against its baseline.
 """
 
@@ -117,16 +117,20 @@ class Offline:
     """The offline pipeline (``beams_system.offline.simulate``, what ``beams-sim`` runs: the
     nodes' cores in simulated time, no DDS) on the system file's nodes and parameters, one run
     per seed, in this process (one worker). ``score`` is the first seed's run;
-    :meth:`score_runs` gives every seed's, for statistics over runs. No ``record``: the
-    offline pipeline keeps its measurements to itself (static points need ``LiveGraph``)."""
+    :meth:`score_runs` gives every seed's, for statistics over runs; :meth:`record` the first
+    seed's measurements (``simulate(..., record=True)``)."""
 
     def __init__(self, system_file: str | Path, seeds=(0,)) -> None:
         self.system_file = Path(system_file)
         self.seeds = tuple(int(s) for s in seeds)
 
     def record(self, scenario_path: Path, seconds: float) -> Recording:
-        raise NotImplementedError('the offline pipeline does not return its measurements: '
-                                  'use the live backend for static points')
+        from .offline import simulate
+        from .system_file import load_system
+
+        spec = load_system(self.system_file, None, scenario_path)
+        rec = simulate(spec, seconds, self.seeds[0], record=True).recording
+        return Recording(rec['truth'], rec['bearings'], rec['dpoa'], rec['beacons'])
 
     def score_runs(self, scenario_path: Path, seconds: float, seeds=None) -> list[dict]:
         """The fused report of one run per seed (``RunResult.fused``: position_rmse_m,

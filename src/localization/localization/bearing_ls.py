@@ -89,9 +89,25 @@ def sensor_offsets(odom_at_bearings, odom_at_ref, turret_offset=(0.0, 0.0, 0.0))
     odom_at_bearings: (N, 3) odometry poses (odom frame) at each bearing's instant;
     odom_at_ref: (3,) odometry pose at the reference instant; turret_offset: (x [m], y [m],
     yaw [rad]) of the turret on base_link. Returns (N, 3): relative(ref, i) ⊕ turret_offset."""
-    rel = relative(np.asarray(odom_at_ref, dtype=float)[None, :],
-                   np.asarray(odom_at_bearings, dtype=float).reshape(-1, 3))
-    return compose(rel, np.asarray(turret_offset, dtype=float)[None, :])
+    ref = np.asarray(odom_at_ref, dtype=float)
+    od = np.asarray(odom_at_bearings, dtype=float).reshape(-1, 3)
+    off = np.asarray(turret_offset, dtype=float)
+    if od.shape[0] > 32 or ref.shape != (3,) or off.shape != (3,):
+        return compose(relative(ref[None, :], od), off[None, :])
+    # a revolution's few bearings: the same relative ⊕ compose, one row at a time on floats
+    # (planar's single-pose paths: the arithmetic of its array paths)
+    ax, ay, ath = ref.tolist()
+    ox, oy, oth = off.tolist()
+    ca, sa = math.cos(ath), math.sin(ath)
+    out = []
+    for bx, by, bth in od.tolist():
+        ex, ey = bx - ax, by - ay
+        rx, ry = ca * ex + sa * ey, -sa * ex + ca * ey
+        rth = math.pi - (math.pi - (bth - ath)) % _TWO_PI
+        c, s = math.cos(rth), math.sin(rth)
+        out.append((rx + c * ox - s * oy, ry + s * ox + c * oy,
+                    math.pi - (math.pi - (rth + oth)) % _TWO_PI))
+    return np.array(out, dtype=float).reshape(-1, 3)
 
 
 def _validate(beacons, bearings, variances, offsets):
