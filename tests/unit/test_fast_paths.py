@@ -914,3 +914,64 @@ def test_record_batches_equal_the_per_batch_versions(seed):
             a, b = getattr(g, name), getattr(w, name)
             assert a.dtype == b.dtype
             np.testing.assert_array_equal(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# localization.bounds.PosteriorBound: the recursion on floats (Cholesky inverses) against the
+# matrix form it replaced
+# --------------------------------------------------------------------------------------------
+
+class _ReferenceBound:
+    def __init__(self, noise, pose, P):
+        self.noise, self.pose, self.P = noise, np.array(pose, dtype=float), 0.5 * (P + P.T)
+
+    def predict_to(self, q, dt):
+        from interfaces_py.planar import compose, compose_jacobians, relative
+        u = relative(self.pose, np.asarray(q, dtype=float))
+        F, G = compose_jacobians(self.pose, u)
+        P = F @ self.P @ F.T + G @ self.noise.increment_covariance(u, dt) @ G.T
+        self.P = 0.5 * (P + P.T)
+        self.pose = np.array(q, dtype=float)
+
+    def add_information(self, info):
+        J = np.linalg.inv(self.P) + info
+        P = np.linalg.inv(0.5 * (J + J.T))
+        self.P = 0.5 * (P + P.T)
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_posterior_bound_floats_equal_the_matrix_form(seed):
+    from localization.bounds import (DIFFUSE_PRIOR_STD, PosteriorBound, bearing_information,
+                                     range_difference_information, true_odometry_noise)
+
+    rng = np.random.default_rng(1700 + seed)
+    noise = true_odometry_noise(0.01, 0.02, 0.005)
+    pose = np.array([1.0, 0.7, 0.3])
+    P0 = np.diag(np.square(DIFFUSE_PRIOR_STD)) if seed % 2 else np.diag([1e-4, 2e-4, 1e-3])
+    fast, ref = PosteriorBound(noise, pose, P0), _ReferenceBound(noise, pose, P0)
+    beacons = np.array([[0.0, 0.0], [3.0, 0.1], [2.9, 2.0], [0.1, 2.1]])
+    rx = np.array([[0.5, 0.5, 2.5], [2.5, 0.5, 2.5], [2.5, 1.5, 2.5], [0.5, 1.5, 2.5]])
+    turret, emitter = (0.05, -0.02, 0.0), (0.0, 0.03, 0.3)
+    for k in range(300):
+        pose = pose + rng.normal(0.0, [0.005, 0.005, 0.02]) * (rng.random() < 0.9)
+        dt = float(rng.uniform(0.0, 0.03))
+        fast.predict_to(pose, dt)
+        ref.predict_to(pose, dt)
+        r = rng.random()
+        if r < 0.4:
+            i = int(rng.integers(4))
+            v = float(10.0 ** rng.uniform(-8, -5))
+            fast.add_bearings(pose, beacons[i:i + 1], [v], turret)
+            ref.add_information(bearing_information(pose, beacons[i:i + 1], [v], turret))
+        elif r < 0.5:
+            own = rng.uniform(1e-5, 1e-4, 3)
+            fast.add_range_differences(pose, rx[:3], rx[3], own, 5e-5, emitter)
+            ref.add_information(range_difference_information(pose, rx[:3], rx[3], own, 5e-5,
+                                                             emitter))
+        np.testing.assert_array_equal(fast.pose, pose)
+        # From the diffuse prior the first measurements leave P's inverse ill-conditioned
+        # (1e12): any two inverses differ by up to cond·ε there (1e-4); the measurements that
+        # follow determine the pose and that start is forgotten.
+        if seed % 2 == 0 or k >= 150:
+            err = np.abs(fast.covariance - ref.P).max() / np.abs(ref.P).max()
+            assert err <= (1e-10 if seed % 2 == 0 else 1e-11), (k, err)

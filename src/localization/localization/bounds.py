@@ -34,6 +34,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .bearing_ls import bearing_model
+from .triangulation import UndeterminedPoseError
 from .ekf import range_difference_model
 from interfaces_py.planar import compose, compose_jacobians, relative, wrap_angle
 
@@ -257,63 +258,152 @@ class PosteriorBound:
 
     Use: ``b = PosteriorBound(noise, pose0)``; for every step ``b.predict(inc, dt)`` (true
     increment) or ``b.predict_to(true_pose, dt)``; ``b.add_bearings(true_pose, ...)``,
-    ``b.add_range_differences(true_pose, ...)`` for each measurement; ``b.std()``."""
+    ``b.add_range_differences(true_pose, ...)`` for each measurement; ``b.std()``.
+
+    The recursion runs on Python floats (a run steps it thousands of times on 3 × 3 matrices,
+    where numpy's per-call cost would dominate): the symmetric covariance as its six entries,
+    the inverses by Cholesky factors (numpy's inverse where a factor does not exist)."""
 
     def __init__(self, noise: OdometryNoise, pose=None, prior_cov=None) -> None:
         self.noise = noise
-        self.pose = None if pose is None else np.asarray(pose, dtype=float).reshape(3).copy()
+        self.pose = pose
         if prior_cov is None:
             prior_cov = np.diag(np.square(DIFFUSE_PRIOR_STD))
         P = np.asarray(prior_cov, dtype=float)
         if P.shape != (3, 3) or not np.all(np.isfinite(P)):
             raise ValueError('prior_cov must be a finite (3, 3) covariance')
-        self.P = 0.5 * (P + P.T)
+        self.P = P
+
+    @property
+    def pose(self) -> np.ndarray | None:
+        """The current true pose (x, y, θ) (a copy), None before one is given."""
+        return None if self._pose is None else np.array(self._pose)
+
+    @pose.setter
+    def pose(self, pose) -> None:
+        self._pose = None if pose is None else \
+            tuple(np.asarray(pose, dtype=float).reshape(3).tolist())
+
+    @property
+    def P(self) -> np.ndarray:
+        """The bound's (3, 3) covariance [m², rad²] (a new array)."""
+        p00, p01, p02, p11, p12, p22 = self._p
+        return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+
+    @P.setter
+    def P(self, P) -> None:
+        P = np.asarray(P, dtype=float).reshape(3, 3)
+        P = 0.5 * (P + P.T)
+        self._p = (P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2])
+        self._p = tuple(float(v) for v in self._p)
 
     @property
     def covariance(self) -> np.ndarray:
         """The bound's (3, 3) covariance [m², rad²] (a copy)."""
-        return self.P.copy()
+        return self.P
 
     def std(self) -> tuple[float, float]:
         """(position std [m] = sqrt(trace of the position block), heading std [rad])."""
-        return (math.sqrt(max(self.P[0, 0] + self.P[1, 1], 0.0)),
-                math.sqrt(max(self.P[2, 2], 0.0)))
+        p = self._p
+        return math.sqrt(max(p[0] + p[3], 0.0)), math.sqrt(max(p[5], 0.0))
 
     def predict(self, inc, dt: float = 0.0, pose=None) -> None:
         """Move by the true body-frame increment inc = (dx, dy, dθ) that took dt [s], from
         ``pose`` (default: the current true pose)."""
-        p = self.pose if pose is None else np.asarray(pose, dtype=float).reshape(3)
+        p = self._pose if pose is None else tuple(np.asarray(pose, dtype=float).reshape(3).tolist())
         if p is None:
             raise ValueError('PosteriorBound.predict: no true pose yet (give pose=)')
-        u = np.asarray(inc, dtype=float).reshape(3)
-        F, G = compose_jacobians(p, u)
-        P = F @ self.P @ F.T + G @ self.noise.increment_covariance(u, dt) @ G.T
-        self.P = 0.5 * (P + P.T)
-        self.pose = compose(p, u)
+        u = tuple(np.asarray(inc, dtype=float).reshape(3).tolist())
+        self._predict(p[2], u, dt)
+        self.pose = compose(np.array(p), np.array(u))
+
+    def _predict(self, th: float, u: tuple, dt: float) -> None:
+        """P ← F P Fᵀ + G Σ_u Gᵀ for the increment u from heading th (F, G: the Jacobians of
+        ⊕, ``motion.compose_jacobians``; Σ_u ``noise.increment_covariance``)."""
+        u0, u1, u2 = u
+        c, s = math.cos(th), math.sin(th)
+        a = -s * u0 - c * u1               # F = [[1, 0, a], [0, 1, b], [0, 0, 1]]
+        b = c * u0 - s * u1
+        p00, p01, p02, p11, p12, p22 = self._p
+        uc, us, v_long, v_lat, v_th = self.noise._components(u, dt)
+        sxx = uc * uc * v_long + us * us * v_lat     # Σ_u's xy block (increment_covariance)
+        syy = us * us * v_long + uc * uc * v_lat
+        sxy = uc * us * (v_long - v_lat)
+        g00 = c * (c * sxx - s * sxy) - s * (c * sxy - s * syy)      # G Σ_u Gᵀ
+        g01 = s * (c * sxx - s * sxy) + c * (c * sxy - s * syy)
+        g11 = s * (s * sxx + c * sxy) + c * (s * sxy + c * syy)
+        q02 = p02 + a * p22
+        q12 = p12 + b * p22
+        self._p = (p00 + a * p02 + a * q02 + g00,
+                   p01 + a * p12 + b * q02 + g01,
+                   q02,
+                   p11 + b * p12 + b * q12 + g11,
+                   q12,
+                   p22 + v_th)
 
     def predict_to(self, true_pose, dt: float = 0.0) -> None:
         """Move to ``true_pose`` (the increment is the true motion from the current true pose)."""
-        q = np.asarray(true_pose, dtype=float).reshape(3)
-        if self.pose is None:
-            self.pose = q.copy()
-            return
-        self.predict(relative(self.pose, q), dt)
-        self.pose = q.copy()
+        q = tuple(np.asarray(true_pose, dtype=float).reshape(3).tolist())
+        self._predict_to(q, dt)
+
+    def _predict_to(self, q: tuple, dt: float) -> None:
+        p = self._pose
+        if p is not None:                       # relative(p, q) (planar's one-pose path)
+            ax, ay, ath = p
+            c, s = math.cos(ath), math.sin(ath)
+            ex, ey = q[0] - ax, q[1] - ay
+            self._predict(ath, (c * ex + s * ey, -s * ex + c * ey,
+                                math.pi - (math.pi - (q[2] - ath)) % _TWO_PI), dt)
+        self._pose = q
 
     def add_information(self, information, true_pose=None) -> None:
         """Add a measurement's Fisher information (3, 3) (at ``true_pose``, which becomes the
         current true pose when given)."""
         if true_pose is not None:
-            self.pose = np.asarray(true_pose, dtype=float).reshape(3).copy()
-        J = np.linalg.inv(self.P) + np.asarray(information, dtype=float)
-        P = np.linalg.inv(0.5 * (J + J.T))
-        self.P = 0.5 * (P + P.T)
+            self.pose = true_pose
+        J = np.asarray(information, dtype=float).reshape(3, 3)
+        self._add_information(tuple(float(v) for v in (
+            J[0, 0], 0.5 * (J[0, 1] + J[1, 0]), 0.5 * (J[0, 2] + J[2, 0]), J[1, 1],
+            0.5 * (J[1, 2] + J[2, 1]), J[2, 2])))
+
+    def _add_information(self, j: tuple) -> None:
+        """P ← (P⁻¹ + J)⁻¹ for a symmetric J given as its six entries."""
+        w = _inverse_sym3(self._p)
+        p = _inverse_sym3(tuple(a + b for a, b in zip(w, j))) if w is not None else None
+        if p is None:      # no Cholesky factor (singular or indefinite): numpy's inverses
+            J = np.linalg.inv(self.P) + _sym3(j)
+            self.P = np.linalg.inv(0.5 * (J + J.T))
+        else:
+            self._p = p
 
     def add_bearings(self, true_pose, beacons_xy, variances,
                      turret_offset=(0.0, 0.0, 0.0)) -> None:
         """Bearings to beacons_xy (N, 2) [m] with variances (N,) [rad²] measured at true_pose."""
+        b = np.asarray(beacons_xy, dtype=float).reshape(-1, 2)
+        v = np.asarray(variances, dtype=float).reshape(-1)
+        if b.shape[0] == 1 and v.shape == (1,):
+            self.pose = true_pose
+            self._add_bearing(float(b[0, 0]), float(b[0, 1]), float(v[0]),
+                              tuple(np.asarray(turret_offset, dtype=float).reshape(3).tolist()))
+            return
         self.add_information(bearing_information(true_pose, beacons_xy, variances, turret_offset),
                              true_pose)
+
+    def _add_bearing(self, bx: float, by: float, variance: float, turret_offset: tuple) -> None:
+        """One bearing to (bx, by) from the current true pose: the information of
+        ``bearing_information`` (``bearing_ls.bearing_model``'s Jacobian row h: hᵀh / σ²)."""
+        x, y, th = self._pose
+        ox, oy, _ = turret_offset
+        c, s = math.cos(th), math.sin(th)
+        dx = bx - (x + c * ox - s * oy)
+        dy = by - (y + s * ox + c * oy)
+        q = dx * dx + dy * dy
+        if q == 0.0:
+            raise UndeterminedPoseError('bearing model: the sensor is at a beacon position')
+        h0, h1 = dy / q, -dx / q
+        h2 = (dy * (-s * ox - c * oy) - dx * (c * ox - s * oy)) / q - 1.0
+        w0, w1, w2 = h0 / variance, h1 / variance, h2 / variance
+        self._add_information((w0 * h0, w0 * h1, w0 * h2, w1 * h1, w1 * h2, w2 * h2))
 
     def add_range_differences(self, true_pose, receivers_xyz, ref_xyz, variances,
                               reference_variance: float,
@@ -322,6 +412,39 @@ class PosteriorBound:
         self.add_information(range_difference_information(true_pose, receivers_xyz, ref_xyz,
                                                           variances, reference_variance,
                                                           emitter_offset), true_pose)
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _sym3(p: tuple) -> np.ndarray:
+    p00, p01, p02, p11, p12, p22 = p
+    return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+
+
+def _inverse_sym3(a: tuple) -> tuple | None:
+    """The inverse of a symmetric positive definite 3 × 3 matrix (six entries, row-major upper
+    triangle) by its Cholesky factor L (A⁻¹ = L⁻ᵀ L⁻¹); None when A has no factor."""
+    a00, a01, a02, a11, a12, a22 = a
+    if not a00 > 0.0:
+        return None
+    l00 = math.sqrt(a00)
+    l10, l20 = a01 / l00, a02 / l00
+    d11 = a11 - l10 * l10
+    if not d11 > 0.0:
+        return None
+    l11 = math.sqrt(d11)
+    l21 = (a12 - l20 * l10) / l11
+    d22 = a22 - l20 * l20 - l21 * l21
+    if not (d22 > 0.0 and math.isfinite(d22)):
+        return None
+    l22 = math.sqrt(d22)
+    m00, m11, m22 = 1.0 / l00, 1.0 / l11, 1.0 / l22       # M = L⁻¹ (lower triangular)
+    m10 = -l10 * m00 / l11
+    m21 = -l21 * m11 / l22
+    m20 = -(l20 * m00 + l21 * m10) / l22
+    return (m00 * m00 + m10 * m10 + m20 * m20, m10 * m11 + m20 * m21, m20 * m22,
+            m11 * m11 + m21 * m21, m21 * m22, m22 * m22)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -361,12 +484,17 @@ def _truth_interpolator(truth):
 def _truth_at(truth, times) -> list[np.ndarray]:
     """``_truth_interpolator(truth)[2](t)`` for every t of ``times`` (the same values: np.interp
     is elementwise, the heading wrapped one float at a time as there)."""
+    return [np.array(p) for p in _truth_at_tuples(truth, times)]
+
+
+def _truth_at_tuples(truth, times) -> list[tuple[float, float, float]]:
+    """:func:`_truth_at` as (x, y, θ) tuples."""
     tr = np.asarray(truth, dtype=float).reshape(-1, 4)
     tr = tr[np.argsort(tr[:, 0], kind='stable')]
     yaw = np.unwrap(tr[:, 3])
     t = np.asarray(times, dtype=float)
     x, y, th = (np.interp(t, tr[:, 0], v).tolist() for v in (tr[:, 1], tr[:, 2], yaw))
-    return [np.array([a, b, wrap_angle(c)]) for a, b, c in zip(x, y, th)]
+    return [(a, b, wrap_angle(c)) for a, b, c in zip(x, y, th)]
 
 
 def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
@@ -388,23 +516,26 @@ def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
     events += [(float(t), 1, k) for k, t in enumerate(q)]
     events = [e for e in events if t_first <= e[0] <= t_last]
     events.sort(key=lambda e: (e[0], e[1]))
-    poses = _truth_at(truth, [e[0] for e in events])     # = at(t) of each event, in one go
+    poses = _truth_at_tuples(truth, [e[0] for e in events])   # = at(t) of each event, at once
     pos = np.full(q.shape, np.nan)
     head = np.full(q.shape, np.nan)
     bound: PosteriorBound | None = None
     t_prev = None
+    offset = tuple(float(v) for v in np.asarray(turret_offset, dtype=float).reshape(3))
     for (t, kind, item), true_pose in zip(events, poses):
         if bound is None:
             if kind == 1:
                 continue        # no measurement yet: no bound
             bound = PosteriorBound(noise, true_pose)
         else:
-            bound.predict_to(true_pose, t - t_prev)
+            bound._predict_to(true_pose, t - t_prev)     # = predict_to, on the floats
         t_prev = t
         if kind == 1:
             pos[item], head[item] = bound.std()
         elif isinstance(item, BearingRecord):
-            bound.add_bearings(bound.pose, [item.beacon_xy], [item.variance], turret_offset)
+            # = add_bearings(bound.pose, [beacon_xy], [variance], turret_offset)
+            bound._add_bearing(float(item.beacon_xy[0]), float(item.beacon_xy[1]),
+                               float(item.variance), offset)
         else:
             bound.add_range_differences(bound.pose, item.receivers_xyz, item.ref_xyz,
                                         item.variances, item.reference_variance, emitter_offset)
