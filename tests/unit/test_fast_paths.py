@@ -975,3 +975,120 @@ def test_posterior_bound_floats_equal_the_matrix_form(seed):
         if seed % 2 == 0 or k >= 150:
             err = np.abs(fast.covariance - ref.P).max() / np.abs(ref.P).max()
             assert err <= (1e-10 if seed % 2 == 0 else 1e-11), (k, err)
+
+
+# --------------------------------------------------------------------------------------------
+# localization.measurements.LocalizationInputs.dpoa: the record rules on Python lists against
+# the array version
+# --------------------------------------------------------------------------------------------
+
+def _reference_dpoa_rules(self, t0, batch):
+    """(drops [(reason, detail, n)], receivers seen [(id, known)], the core's arguments)."""
+    from interfaces_py.checks import (MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE,
+                                      coordinates_ok)
+
+    drops, seen = [], []
+    refs = np.unique(batch['reference_id'])
+    if len(refs) != 1:
+        return [('mixed_references', f'reference ids {refs.tolist()}', 1)], seen, None
+    in_domain = coordinates_ok(batch['x'], batch['y'], batch['z'], batch['ref_x'],
+                               batch['ref_y'], batch['ref_z']) \
+        & (np.abs(batch['range_difference']) <= 2 * MAX_COORDINATE_M)
+    if not np.all(in_domain):
+        drops.append(('invalid_record', None, int(np.sum(~in_domain))))
+        batch = batch[in_domain]
+        if len(batch) == 0:
+            return drops, seen, None
+    layout = self.receiver_layout
+    nowhere = np.full(3, np.nan)
+
+    def match(ids, xyz):
+        known = np.array([layout.get(int(i), nowhere) for i in ids]).reshape(-1, 3)
+        with np.errstate(invalid='ignore'):
+            return np.linalg.norm(known - xyz, axis=1) <= self.receiver_tolerance_m
+
+    rx_known = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
+    ref_known = match(batch['reference_id'],
+                      np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
+    seen = list(zip(np.concatenate([batch['receiver_id'], batch['reference_id'][:1]]).tolist(),
+                    np.concatenate([rx_known, ref_known[:1]]).tolist()))
+    known = rx_known & ref_known & (batch['receiver_id'] != batch['reference_id'])
+    if not np.all(known):
+        bad = batch[~known]
+        ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
+        drops.append(('unknown_receiver', str(ids), int(np.sum(~known))))
+        batch = batch[known]
+        if len(batch) == 0:
+            return drops, seen, None
+    own = batch['variance'] - batch['reference_variance']
+    if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
+            or np.any(batch['variance'] > MAX_VARIANCE) or np.any(batch['variance'] < MIN_VARIANCE):
+        return drops + [('invalid_variance', None, len(batch))], seen, None
+    if np.any(np.abs(batch['time']) > self.core.config.history_s):
+        return drops + [('invalid_record', None, len(batch))], seen, None
+    t = t0 + float(np.mean(batch['time']))
+    return drops, seen, (t, np.column_stack([batch['x'], batch['y'], batch['z']]).tolist(),
+                         [batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]],
+                         batch['range_difference'].tolist(), own.tolist(),
+                         float(batch['reference_variance'][0]))
+
+
+@pytest.mark.parametrize('seed', RNG_SEEDS[:10])
+def test_dpoa_record_rules_equal_the_array_version(seed):
+    from localization.consistency import ConsistencyMonitor
+    from localization.fusion import FusionCore
+    from localization.measurements import LocalizationInputs
+
+    rng = np.random.default_rng(1800 + seed)
+    layout = {i: np.array([0.5 * i, 1.0, 2.5]) for i in range(5)}
+    for _ in range(40):
+        n = int(rng.integers(1, 6))
+        batch = layouts.DPOA.empty(n)
+        rid = rng.integers(0, 6, n)                     # 5: not in the layout
+        batch['receiver_id'] = rid
+        batch['reference_id'] = rng.choice([2, 2, 2, 2, 3], n) if rng.random() < 0.3 else 2
+        for k, f in enumerate(('x', 'y', 'z')):
+            batch[f] = [layout.get(int(i), np.zeros(3))[k] for i in rid]
+            batch['ref_' + f] = layout[2][k]
+        batch['x'] += rng.choice([0.0, 0.0, 0.0, 0.009, 0.011, np.nan, 2e6], n)
+        batch['range_difference'] = rng.choice([0.1, -0.2, 3e6], n, p=[.45, .45, .1])
+        batch['reference_variance'] = rng.choice([1e-6, -1e-9], n, p=[.95, .05])
+        batch['variance'] = batch['reference_variance'] + rng.choice([1e-5, -1e-3], n,
+                                                                     p=[.95, .05])
+        batch['time'] = rng.choice([0.0, 0.01, 9.0], n, p=[.5, .45, .05])
+        core = FusionCore()
+        seen_args = []
+        core.add_range_differences = lambda t, ri, r0, d, v, rv, _s=seen_args: (
+            _s.append((t, np.asarray(ri).tolist(), np.asarray(r0).tolist(),
+                       np.asarray(d).tolist(), np.asarray(v).tolist(), rv)),
+            type('R', (), {'fix': None})())[1]
+        monitor = ConsistencyMonitor()
+        inp = LocalizationInputs(core, monitor, layout, 0.01)
+        out = inp.dpoa(1.0, batch)
+        drops, seen, args = _reference_dpoa_rules(inp, 1.0, batch)
+        assert [(d.reason, d.n) for d in out.drops] == [(r, k) for r, _, k in drops]
+        for d, (_, detail, _) in zip(out.drops, drops):
+            if detail is not None and d.reason != 'unknown_receiver':
+                assert d.detail == detail
+            elif detail is not None:
+                assert detail in d.detail
+        assert [(i, k) for _, i, k in monitor._receivers] == seen
+        assert seen_args == ([args] if args is not None else [])
+
+
+def test_range_difference_covariance_check_equals_the_eigenvalue_test():
+    """FusionCore.add_range_differences skips eigvalsh where min(v) bounds λmin(Q) far enough
+    above MIN_VARIANCE: the same batches are refused as with the eigenvalues computed."""
+    from interfaces_py.checks import MIN_VARIANCE
+    from localization.fusion import FusionCore
+
+    rng = np.random.default_rng(1900)
+    ri = np.array([[0.0, 0.0, 2.5], [3.0, 0.0, 2.5], [3.0, 2.0, 2.5]])
+    for _ in range(400):
+        v = MIN_VARIANCE * rng.choice([0.0, 0.5, 1.0, 1.0 + 1e-9, 2.0, 1e6], 3)
+        rv = float(rng.choice([0.0, MIN_VARIANCE, 1e-6]))
+        core = FusionCore()
+        res = core.add_range_differences(1.0, ri, [1.5, 1.0, 2.5], [0.1, 0.2, 0.3], v, rv,
+                                         compute_fix=False)
+        refused = not np.min(np.linalg.eigvalsh(np.diag(v) + rv)) >= MIN_VARIANCE
+        assert (res.outcome == 'invalid') == refused

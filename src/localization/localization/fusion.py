@@ -362,16 +362,25 @@ class FusionCore:
             raise ValueError(f'add_range_differences: receivers_xyz {ri.shape}, rd {d.shape}, '
                              f'variances {v.shape} must agree (N, 3)/(N,)/(N,); ref_xyz (3,)')
         rv = float(reference_variance)
-        with np.errstate(invalid='ignore'):
-            keep = (np.abs(d) <= 2 * MAX_COORDINATE_M) & (v >= 0) & (v <= MAX_VARIANCE) \
-                & np.all(np.abs(ri) <= MAX_COORDINATE_M, axis=1)
+        # a batch is a few rows: the domain tests on Python floats
+        vl = v.tolist()
+        keep = [abs(di) <= 2 * MAX_COORDINATE_M and 0 <= vi <= MAX_VARIANCE
+                and all(abs(c) <= MAX_COORDINATE_M for c in row)
+                for di, vi, row in zip(d.tolist(), vl, ri.tolist())]
         if (not abs(t) <= MAX_TIME_S or not _in_domain(*r0) or not 0 <= rv <= MAX_VARIANCE
-                or not keep.any()):
+                or not any(keep)):
             self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
-        ri, d, v = ri[keep], d[keep], v[keep]
+        if not all(keep):
+            k = np.array(keep, dtype=bool)
+            ri, d, v = ri[k], d[k], v[k]
+            vl = v.tolist()
         Q = np.diag(v) + rv
-        if not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:   # its inverse weighs the update
+        # its inverse weighs the update: λmin(Q) ≥ MIN_VARIANCE. Q = diag(v) + rv·11ᵀ (rv ≥ 0)
+        # has λmin ≥ min(v); with that far enough above the bound the eigenvalues (accurate to
+        # ~n·ε·‖Q‖) cannot fall below it and are not computed.
+        if not (min(vl) - MIN_VARIANCE > 1e-12 * (max(vl) + len(vl) * rv)) \
+                and not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:
             self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         self._latest_t = max(self._latest_t, t)

@@ -165,67 +165,80 @@ class LocalizationInputs:
     def known_receivers(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per row: does its receiver, does its reference match the known layout (id and
         position within receiver_tolerance_m)? All True when no layout is known."""
+        rx, ref = self._known_receivers(batch)
+        return np.array(rx, dtype=bool), np.array(ref, dtype=bool)
+
+    def _known_receivers(self, batch: np.ndarray) -> tuple[list, list]:
+        """known_receivers as lists (a batch is a few rows: Python floats; the distance
+        √(dx² + dy² + dz²) summed in numpy's order)."""
         layout = self.receiver_layout
         if layout is None:
-            return np.ones(len(batch), dtype=bool), np.ones(len(batch), dtype=bool)
-        nowhere = np.full(3, np.nan)
+            return [True] * len(batch), [True] * len(batch)
+        tol = self.receiver_tolerance_m
 
-        def match(ids, xyz) -> np.ndarray:
-            known = np.array([layout.get(int(i), nowhere) for i in ids]).reshape(-1, 3)
-            with np.errstate(invalid='ignore'):
-                return np.linalg.norm(known - xyz, axis=1) <= self.receiver_tolerance_m
+        def match(ids, xs, ys, zs) -> list:
+            out = []
+            for i, x, y, z in zip(ids, xs, ys, zs):
+                p = layout.get(int(i))
+                if p is None:
+                    out.append(False)
+                    continue
+                dx, dy, dz = float(p[0]) - x, float(p[1]) - y, float(p[2]) - z
+                out.append(math.sqrt(dx * dx + dy * dy + dz * dz) <= tol)
+            return out
 
-        rx = match(batch['receiver_id'], np.column_stack([batch['x'], batch['y'], batch['z']]))
-        ref = match(batch['reference_id'],
-                    np.column_stack([batch['ref_x'], batch['ref_y'], batch['ref_z']]))
-        return rx, ref
+        c = {f: batch[f].tolist() for f in ('receiver_id', 'reference_id', 'x', 'y', 'z',
+                                             'ref_x', 'ref_y', 'ref_z')}
+        return (match(c['receiver_id'], c['x'], c['y'], c['z']),
+                match(c['reference_id'], c['ref_x'], c['ref_y'], c['ref_z']))
 
     def dpoa(self, t0: float, batch: np.ndarray) -> Outcome:
         """One DPOA batch (finite values) stamped t0 [s], fused jointly with its covariance
         diag(own variances) + reference_variance·11ᵀ."""
         out = Outcome()
-        refs = np.unique(batch['reference_id'])
+        # a batch is a few rows: the record rules on Python lists (the same tests)
+        refs = sorted(set(batch['reference_id'].tolist()))
         if len(refs) != 1:
-            out.drops.append(Drop('mixed_references', f'reference ids {refs.tolist()}'))
+            out.drops.append(Drop('mixed_references', f'reference ids {refs}'))
             return out
         # Positions and differences a map can hold (without a receiver layout nothing else
         # bounds them, and the filter squares them).
-        in_domain = coordinates_ok(batch['x'], batch['y'], batch['z'], batch['ref_x'],
-                                   batch['ref_y'], batch['ref_z']) \
-            & (np.abs(batch['range_difference']) <= 2 * MAX_COORDINATE_M)
-        if not np.all(in_domain):
+        coords = [batch[f].tolist() for f in ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z')]
+        in_domain = [all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in row)
+                     and abs(d) <= 2 * MAX_COORDINATE_M
+                     for row, d in zip(zip(*coords), batch['range_difference'].tolist())]
+        if not all(in_domain):
             out.drops.append(Drop('invalid_record', f'position beyond ±{MAX_COORDINATE_M:g} m',
-                                  int(np.sum(~in_domain))))
-            batch = batch[in_domain]
+                                  in_domain.count(False)))
+            batch = batch[np.array(in_domain, dtype=bool)]
             if len(batch) == 0:
                 return out
-        rx_known, ref_known = self.known_receivers(batch)
-        self.consistency.add_receivers(t0, np.concatenate([batch['receiver_id'],
-                                                           batch['reference_id'][:1]]),
-                                       np.concatenate([rx_known, ref_known[:1]]))
-        known = rx_known & ref_known & (batch['receiver_id'] != batch['reference_id'])
-        if not np.all(known):
-            bad = batch[~known]
-            ids = sorted(set(bad['receiver_id'].tolist()) | set(bad['reference_id'].tolist()))
+        rx_known, ref_known = self._known_receivers(batch)
+        rx_ids, ref_ids = batch['receiver_id'].tolist(), batch['reference_id'].tolist()
+        self.consistency.add_receivers(t0, rx_ids + ref_ids[:1], rx_known + ref_known[:1])
+        known = [a and b and i != r for a, b, i, r in zip(rx_known, ref_known, rx_ids, ref_ids)]
+        if not all(known):
+            ids = sorted({i for i, k in zip(rx_ids, known) if not k}
+                         | {r for r, k in zip(ref_ids, known) if not k})
             out.drops.append(Drop('unknown_receiver', f'receiver/reference ids {ids} not in the '
                                   f'layout or misplaced by > {self.receiver_tolerance_m:g} m',
-                                  int(np.sum(~known))))
-            batch = batch[known]
+                                  known.count(False)))
+            batch = batch[np.array(known, dtype=bool)]
             if len(batch) == 0:
                 return out
-        own = batch['variance'] - batch['reference_variance']
-        if np.any(own < 0) or np.any(batch['reference_variance'] < 0) \
-                or np.any(batch['variance'] > MAX_VARIANCE) \
-                or np.any(batch['variance'] < MIN_VARIANCE):
+        var, ref_var = batch['variance'].tolist(), batch['reference_variance'].tolist()
+        if any(v - r < 0 or r < 0 or v > MAX_VARIANCE or v < MIN_VARIANCE
+               for v, r in zip(var, ref_var)):
             out.drops.append(Drop('invalid_variance', f'variance < reference_variance, or '
                                   f'outside [{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(batch)))
             return out
-        if np.any(np.abs(batch['time']) > self.core.config.history_s):
+        times = batch['time']
+        if any(abs(x) > self.core.config.history_s for x in times.tolist()):
             out.drops.append(Drop('invalid_record', f'time offset up to '
-                                  f'{float(np.max(np.abs(batch["time"]))):.3g} s beyond '
+                                  f'{float(np.max(np.abs(times))):.3g} s beyond '
                                   f'history_length', len(batch)))
             return out
-        t = t0 + float(np.mean(batch['time']))     # |time| bounded above: no overflow
+        t = t0 + float(np.mean(times))     # |time| bounded above: no overflow
         old = self._too_old(t)
         if old is not None:
             out.drops.append(old)
@@ -233,7 +246,8 @@ class LocalizationInputs:
         ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
         receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
         result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
-                                                 own, float(batch['reference_variance'][0]))
+                                                 batch['variance'] - batch['reference_variance'],
+                                                 float(batch['reference_variance'][0]))
         self._feed_innovations()
         out.fix, out.fused = result.fix, True
         return out
