@@ -1092,3 +1092,41 @@ def test_range_difference_covariance_check_equals_the_eigenvalue_test():
                                          compute_fix=False)
         refused = not np.min(np.linalg.eigvalsh(np.diag(v) + rv)) >= MIN_VARIANCE
         assert (res.outcome == 'invalid') == refused
+
+
+# --------------------------------------------------------------------------------------------
+# robot_sim.drive: the path follower's point and projection on floats / leaner arrays, one
+# draw for both odometry noises, against the previous forms
+# --------------------------------------------------------------------------------------------
+
+def test_path_follower_and_odometry_equal_the_previous_forms():
+    from robot_sim.drive import OdometryNoise as WheelNoise
+    from robot_sim.drive import PurePursuit, WheelOdometry
+
+    rng = np.random.default_rng(2000)
+    for loop in (True, False):
+        pp = PurePursuit(rng.uniform(0, 3, (6, 2)), 0.3, loop)
+        for _ in range(300):
+            s = float(rng.uniform(-1.0, pp.length + 1.0))
+            ss = min(max(s % pp.length if loop else s, 0.0), pp.length)
+            i = min(int(np.searchsorted(pp.cum, ss, side='right') - 1), len(pp.seg_len) - 1)
+            u = (ss - pp.cum[i]) / pp.seg_len[i] if pp.seg_len[i] > 0 else 0.0
+            np.testing.assert_array_equal(pp.point_at(s),
+                                          pp.points[i] + u * (pp.points[i + 1] - pp.points[i]))
+            pp.progress = float(rng.uniform(0.0, pp.length))
+            x, y = float(rng.uniform(0, 3)), float(rng.uniform(0, 3))
+            cand = pp.progress + pp._SEARCH
+            p = pp.points_at(cand)
+            d = (p[:, 0] - x) ** 2 + (p[:, 1] - y) ** 2
+            assert pp._project(x, y) == max(float(cand[int(np.argmin(d))]), pp.progress)
+    noise = WheelNoise(0.01, 0.02, 0.005, 0.01, 0.1)
+    a, b = WheelOdometry(noise, np.random.default_rng(3)), np.random.default_rng(3)
+    for _ in range(200):
+        ds, dyaw = float(rng.uniform(-0.01, 0.01)), float(rng.uniform(-0.05, 0.05))
+        got = a.step(ds, dyaw)
+        ds_m = ds * 1.01 + b.normal(0.0, 0.01 * math.sqrt(abs(ds)))
+        dyaw_m = dyaw * 1.01 + b.normal(0.0, math.sqrt(0.02 ** 2 * abs(dyaw)
+                                                      + 0.005 ** 2 * abs(ds)))
+        if b.random() < 0.1:
+            ds_m *= 0.5
+        assert got == (ds_m, dyaw_m)

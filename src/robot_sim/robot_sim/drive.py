@@ -6,6 +6,7 @@ robot's base driver replaces the whole package by publishing ``odom`` itself.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -42,17 +43,27 @@ class PurePursuit:
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
         self.length = float(self.cum[-1])
+        # the same as lists and contiguous columns (point_at / _project run every control step)
+        self._cum_list, self._seg_list = self.cum.tolist(), self.seg_len.tolist()
+        self._pts_list = self.points.tolist()
+        self._px = np.ascontiguousarray(self.points[:, 0])
+        self._py = np.ascontiguousarray(self.points[:, 1])
         self.progress = 0.0        # arc length of the closest path point reached so far
         self.finished = False
 
     def point_at(self, s: float) -> np.ndarray:
+        return np.array(self._point_at(s))
+
+    def _point_at(self, s: float) -> tuple[float, float]:
+        """:meth:`point_at` as floats."""
         if self.loop:
             s = s % self.length
         s = min(max(s, 0.0), self.length)
-        i = int(np.searchsorted(self.cum, s, side='right') - 1)
-        i = min(i, len(self.seg_len) - 1)
-        u = (s - self.cum[i]) / self.seg_len[i] if self.seg_len[i] > 0 else 0.0
-        return self.points[i] + u * (self.points[i + 1] - self.points[i])
+        cum, seg = self._cum_list, self._seg_list
+        i = min(bisect.bisect_right(cum, s) - 1, len(seg) - 1)
+        u = (s - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+        (ax, ay), (bx, by) = self._pts_list[i], self._pts_list[i + 1]
+        return ax + u * (bx - ax), ay + u * (by - ay)
 
     def points_at(self, s: np.ndarray) -> np.ndarray:
         """(N, 2) path points at arc lengths ``s`` (vectorised :meth:`point_at`)."""
@@ -67,9 +78,10 @@ class PurePursuit:
     def _project(self, x: float, y: float) -> float:
         """Arc length of the closest point of the path near the current progress."""
         s = self.progress + self._SEARCH
-        p = self.points_at(s)
-        d = (p[:, 0] - x) ** 2 + (p[:, 1] - y) ** 2
-        return max(float(s[int(np.argmin(d))]), self.progress)
+        sm = s % self.length if self.loop else np.clip(s, 0.0, self.length)   # = points_at(s)
+        dx = np.interp(sm, self.cum, self._px) - x
+        dy = np.interp(sm, self.cum, self._py) - y
+        return max(float(s[int(np.argmin(dx * dx + dy * dy))]), self.progress)
 
     def command(self, st: State) -> tuple[float, float]:
         """(v, omega) toward the look-ahead point."""
@@ -77,7 +89,7 @@ class PurePursuit:
         if not self.loop and self.progress >= self.length - 1e-3:
             self.finished = True
             return 0.0, 0.0
-        target = self.point_at(self.progress + self.lookahead)
+        target = self._point_at(self.progress + self.lookahead)
         alpha = wrap_angle(math.atan2(target[1] - st.y, target[0] - st.x) - st.yaw)
         if abs(alpha) > math.pi / 2:       # facing away: turn in place first
             return 0.0, math.copysign(self.max_yaw_rate, alpha)
@@ -131,10 +143,13 @@ class WheelOdometry:
         """Apply a true increment (distance ds, rotation dyaw); return the measured one."""
         n = self.noise
         scale = 1.0 + n.wheel_radius_error
-        ds_m = ds * scale + self.rng.normal(0.0, n.linear_std_per_m * math.sqrt(abs(ds)))
         dyaw_std = math.sqrt(n.angular_std_per_rad ** 2 * abs(dyaw)
                              + n.angular_std_per_m ** 2 * abs(ds))
-        dyaw_m = dyaw * scale + self.rng.normal(0.0, dyaw_std)
+        # one draw of both (the same stream as two: the distance's, then the rotation's)
+        e_ds, e_dyaw = self.rng.normal(0.0, (n.linear_std_per_m * math.sqrt(abs(ds)),
+                                             dyaw_std)).tolist()
+        ds_m = ds * scale + e_ds
+        dyaw_m = dyaw * scale + e_dyaw
         if n.slip_probability > 0 and self.rng.random() < n.slip_probability:
             ds_m *= 0.5
             self.slips += 1
