@@ -28,8 +28,8 @@ import numpy as np
 from interfaces_py import layouts
 
 from .motor import SlippingTurretTiming
-from .turret import (BeaconEmitter, Capture, PoseHistory, ReceiverModel, capture_margin,
-                     find_windows, simulate_counts)
+from .turret import (BeaconEmitter, Capture, PoseHistory, ReceiverModel, TurretTiming,
+                     capture_margin, find_windows, simulate_counts)
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,8 @@ class TurretSimulator:
         and all but the last max_catch_up revolutions when the process was late."""
         tm = self.timing
         Tt = tm.true_ticks_per_turn          # a true turn [ticks] (motor slip: not 62 400)
-        now_c = float(tm.count_at(now))
+        count_at, time_at = _clock(tm)
+        now_c = count_at(now)
         if self.next_count is None:          # the stream starts at the first zero reference
             self.next_count = tm.revolution_start_count(
                 math.ceil((now_c - tm.zero_count) / Tt - 1e-9))
@@ -140,15 +141,15 @@ class TurretSimulator:
         if last is None:
             self._skip(now_c, 'revolution_without_ground_truth')
             return []
-        target = min(now_c, max(float(tm.count_at(last)), float(tm.count_at(now - self.gt_wait_s))))
-        if float(tm.time_at(target)) - last > self.gt_timeout_s:
+        gt_c = count_at(last)
+        target = min(now_c, max(gt_c, count_at(now - self.gt_wait_s)))
+        if time_at(target) - last > self.gt_timeout_s:
             self._skip(target, 'revolution_ground_truth_stale')
             return []
         if target - self.next_count > self.max_catch_up * Tt:
             self._skip(target - self.max_catch_up * Tt, 'revolutions_skipped')
         if target - self.next_count < self.MIN_CHUNK_TURNS * Tt:
             return []
-        gt_c = float(tm.count_at(last))
         if target > gt_c + 1.0:      # the ground truth lagged: the pose is extrapolated
             self.counts['chunks_extrapolated'] += 1
         out = []
@@ -175,7 +176,7 @@ class TurretSimulator:
                                   receiver=self.receiver, mount=self.mount, rng=self.rng,
                                   windows=windows)
             self.counts['reflections_injected'] += sum(w.beacon_id < 0 for w in cap.windows)
-            out.append(CaptureChunk(k, float(tm.time_at(tm.revolution_start_count(k))), cap))
+            out.append(CaptureChunk(k, time_at(tm.revolution_start_count(k)), cap))
             self.next_count = c1
         return out
 
@@ -185,10 +186,11 @@ class TurretSimulator:
         convention: the instant of its first zero reference, else of its first event) and the
         tick up to which the capture is complete."""
         end = int(math.floor(chunk.count_range[1]))
-        events = capture_events(chunk.capture, end_tick=end)
-        zeros = events['tick'][events['kind'] == layouts.EDGE_ZERO_REFERENCE]
-        ref = zeros[0] if zeros.size else events['tick'][0]
-        return events, float(self.timing.time_at(float(ref))), end
+        rows = _capture_rows(chunk.capture, end_tick=end)
+        zeros = [r[0] for r in rows if r[2] == layouts.EDGE_ZERO_REFERENCE]
+        ref = zeros[0] if zeros else rows[0][0]
+        events = np.array(rows, dtype=_EDGES_DTYPE)
+        return events, _clock(self.timing)[1](float(ref)), end
 
     def _revolution_of(self, c: float) -> int:
         """The revolution counts c lies in (its zero reference at or before c)."""
@@ -210,23 +212,38 @@ class TurretSimulator:
         self.next_count = start
 
 
+def _clock(tm):
+    """(count_at, time_at) of timing ``tm`` on floats: TurretTiming's formulas (both timings
+    here inherit them), the methods themselves for any other."""
+    if type(tm).count_at is TurretTiming.count_at and type(tm).time_at is TurretTiming.time_at:
+        t0, f = tm.t0_s, tm.timer_hz
+        return (lambda t: (t - t0) * f), (lambda c: t0 + c / f)
+    return (lambda t: float(tm.count_at(t))), (lambda c: float(tm.time_at(c)))
+
+
 def capture_events(cap: Capture, end_tick: int | None = None) -> np.ndarray:
     """The EDGES records of a capture: its zero references (kind 1) and receiver edges (kind 0,
     level after the edge), in tick order — what a real turret driver publishes — followed, with
     ``end_tick``, by the end-of-batch marker (kind 2) at that tick."""
-    n_e, n_z = cap.ticks.size, cap.zero_ticks.size
-    ev = layouts.EDGES.empty(n_e + n_z)
-    ev['tick'][:n_z] = cap.zero_ticks
-    ev['kind'][:n_z] = layouts.EDGE_ZERO_REFERENCE
-    ev['level'][:n_z] = 0
-    ev['tick'][n_z:] = cap.ticks
-    ev['level'][n_z:] = cap.levels
-    ev['kind'][n_z:] = layouts.EDGE_CAPTURE
-    ev = ev[np.argsort(ev['tick'], kind='stable')]
+    rows = _capture_rows(cap, end_tick)
+    return np.array(rows, dtype=_EDGES_DTYPE) if rows else layouts.EDGES.empty(0)
+
+
+_EDGES_DTYPE = layouts.EDGES.dtype
+assert _EDGES_DTYPE.names == ('tick', 'level', 'kind')
+
+
+def _capture_rows(cap: Capture, end_tick: int | None = None) -> list[tuple[int, int, int]]:
+    """:func:`capture_events` as (tick, level, kind) rows (a chunk holds a few dozen events)."""
+    rows = [(t, 0, layouts.EDGE_ZERO_REFERENCE) for t in cap.zero_ticks.tolist()]
+    rows += [(t, lv, layouts.EDGE_CAPTURE) for t, lv in zip(cap.ticks.tolist(),
+                                                            cap.levels.tolist())]
+    rows.sort(key=_tick_of)                # stable: a zero reference before an edge of its tick
     if end_tick is not None:
-        mark = layouts.EDGES.empty(1)
-        mark['tick'][0] = max(int(end_tick), int(ev['tick'][-1]) if ev.size else int(end_tick))
-        mark['kind'][0] = layouts.EDGE_END_OF_BATCH
-        mark['level'][0] = 0
-        ev = np.concatenate([ev, mark])
-    return ev
+        rows.append((max(int(end_tick), rows[-1][0] if rows else int(end_tick)), 0,
+                     layouts.EDGE_END_OF_BATCH))
+    return rows
+
+
+def _tick_of(row: tuple) -> int:
+    return row[0]

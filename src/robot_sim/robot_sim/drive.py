@@ -143,13 +143,10 @@ class WheelOdometry:
         """Apply a true increment (distance ds, rotation dyaw); return the measured one."""
         n = self.noise
         scale = 1.0 + n.wheel_radius_error
+        ds_m = ds * scale + self.rng.normal(0.0, n.linear_std_per_m * math.sqrt(abs(ds)))
         dyaw_std = math.sqrt(n.angular_std_per_rad ** 2 * abs(dyaw)
                              + n.angular_std_per_m ** 2 * abs(ds))
-        # one draw of both (the same stream as two: the distance's, then the rotation's)
-        e_ds, e_dyaw = self.rng.normal(0.0, (n.linear_std_per_m * math.sqrt(abs(ds)),
-                                             dyaw_std)).tolist()
-        ds_m = ds * scale + e_ds
-        dyaw_m = dyaw * scale + e_dyaw
+        dyaw_m = dyaw * scale + self.rng.normal(0.0, dyaw_std)
         if n.slip_probability > 0 and self.rng.random() < n.slip_probability:
             ds_m *= 0.5
             self.slips += 1
