@@ -73,15 +73,31 @@ def format_check(spec) -> str:
     return '\n'.join(lines)
 
 
+_YAML_CACHE: dict = {}
+
+
+def _yaml_file(path: Path) -> dict:
+    """A parameter file's document (a copy), parsed once per file version (path, size, mtime:
+    a sweep of offline runs reads the same files for every run)."""
+    import copy
+
+    import yaml
+
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    doc = _YAML_CACHE.get(key)
+    if doc is None:
+        doc = _YAML_CACHE[key] = yaml.safe_load(path.read_text()) or {}
+    return copy.deepcopy(doc)
+
+
 def params_file_values(node) -> dict[str, tuple[object, str]]:
     """Parameter values a node's parameter files give it: {name: (value, file)}, later files and
     more specific sections (``/**`` < ``/**/name`` < ``/ns/name``) winning, as rcl applies them."""
-    import yaml
-
     out: dict[str, tuple[object, str]] = {}
     fqn = node.fqn
     for path in node.params_files:
-        doc = yaml.safe_load(path.read_text()) or {}
+        doc = _yaml_file(path)
         sections = []
         for key, body in doc.items():
             key = str(key)

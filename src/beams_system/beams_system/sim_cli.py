@@ -32,12 +32,15 @@ from interfaces_py.errors import ConfigError
 
 
 def _run_one(job: tuple) -> dict:
-    """One offline run (top level: it crosses process and dask boundaries)."""
-    system_path, scenario_path, duration_s, seed = job
+    """One offline run (top level: it crosses process and dask boundaries). ``job``: (system
+    file, scenario file or None, duration [s], seed), or with a loaded SystemSpec in place of
+    the files (in this process: the spec beams-sim validated before its clock started)."""
+    system, scenario_path, duration_s, seed = job
     from .offline import simulate
-    from .system_file import load_system
+    from .system_file import SystemSpec, load_system
 
-    spec = load_system(system_path, None, scenario_path)
+    spec = system if isinstance(system, SystemSpec) else \
+        load_system(system, None, scenario_path)
     return asdict(simulate(spec, duration_s, seed))
 
 
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.param:
             raise ConfigError('--param goes with --replay (runs take the system file\'s '
                               'parameters; edit it or pass another --system)')
-        load_system(system, None, args.scenario)        # refuse a bad file before any work
+        spec = load_system(system, None, args.scenario)   # refuse a bad file before any work
         if args.random_sites:
             from .sites import random_site, write_site
 
@@ -176,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
             jobs = [(str(system), p, args.duration, args.seed) for p in scenarios]
         else:
             scen = str(args.scenario) if args.scenario else None
-            jobs = [(str(system), scen, args.duration, args.seed + k) for k in range(args.runs)]
+            # runs in this process take the spec just loaded (workers load their own)
+            inline = args.workers == 1 and not args.dask
+            jobs = [(spec if inline else str(system), scen, args.duration, args.seed + k)
+                    for k in range(args.runs)]
     except ConfigError as exc:
         print(f'beams-sim: {exc}', file=sys.stderr)
         return 2

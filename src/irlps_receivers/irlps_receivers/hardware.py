@@ -261,10 +261,18 @@ def hardware_from_mapping(data: Mapping[str, Any], source: str = 'hardware') -> 
     return params
 
 
+_HARDWARE_CACHE: dict = {}
+
+
 def load_hardware(path: str | Path) -> HardwareParams:
-    """Read and validate a hardware YAML file (a flat mapping of the keys of HardwareParams)."""
+    """Read and validate a hardware YAML file (a flat mapping of the keys of HardwareParams);
+    parsed once per file version (path, size, mtime: HardwareParams is immutable)."""
     path = Path(path)
     try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+        if key in _HARDWARE_CACHE:
+            return _HARDWARE_CACHE[key]
         text = path.read_text(encoding='utf-8')
     except OSError as exc:
         raise ConfigError(f'{path}: cannot read hardware file: {exc.strerror}') from None
@@ -274,7 +282,8 @@ def load_hardware(path: str | Path) -> HardwareParams:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from None
     if data is None:
         data = {}
-    return hardware_from_mapping(data, str(path))
+    hw = _HARDWARE_CACHE[key] = hardware_from_mapping(data, str(path))
+    return hw
 
 
 def default_hardware_path() -> Path:
