@@ -844,13 +844,24 @@ def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Re
 
     b_out: list[int] = []
     c_out: list[float] = []
+    tx, ty, yaw0 = pose_at(0)
+    psi0 = yaw0 + 2.0 * math.pi * (grid[0] - zc) / Tt
+    turn_rate = w_max * dt_step + 1e-9             # the heading's share of one step's bound
     for i, b in enumerate(beacons):
-        tx, ty, _ = pose_at(0)
         r_a = math.hypot(b.x - tx, b.y - ty)
         d_a = math.sqrt(r_a * r_a + (b.z - mz) ** 2)
         r_min = r_a - reach
         if not (r_min > 0.0 and step_move < r_min and d_a - reach > 0.0):
             return None
+        # δ alone (one atan2) tells when the turret next points at the beacon: a crossing at
+        # [k, k+1] needs the unwrapped δ at k+1 in its window zone (≥ 2πj − h_max), which it
+        # reaches no sooner than at δ's fastest rate; beyond the grid: no crossing here.
+        eps_d = turn_rate + math.asin(step_move / r_min)
+        if eps_d < 0.5 * dpsi:
+            d0 = (psi0 - math.atan2(b.y - ty, b.x - tx) + pi) % two_pi - pi
+            zone = (0.0 if d0 < 0.0 else two_pi) - h_max - d0
+            if zone / (dpsi + eps_d) - 1.0 > n - 2 + 1e-6:
+                continue
         h_near = half_window(b.power_w_sr, d_a - reach)
         h_far = half_window(b.power_w_sr, d_a + reach)
         if math.isnan(h_near):

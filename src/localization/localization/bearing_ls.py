@@ -121,7 +121,8 @@ def _validate(beacons, bearings, variances, offsets):
     if n < 3:
         raise ValueError(f'bearings: need at least 3 bearings to beacons, got {n}')
     v = np.broadcast_to(np.asarray(variances, dtype=float), (n,)).astype(float)
-    if not np.all(np.isfinite(v) & (v > 0.0)):
+    # (a fix is a few bearings: the value checks on Python floats)
+    if not all(math.isfinite(x) and x > 0.0 for x in v.tolist()):
         raise ValueError('variances must be finite and > 0 [rad²]')
     if offsets is None:
         o = np.zeros((n, 3))
@@ -130,7 +131,9 @@ def _validate(beacons, bearings, variances, offsets):
         if o.shape not in ((3,), (n, 3)):
             raise ValueError(f'offsets must have shape (3,) or ({n}, 3), got {o.shape}')
         o = np.broadcast_to(o, (n, 3))
-    if not (np.all(np.isfinite(b)) and np.all(np.isfinite(z)) and np.all(np.isfinite(o))):
+    if not (all(math.isfinite(x) for x in b.reshape(-1).tolist())
+            and all(math.isfinite(x) for x in z.tolist())
+            and all(math.isfinite(x) for x in o.reshape(-1).tolist())):
         raise ValueError('beacons, bearings and offsets must be finite')
     return b, z, v, o
 

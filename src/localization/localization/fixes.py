@@ -72,21 +72,25 @@ def revolution_fix(t_abs, ids, z, v, beacons: Mapping[int, tuple[float, float]],
     bearings, v (N,) [rad²] variances; turret_offset (x, y, yaw) on base_link; fix_probability:
     χ² probability of the residual test. None when no pose can be computed."""
     t_abs = np.asarray(t_abs, dtype=float)
-    t_ref = float(np.max(t_abs))
+    tl = t_abs.tolist()
+    t_ref = max(tl)
     b = np.array([beacons[int(i)] for i in ids], dtype=float)
     # Motion compensation needs odometry over the whole revolution: a bearing measured before
     # the first odometry sample (a node just (re)started) would be compensated as if the
     # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
-    covered = float(np.ptp(t_abs)) == 0.0 or odometry.covers(float(np.min(t_abs)), t_ref)
+    covered = t_ref - min(tl) == 0.0 or odometry.covers(min(tl), t_ref)
     if odometry:
         od_ref, _ = odometry.at(t_ref)
-        od = np.array([odometry.at(float(t))[0] for t in t_abs])
+        od = np.array([odometry.at(t)[0] for t in tl])
         offsets = bearing_ls.sensor_offsets(od, od_ref, turret_offset)
     else:
         offsets = np.broadcast_to(np.asarray(turret_offset, dtype=float), (len(z), 3))
+    n_all = len(tl)
 
     def fit(sel):
         try:
+            if len(sel) == n_all:            # all of them (the first fit): no copies
+                return bearing_ls.solve(b, z, v, offsets)
             return bearing_ls.solve(b[sel], z[sel], v[sel], offsets[sel])
         except (UndeterminedPoseError, ValueError, np.linalg.LinAlgError):
             return None
