@@ -71,8 +71,9 @@ class SlippingTurretTiming(TurretTiming):
         Tt = self.true_ticks_per_turn
         k0 = math.ceil((c0 - self.zero_count) / Tt - 1e-9)
         k1 = math.ceil((c1 - self.zero_count) / Tt - 1e-9)
-        k = np.arange(k0, k1, dtype=np.int64)
-        return np.floor(self.zero_count + k * Tt).astype(np.int64)
+        # (a chunk holds one reference or none: on floats, the same arithmetic)
+        zc = self.zero_count
+        return np.array([math.floor(zc + k * Tt) for k in range(k0, k1)], dtype=np.int64)
 
     def revolution_start_count(self, k: int) -> float:
         """Continuous count of the switch instant that starts revolution ``k``."""

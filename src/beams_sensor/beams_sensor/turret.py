@@ -101,7 +101,7 @@ class TurretTiming:
         # tolerance: interval limits often come back from a time round trip (count -> s -> count)
         k0 = math.ceil((c0 - self.zero_count) / T - 1e-9)
         k1 = math.ceil((c1 - self.zero_count) / T - 1e-9)
-        return self.zero_tick + T * np.arange(k0, k1, dtype=np.int64)
+        return np.array([self.zero_tick + T * k for k in range(k0, k1)], dtype=np.int64)
 
     def revolution_start_count(self, k: int) -> float:
         """Continuous count at which revolution ``k`` (between zero references k and k+1) starts."""
@@ -1093,21 +1093,24 @@ def simulate_counts(beacons: Sequence[BeaconEmitter], pose, c0: float, c1: float
                        timing.zero_references(c0, c1), [], (c0, c1))
     s, e = _merge_bursts_row(starts, ends)
     rise, fall, n_rise, n_fall = _receiver_response_row(s, e, receiver, f_hz, rng)
-    # latched ticks (a negative count is no tick: dropped, as the batch form's pads)
-    ticks, levels, nominal, jittered = [], [], [], []
-    for edges, nominal_edges, level in ((rise, n_rise, 1), (fall, n_fall, 0)):
-        for x, x_n in zip(edges, nominal_edges):
-            tick = math.floor(x)
-            if tick >= 0:
-                ticks.append(tick)
-                levels.append(level)
-                nominal.append(x_n)
-                jittered.append(x)
+    # latched ticks (a negative count is no tick: dropped, as the batch form's pads; a count
+    # ≥ 0 latches a tick ≥ 0)
+    if not rise or (min(rise) >= 0.0 and min(fall) >= 0.0):
+        jittered, nominal = rise + fall, n_rise + n_fall
+        levels = [1] * len(rise) + [0] * len(fall)
+    else:
+        jittered, nominal, levels = [], [], []
+        for edges, nominal_edges, level in ((rise, n_rise, 1), (fall, n_fall, 0)):
+            for x, x_n in zip(edges, nominal_edges):
+                if x >= 0.0:
+                    jittered.append(x)
+                    nominal.append(x_n)
+                    levels.append(level)
     order = sorted(range(len(jittered)), key=jittered.__getitem__)     # stable
     nominal.sort()                         # ownership by the nominal (noise-free) instant
     own = [i for i, x_n in zip(order, nominal) if c0 <= x_n < c1]
     win = [w for w in windows if c0 <= w.rise_count < c1]
-    return Capture(np.array([ticks[i] for i in own], dtype=np.int64),
+    return Capture(np.array([math.floor(jittered[i]) for i in own], dtype=np.int64),
                    np.array([levels[i] for i in own], dtype=np.uint8),
                    timing.zero_references(c0, c1), win, (c0, c1))
 
