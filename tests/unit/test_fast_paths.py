@@ -1130,3 +1130,22 @@ def test_path_follower_and_odometry_equal_the_previous_forms():
         if b.random() < 0.1:
             ds_m *= 0.5
         assert got == (ds_m, dyaw_m)
+
+
+def test_fusion_core_odometry_poses_equal_the_buffer():
+    """FusionCore remembers exact odometry poses by time (a later sample leaves them as they
+    are; a prune clears them): every lookup equals the buffer's own answer at that moment."""
+    from localization.fusion import FusionCore
+
+    rng = np.random.default_rng(2100)
+    core = FusionCore(history_s=0.3, odom_history_s=0.1)
+    t, asked = 0.0, []
+    for _ in range(400):
+        t += float(rng.uniform(0.005, 0.03))
+        core.add_odometry(t, float(rng.uniform(0, 3)), float(rng.uniform(0, 2)),
+                          float(rng.uniform(-3, 3)))
+        asked += [float(rng.uniform(t - 0.5, t + 0.05)) for _ in range(3)]
+        for q in asked[-12:] + [t, core.odometry_span[0] - 0.01]:
+            p, exact = core._odom_pose(q)
+            want, want_exact = core._odom.at(q)
+            assert p == tuple(want.tolist()) and exact == want_exact

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-__all__ = ['wrap_angle', 'compose', 'inverse', 'relative', 'compose_jacobians',
-           'interpolate_pose']
+__all__ = ['wrap_angle', 'compose', 'inverse', 'relative', 'relative_floats',
+           'compose_jacobians', 'interpolate_pose']
 
 _TWO_PI = 2.0 * math.pi
 
@@ -60,17 +60,21 @@ def relative(pose_a, pose_b) -> np.ndarray:
     a = np.asarray(pose_a, dtype=float)
     b = np.asarray(pose_b, dtype=float)
     if a.shape == b.shape == (3,):  # one pair: floats (the filter's predict, every bearing)
-        ax, ay, ath = a.tolist()
-        bx, by, bth = b.tolist()
-        c, s = math.cos(ath), math.sin(ath)
-        ex, ey = bx - ax, by - ay
-        return np.array([c * ex + s * ey, -s * ex + c * ey,
-                         math.pi - (math.pi - (bth - ath)) % _TWO_PI])
+        return np.array(relative_floats(a.tolist(), b.tolist()))
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     ex = b[..., 0] - a[..., 0]
     ey = b[..., 1] - a[..., 1]
     return np.stack([c * ex + s * ey, -s * ex + c * ey,
                      wrap_angle(np.asarray(b[..., 2] - a[..., 2]))], axis=-1)
+
+
+def relative_floats(pose_a, pose_b) -> tuple[float, float, float]:
+    """:func:`relative` of one pair of poses given as three floats each, as a tuple."""
+    ax, ay, ath = pose_a
+    bx, by, bth = pose_b
+    c, s = math.cos(ath), math.sin(ath)
+    ex, ey = bx - ax, by - ay
+    return (c * ex + s * ey, -s * ex + c * ey, math.pi - (math.pi - (bth - ath)) % _TWO_PI)
 
 
 def compose_jacobians(pose, inc) -> tuple[np.ndarray, np.ndarray]:

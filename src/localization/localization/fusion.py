@@ -71,7 +71,7 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
-from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
+from interfaces_py.planar import compose, inverse, relative_floats, wrap_angle
 
 from .ekf import PoseEKF, predict_floats
 from .fixes import Fix, revolution_fix, tdoa_fix, tdoa_fix_at_base
@@ -136,6 +136,9 @@ class FusionCore:
         self._ekf = PoseEKF(c.noise, c.gate_probability)
         self._beacons: dict[int, tuple[float, float]] = {}
         self._odom = OdometryBuffer(c.max_extrapolation_s)
+        # odometry poses already interpolated, by time: exact ones only (at or before the newest
+        # sample: a later sample does not change them; a prune that removes samples clears it)
+        self._odom_poses: dict[float, tuple[tuple, bool]] = {}
         self._log = MeasurementLog(c.max_history)
         self._init = Initialisation(c)
         self._latest_t = -math.inf
@@ -554,15 +557,30 @@ class FusionCore:
         keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
         if math.isfinite(self._log.base_t):
             keep_from = min(keep_from, self._log.base_t)
+        n = len(self._odom)
         self._odom.prune(keep_from)
+        if len(self._odom) != n:
+            self._odom_poses.clear()
+
+    def _odom_pose(self, t: float) -> tuple[tuple, bool]:
+        """``self._odom.at(t)`` as (three floats, exact), remembered when exact."""
+        out = self._odom_poses.get(t)
+        if out is None:
+            p, exact = self._odom.at(t)
+            out = (tuple(p.tolist()), exact)
+            if exact:
+                if len(self._odom_poses) > 512:
+                    self._odom_poses.clear()
+                self._odom_poses[t] = out
+        return out
 
     def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
         """Prediction without touching the filter (for pose())."""
-        a, _ = self._odom.at(t_from)
-        b, _ = self._odom.at(t_to)
+        a, _ = self._odom_pose(t_from)
+        b, _ = self._odom_pose(t_to)
         xn, Pn = predict_floats(tuple(np.asarray(x, dtype=float).reshape(3).tolist()),
                                 tuple(np.asarray(P, dtype=float).reshape(9).tolist()),
-                                tuple(relative(a, b).tolist()), t_to - t_from, self.config.noise)
+                                relative_floats(a, b), t_to - t_from, self.config.noise)
         return np.array(xn), np.array(Pn).reshape(3, 3)
 
     # ================================================================ internals: log / replay
@@ -611,9 +629,9 @@ class FusionCore:
         extrapolated (entry provisional)."""
         if t_to <= t_from:
             return False
-        a, ea = self._odom.at(t_from)
-        b, eb = self._odom.at(t_to)
-        self._ekf.predict(relative(a, b), t_to - t_from)
+        a, ea = self._odom_pose(t_from)
+        b, eb = self._odom_pose(t_to)
+        self._ekf.predict(relative_floats(a, b), t_to - t_from)
         return not (ea and eb)
 
     def _update(self, e: Entry):
