@@ -170,9 +170,18 @@ class PoseEKF:
         self._P = tuple(C.reshape(9).tolist())
 
     def set_state(self, x, P) -> None:
-        """Restore a stored (x, P) without checks (used when rewinding)."""
-        self._x = tuple(np.asarray(x, dtype=float).reshape(3).tolist())
-        self._P = tuple(np.asarray(P, dtype=float).reshape(9).tolist())
+        """Restore a stored (x, P) without checks (used when rewinding): arrays, or the tuples
+        of :attr:`state`."""
+        self._x = x if type(x) is tuple and len(x) == 3 else \
+            tuple(np.asarray(x, dtype=float).reshape(3).tolist())
+        self._P = P if type(P) is tuple and len(P) == 9 else \
+            tuple(np.asarray(P, dtype=float).reshape(9).tolist())
+
+    @property
+    def state(self) -> tuple[tuple, tuple]:
+        """(x, P) as tuples of floats: (x, y, θ) and P's 9 entries row-major (immutable: what
+        a log stores and set_state restores)."""
+        return self._x, self._P
 
     # ---- predict -----------------------------------------------------------------------------
     def predict(self, inc, dt: float = 0.0) -> None:

@@ -442,7 +442,7 @@ class FusionCore:
         otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
         if not self._init.initialised:
             return None
-        t_state, x, P = self._log.state_before(math.inf)
+        t_state, x, P = self._log.stored_state_before(math.inf)
         if t is None:
             t = max(t_state, self._odom.last_t if self._odom else t_state)
         t = float(t)
@@ -450,10 +450,10 @@ class FusionCore:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
                              f'(from {self._log.base_t:.6f} s)')
         if t < t_state:
-            t_state, x, P = self._log.state_before(t)
+            t_state, x, P = self._log.stored_state_before(t)
         if t > t_state:
-            x, P = self._propagate(t_state, t, x, P)
-        return t, x, P
+            return (t, *self._propagate(t_state, t, x, P))
+        return t, np.array(x, dtype=float).reshape(3), np.array(P, dtype=float).reshape(3, 3)
 
     def map_to_odom(self, t: float | None = None) -> np.ndarray | None:
         """The map→odom transform (x, y, yaw) at t (for TF): pose_map ⊕ ⊖pose_odom."""
@@ -578,9 +578,11 @@ class FusionCore:
         """Prediction without touching the filter (for pose())."""
         a, _ = self._odom_pose(t_from)
         b, _ = self._odom_pose(t_to)
-        xn, Pn = predict_floats(tuple(np.asarray(x, dtype=float).reshape(3).tolist()),
-                                tuple(np.asarray(P, dtype=float).reshape(9).tolist()),
-                                relative_floats(a, b), t_to - t_from, self.config.noise)
+        if type(x) is not tuple:
+            x = tuple(np.asarray(x, dtype=float).reshape(3).tolist())
+        if type(P) is not tuple:
+            P = tuple(np.asarray(P, dtype=float).reshape(9).tolist())
+        xn, Pn = predict_floats(x, P, relative_floats(a, b), t_to - t_from, self.config.noise)
         return np.array(xn), np.array(Pn).reshape(3, 3)
 
     # ================================================================ internals: log / replay
@@ -622,7 +624,8 @@ class FusionCore:
         res = self._update(e)
         outcome = 'accepted' if res.accepted else 'gated'
         self._count(self._sensor(e), outcome)
-        return outcome, res.d2, self._ekf.x, self._ekf.P, provisional
+        x, P = self._ekf.state
+        return outcome, res.d2, x, P, provisional
 
     def _predict(self, t_from: float, t_to: float) -> bool:
         """Predict the filter from t_from to t_to with odometry; True if odometry was
@@ -657,7 +660,7 @@ class FusionCore:
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
-        self._log.restart(t, self._ekf.x, self._ekf.P)
+        self._log.restart(t, *self._ekf.state)
         self._latest_t = max(self._latest_t, t)
         self._events[self._init.reset(t, reason)] += 1
         if self._log:

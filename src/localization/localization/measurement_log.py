@@ -36,7 +36,9 @@ RANGE_DIFFERENCE = 'range_difference'
 class Entry:
     """One logged measurement (mutable: the log rewrites outcome, d2, x, P, provisional when it
     replays). kind BEARING: data = (beacon xy, bearing [rad], variance [rad²]); kind
-    RANGE_DIFFERENCE: data = (receivers (N, 3), reference (3,), d (N,), Q (N, N))."""
+    RANGE_DIFFERENCE: data = (receivers (N, 3), reference (3,), d (N,), Q (N, N)). x, P: the
+    filter state after it as the fuse function gives it (FusionCore: the 3 and the 9 row-major
+    floats of PoseEKF's state); read as arrays through state_before and history."""
 
     t: float
     seq: int
@@ -102,6 +104,12 @@ class MeasurementLog:
 
     def state_before(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Stored (t, x, P) of the last entry with time ≤ t (or the base state), copies."""
+        t_state, x, P = self.stored_state_before(t)
+        return t_state, np.array(x, dtype=float).reshape(3), np.array(P, dtype=float).reshape(3, 3)
+
+    def stored_state_before(self, t: float) -> tuple[float, object, object]:
+        """:meth:`state_before` as stored (the fuse function's x and P objects themselves:
+        read them, do not change them)."""
         log = self._entries
         if not log:
             i = 0
@@ -110,9 +118,9 @@ class MeasurementLog:
         else:
             i = bisect.bisect_right([e.t for e in log], t)
         if i == 0:
-            return self.base_t, self.base_x.copy(), self.base_P.copy()
+            return self.base_t, self.base_x, self.base_P
         e = log[i - 1]
-        return e.t, e.x.copy(), e.P.copy()
+        return e.t, e.x, e.P
 
     def insert(self, entries: list[Entry]) -> tuple[int | None, bool]:
         """Insert new entries in (t, seq) order; those older than the base are not inserted and
@@ -215,7 +223,9 @@ class MeasurementLog:
     def history(self) -> tuple[HistoryEntry, ...]:
         """Read-only copies of the entries, oldest first."""
         return tuple(HistoryEntry(t=e.t, kind=e.kind, outcome=e.outcome, d2=e.d2,
-                                  x=None if e.x is None else e.x.copy(),
-                                  P=None if e.P is None else e.P.copy(),
+                                  x=None if e.x is None else
+                                  np.array(e.x, dtype=float).reshape(3),
+                                  P=None if e.P is None else
+                                  np.array(e.P, dtype=float).reshape(3, 3),
                                   provisional=e.provisional)
                      for e in self._entries)
