@@ -633,10 +633,15 @@ def test_screened_crossings_equal_the_whole_grid():
         assert got[1] == pytest.approx(want[1], rel=1e-13, abs=1e-6)
         wa = _refine_windows(hist, timing, mount, beacons, rx, *got, c_lo, c_hi)
         wb = _refine_windows(hist, timing, mount, beacons, rx, *want, c_lo, c_hi)
-        assert [w.beacon_id for w in wa] == [w.beacon_id for w in wb]
-        for a, b in zip(wa, wb):
-            assert a.rise_count == pytest.approx(b.rise_count, rel=1e-14, abs=1e-9)
-            assert a.fall_count == pytest.approx(b.fall_count, rel=1e-14, abs=1e-9)
+        # find_windows also leaves out the crossings of windows closed before c_lo
+        wc = find_windows(beacons, hist, c_lo, c_hi, timing=timing, receiver=rx, mount=mount)
+        wb.sort(key=lambda w: w.rise_count)
+        wa.sort(key=lambda w: w.rise_count)
+        for other in (wa, wc):
+            assert [w.beacon_id for w in other] == [w.beacon_id for w in wb]
+            for a, b in zip(other, wb):
+                assert a.rise_count == pytest.approx(b.rise_count, rel=1e-14, abs=1e-9)
+                assert a.fall_count == pytest.approx(b.fall_count, rel=1e-14, abs=1e-9)
     assert screened > 300 and crossings > 500
 
 

@@ -735,7 +735,8 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     grid = np.arange(c_lo - w_max - step, c_hi + step, step)
     found = None
     if hasattr(pose, 'motion_bound') and hasattr(pose, 'state'):
-        found = _screened_crossings(pose, timing, mount, beacons, receiver, grid.tolist(), step)
+        found = _screened_crossings(pose, timing, mount, beacons, receiver, grid.tolist(), step,
+                                    c_lo)
     if found is None:
         found = _grid_crossings(pose, timing, mount, beacons, receiver, grid, step)
     b_idx, c = found
@@ -777,9 +778,13 @@ def _grid_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Receiv
 
 
 def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
-                        grid: list, step: float) -> tuple[list, list] | None:
+                        grid: list, step: float,
+                        c_lo: float = -math.inf) -> tuple[list, list] | None:
     """:func:`_grid_crossings` evaluating only the grid counts next to a crossing; None when
     the bounds below cannot exclude crossings elsewhere (the caller then evaluates the grid).
+    Left out, with ``c_lo``: the crossings of windows that close before c_lo (the grid starts
+    a widest window before it; :func:`_refine_windows` drops them), found from the same bounds:
+    the fall comes at most 2·h/(Δ − W·δt − asin(U·δt / r)) grid steps after the rise.
 
     Why it finds the same crossings: between consecutive grid counts the turret angle advances
     by Δ = 2π·step / (true ticks per turn) ≈ 0.1 rad, while the robot's heading changes by at
@@ -871,6 +876,9 @@ def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Re
         inc_lo, inc_hi = dpsi - eps, dpsi + eps       # bounds of one step of δ + h
         if not (inc_lo > 0.0 and inc_hi < pi and (n - 1) * eps < 1.0):
             return None
+        # the most counts a window of this beacon lasts: δ goes from −h to +h (h ≤ h_near) at
+        # ≥ Δ − (W·δt + asin(U·δt / r)) per grid step
+        widest = 2.0 * h_near * step / (dpsi - (eps - eta)) * (1.0 + 1e-6) + 1.0
         delta0, h0 = evaluate(0, b)
         s0 = delta0 + (0.0 if math.isnan(h0) else h0)
 
@@ -910,7 +918,7 @@ def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Re
                 # the step crossing the level: the grid test on the values there
                 f0, f1 = a[1] + a[2], z[1] + z[2]
                 d_delta = z[1] - a[1]
-                if f0 < 0 and f1 >= 0 and 0 < d_delta < pi:
+                if f0 < 0 and f1 >= 0 and 0 < d_delta < pi and grid[k + 1] + widest >= c_lo:
                     b_out.append(i)
                     c_out.append(grid[k] + step * (-f0) / (f1 - f0))
                 break
@@ -980,8 +988,8 @@ def _refine_windows(pose, timing: TurretTiming, mount, beacons, receiver: Receiv
     for i, c in zip(b_idx, c_start):
         b = beacons[i]
         c_r = newton(c, b, +1.0)
-        if not math.isfinite(c_r):
-            continue
+        if not (math.isfinite(c_r) and c_r <= c_hi):
+            continue                    # (opens after the span: the fall is not needed)
         h_r = geometry(c_r, b, False)[1]
         c_f = newton(c_r + 2.0 * h_r / two_pi * T, b, -1.0)
         if not (math.isfinite(c_f) and c_f > c_r and c_f >= c_lo and c_r <= c_hi):
