@@ -303,14 +303,13 @@ def classify_group(bursts: list[tuple[int, int]], book: CodeBook, *, max_bad: in
     checks = [0] * n_codes
     bad = int(extra_bad)
 
-    def cls(d: float) -> int:              # _classes / CodeBook.classify
-        n = round(d / bit)
-        return n if 1 <= n < C and abs(d - n * bit) <= tol else 0
-
     burst = [float(f - r) for r, f in bursts]
     gap = [float(bursts[k + 1][0] - bursts[k][1]) for k in range(nb - 1)]
-    cb = [cls(d) for d in burst]
-    cg = [cls(d) for d in gap]
+    # _classes / CodeBook.classify: whole bits (round half to even, as np.rint), 0 = none
+    cb = [n if 1 <= n < C and abs(d - n * bit) <= tol else 0
+          for d, n in zip(burst, [round(d / bit) for d in burst])]
+    cg = [n if 1 <= n < C and abs(d - n * bit) <= tol else 0
+          for d, n in zip(gap, [round(d / bit) for d in gap])]
     bad += sum(not valid_gap[c] for c in cg)
     bad += sum(not valid_burst[cb[k]] for k in range(1, nb - 1))
     too_long = (book.max_burst_bits + book.tolerance_bits) * bit

@@ -214,6 +214,8 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
 
     fused = TrackEvaluator(warmup_s=warmup_s)
     fixes = {'bearings': TrackEvaluator(warmup_s=warmup_s), 'tdoa': TrackEvaluator(warmup_s)}
+    for ev in fixes.values():          # one truth for the three (fused.add_truth fills it)
+        ev.truth = fused.truth
     last_pose_t = -math.inf
     n_bearings = n_dpoa = 0
     # what was fused, for the posterior bound: the batches, made the run report's records at
@@ -246,8 +248,7 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
         v, w = base.step(base_dt)
         st = base.state
         truth.add(t, st.x, st.y, st.yaw, v, 0.0, w)
-        for ev in (fused, *fixes.values()):
-            ev.add_truth(t, st.x, st.y, st.yaw)
+        fused.add_truth(t, st.x, st.y, st.yaw)
         o = base.odometry
         if inputs.odometry(t, o.x, o.y, o.yaw, clock_now=t).fused:
             publish_pose(t)
@@ -262,11 +263,12 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
                 rec = batch.records
                 if record:
                     measured_bearings.append((batch.stamp, rec))
-                rec = rec[np.isfinite(rec['variance'])]     # the node drops NaN records too
+                if not all(map(math.isfinite, rec['variance'].tolist())):
+                    rec = rec[np.isfinite(rec['variance'])]  # the node drops NaN records too
                 out = inputs.bearings(batch.stamp, rec)
                 if out.fused:
                     fused_bearings.append((batch.stamp, rec))
-                    n_bearings += int(np.sum(rec['status'] == 0))
+                    n_bearings += rec['status'].tolist().count(0)
                     score_fix(out.fix)
                     publish_pose(t)
         if cell is not None and t >= next_rx - 1e-9:
