@@ -1154,3 +1154,45 @@ def test_fusion_core_odometry_poses_equal_the_buffer():
             p, exact = core._odom_pose(q)
             want, want_exact = core._odom.at(q)
             assert p == tuple(want.tolist()) and exact == want_exact
+
+
+# --------------------------------------------------------------------------------------------
+# irlps_receivers: the DPOA records built from rows, the link's distances reused for the ranges
+# --------------------------------------------------------------------------------------------
+
+def test_dpoa_records_and_ranges_equal_the_previous_forms():
+    from irlps_receivers.cell import ReceiverCell, square_cell
+    from irlps_receivers.hardware import default_hardware
+    from irlps_receivers.measurement import dpoa_records
+
+    rng = np.random.default_rng(2200)
+    cell = ReceiverCell(default_hardware(), square_cell((1.5, 1.0)))
+    ids = np.array([11, 12, 13, 14, 15], dtype=np.uint32)
+    n_pairs = 0
+    for _ in range(100):
+        e = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(0.2, 0.6)])
+        state = cell.evaluate(e)
+        diff = cell.receivers[None, :, :] - state.emitters[:, None, :]
+        np.testing.assert_array_equal(state.ranges_m,
+                                      np.sqrt(np.einsum('mnk,mnk->mn', diff, diff)))
+        est = rng.normal(0.0, 0.1, cell.n)
+        got = dpoa_records(cell, state, est, ids, 0.025)
+        pairs = np.flatnonzero(state.pair_mask[0])
+        main = state.main_index[0]
+        want = layouts.DPOA.empty(pairs.size)
+        pos = cell.receivers
+        want['x'], want['y'], want['z'] = pos[pairs, 0], pos[pairs, 1], pos[pairs, 2]
+        want['receiver_id'] = ids[pairs]
+        want['reference_id'] = ids[main]
+        want['ref_x'], want['ref_y'], want['ref_z'] = pos[main]
+        want['dpoa'] = est[pairs]
+        want['range_difference'] = est[pairs] * cell.hw.metres_per_radian
+        want['snr_eff_db'] = state.snr_eff_db[0, pairs]
+        want['variance'] = state.range_difference_var_m2[0, pairs]
+        want['reference_variance'] = state.reference_var_m2[0]
+        want['time'] = 0.025
+        assert got.dtype == want.dtype
+        for name in want.dtype.names:
+            np.testing.assert_array_equal(got[name], want[name])
+        n_pairs += pairs.size
+    assert n_pairs > 50

@@ -26,7 +26,7 @@ from . import dpoa
 from .coverage import check_main_receiver, choose_main
 from .frontend import FrontEnd
 from .hardware import HardwareParams
-from .radiometry import Optics, lens_arrangement, photocurrent_rms
+from .radiometry import Optics, lens_arrangement, photocurrent_and_distance, photocurrent_rms
 
 
 def square_cell(center_xy=(0.0, 0.0), side_m: float = 3.0, ceiling_m: float = 3.0) -> np.ndarray:
@@ -111,9 +111,10 @@ class ReceiverCell:
         hw, fe = self.hw, self.frontend
         threshold = hw.snr_threshold_db if threshold_db is None else float(threshold_db)
         emitters = np.atleast_2d(np.asarray(emitters, dtype=float))
-        current = self.photocurrent(emitters)
-        diff = self.receivers[None, :, :] - emitters[:, None, :]
-        ranges = np.sqrt(np.einsum('mnk,mnk->mn', diff, diff))
+        # the photocurrent's distances are D_i (the same receivers − emitters, the same sum)
+        current, ranges = photocurrent_and_distance(hw, emitters, self.receivers,
+                                                    optics=self.optics,
+                                                    receiver_normals=self.receiver_normals)
         snr_db = fe.snr_eff_db(current)
         above = snr_db >= threshold                                           # eq. (21)
         ci = above.sum(axis=1)                                                # eq. (22)

@@ -36,21 +36,28 @@ def dpoa_records(cell: ReceiverCell, state: LinkState, estimate: np.ndarray,
                  receiver_ids: np.ndarray, time_s: float) -> np.ndarray:
     """The DPOA records of one readout: one per receiver above threshold paired with the main
     one; ``estimate`` (N,) the DPOAs [rad] of every receiver vs the main (eq. 14)."""
-    pairs = np.flatnonzero(state.pair_mask[0])
-    main = state.main_index[0]
-    rec = layouts.DPOA.empty(pairs.size)
-    pos = cell.receivers
-    rec['x'], rec['y'], rec['z'] = pos[pairs, 0], pos[pairs, 1], pos[pairs, 2]
-    rec['receiver_id'] = receiver_ids[pairs]
-    rec['reference_id'] = receiver_ids[main]
-    rec['ref_x'], rec['ref_y'], rec['ref_z'] = pos[main]
-    rec['dpoa'] = estimate[pairs]
-    rec['range_difference'] = estimate[pairs] * cell.hw.metres_per_radian
-    rec['snr_eff_db'] = state.snr_eff_db[0, pairs]
-    rec['variance'] = state.range_difference_var_m2[0, pairs]
-    rec['reference_variance'] = state.reference_var_m2[0]
-    rec['time'] = time_s
-    return rec
+    pairs = np.flatnonzero(state.pair_mask[0]).tolist()
+    if not pairs:
+        return layouts.DPOA.empty(0)
+    main = int(state.main_index[0])
+    pos = cell.receivers.tolist()
+    ids = receiver_ids.tolist()
+    est = estimate.tolist()
+    snr = state.snr_eff_db[0].tolist()
+    var = state.range_difference_var_m2[0].tolist()
+    ref_var = float(state.reference_var_m2[0])
+    k = cell.hw.metres_per_radian
+    ref_x, ref_y, ref_z = pos[main]
+    # one row per pair, in the DPOA field order (x, y, z, receiver_id, reference_id, ref_x,
+    # ref_y, ref_z, dpoa, range_difference, snr_eff_db, variance, reference_variance, time)
+    return np.array([(*pos[i], ids[i], ids[main], ref_x, ref_y, ref_z, est[i], est[i] * k,
+                      snr[i], var[i], ref_var, time_s) for i in pairs], dtype=_DPOA_DTYPE)
+
+
+_DPOA_DTYPE = layouts.DPOA.dtype
+assert _DPOA_DTYPE.names == ('x', 'y', 'z', 'receiver_id', 'reference_id', 'ref_x', 'ref_y',
+                             'ref_z', 'dpoa', 'range_difference', 'snr_eff_db', 'variance',
+                             'reference_variance', 'time')
 
 
 class SingleEmitterCell:

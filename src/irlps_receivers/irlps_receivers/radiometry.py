@@ -87,6 +87,15 @@ def photocurrent_rms(hw: HardwareParams, emitters: np.ndarray, receivers: np.nda
 
     Zero outside the effective FOV (the window Pi of eq. 1) and behind the emitter (cos_e <= 0).
     """
+    return photocurrent_and_distance(hw, emitters, receivers, emitter_normal=emitter_normal,
+                                     receiver_normals=receiver_normals, optics=optics)[0]
+
+
+def photocurrent_and_distance(hw: HardwareParams, emitters: np.ndarray, receivers: np.ndarray, *,
+                              emitter_normal: np.ndarray = UP,
+                              receiver_normals: np.ndarray | None = None,
+                              optics: Optics | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`photocurrent_rms`, the (M, N) distances D_i [m] it was computed from)."""
     optics = optics or lens_arrangement(hw)
     dist, cos_e, cos_r = link_geometry(emitters, receivers, emitter_normal, receiver_normals)
     visible = (cos_e > 0) & (cos_r > math.cos(optics.fov_half_angle_rad))  # Pi(.) of eq. (1)
@@ -94,4 +103,4 @@ def photocurrent_rms(hw: HardwareParams, emitters: np.ndarray, receivers: np.nda
         current = (hw.responsivity_a_per_w * hw.emitter_radiant_intensity_w_per_sr
                    * optics.area_m2 / dist ** 2
                    * np.clip(cos_e, 0.0, None) ** hw.emitter_lambertian_order * cos_r)  # eq. (1)
-    return np.where(visible, current, 0.0)
+    return np.where(visible, current, 0.0), dist
