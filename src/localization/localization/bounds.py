@@ -409,9 +409,58 @@ class PosteriorBound:
                               reference_variance: float,
                               emitter_offset=(0.0, 0.0, 0.0)) -> None:
         """One DPOA batch (arguments as :func:`range_difference_information`) at true_pose."""
-        self.add_information(range_difference_information(true_pose, receivers_xyz, ref_xyz,
-                                                          variances, reference_variance,
-                                                          emitter_offset), true_pose)
+        self.pose = true_pose
+        ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
+        v = np.asarray(variances, dtype=float).reshape(-1)
+        if ri.shape[0] == 0 or v.shape[0] != ri.shape[0]:
+            self.add_information(range_difference_information(
+                true_pose, receivers_xyz, ref_xyz, variances, reference_variance,
+                emitter_offset), true_pose)
+            return
+        self._add_range_differences(ri.tolist(), tuple(np.asarray(ref_xyz, dtype=float)
+                                                       .reshape(3).tolist()),
+                                    v.tolist(), float(reference_variance),
+                                    tuple(float(o) for o in emitter_offset))
+
+    def _add_range_differences(self, ri: list, r0: tuple, v: list, rv: float,
+                               emitter_offset: tuple) -> None:
+        """One DPOA batch from the current true pose, on floats: the information of
+        :func:`range_difference_information` (the model's Jacobian rows h_i of
+        ``ekf.range_difference_model``, R = diag(v) + rv·11ᵀ inverted by Sherman–Morrison:
+        J = Σ h_i h_iᵀ / v_i − c·(Σ h_i / v_i)(Σ h_i / v_i)ᵀ, c = rv / (1 + rv·Σ 1/v_i))."""
+        x, y, th = self._pose
+        ox, oy, oz = emitter_offset
+        c, s = math.cos(th), math.sin(th)
+        ex, ey = x + c * ox - s * oy, y + s * ox + c * oy
+        dth_x, dth_y = -s * ox - c * oy, c * ox - s * oy
+        ax, ay, az = ex - r0[0], ey - r0[1], oz - r0[2]
+        rho0 = math.sqrt(ax * ax + ay * ay + az * az)
+        if rho0 == 0.0:
+            raise ValueError('range differences: the emitter is at a receiver position')
+        g0x, g0y = ax / rho0, ay / rho0
+        j00 = j01 = j02 = j11 = j12 = j22 = 0.0
+        m0 = m1 = m2 = sw = 0.0
+        for (rx, ry, rz), vi in zip(ri, v):
+            bx, by, bz = ex - rx, ey - ry, oz - rz
+            rho = math.sqrt(bx * bx + by * by + bz * bz)
+            if rho == 0.0:
+                raise ValueError('range differences: the emitter is at a receiver position')
+            h0, h1 = bx / rho - g0x, by / rho - g0y
+            h2 = h0 * dth_x + h1 * dth_y
+            w0, w1, w2 = h0 / vi, h1 / vi, h2 / vi
+            j00 += w0 * h0
+            j01 += w0 * h1
+            j02 += w0 * h2
+            j11 += w1 * h1
+            j12 += w1 * h2
+            j22 += w2 * h2
+            m0 += w0
+            m1 += w1
+            m2 += w2
+            sw += 1.0 / vi
+        k = rv / (1.0 + rv * sw)
+        self._add_information((j00 - k * m0 * m0, j01 - k * m0 * m1, j02 - k * m0 * m2,
+                               j11 - k * m1 * m1, j12 - k * m1 * m2, j22 - k * m2 * m2))
 
 
 _TWO_PI = 2.0 * math.pi
@@ -522,6 +571,7 @@ def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
     bound: PosteriorBound | None = None
     t_prev = None
     offset = tuple(float(v) for v in np.asarray(turret_offset, dtype=float).reshape(3))
+    e_offset = tuple(float(v) for v in np.asarray(emitter_offset, dtype=float).reshape(3))
     for (t, kind, item), true_pose in zip(events, poses):
         if bound is None:
             if kind == 1:
@@ -537,8 +587,12 @@ def bound_along_run(truth, noise: OdometryNoise, query_times: Sequence[float],
             bound._add_bearing(float(item.beacon_xy[0]), float(item.beacon_xy[1]),
                                float(item.variance), offset)
         else:
-            bound.add_range_differences(bound.pose, item.receivers_xyz, item.ref_xyz,
-                                        item.variances, item.reference_variance, emitter_offset)
+            # = add_range_differences(bound.pose, ...), on the floats
+            bound._add_range_differences(
+                np.asarray(item.receivers_xyz, dtype=float).reshape(-1, 3).tolist(),
+                tuple(np.asarray(item.ref_xyz, dtype=float).reshape(3).tolist()),
+                np.asarray(item.variances, dtype=float).reshape(-1).tolist(),
+                float(item.reference_variance), e_offset)
     return pos, head
 
 
