@@ -81,6 +81,7 @@ class TurretSimulator:
                        'revolution_ground_truth_stale': 0, 'reflections_injected': 0,
                        'chunks_extrapolated': 0}
         self._reflection_credit = 0.0
+        self._clock_of = None                    # the timing _clock was made for
 
     @property
     def faults(self) -> TurretFaults:
@@ -132,7 +133,9 @@ class TurretSimulator:
         and all but the last max_catch_up revolutions when the process was late."""
         tm = self.timing
         Tt = tm.true_ticks_per_turn          # a true turn [ticks] (motor slip: not 62 400)
-        count_at, time_at = _clock(tm)
+        if self._clock_of is not tm:
+            self._clock, self._clock_of = _clock(tm), tm
+        count_at, time_at = self._clock
         now_c = count_at(now)
         if self.next_count is None:          # the stream starts at the first zero reference
             self.next_count = tm.revolution_start_count(
@@ -163,7 +166,7 @@ class TurretSimulator:
                 self._visible_of = self.emitters
             windows = find_windows(self._visible, poses, c0 - margin, c1 + margin, timing=tm,
                                    receiver=self.receiver, mount=self.mount)
-            if c1 < tm.revolution_start_count(k + 1):
+            if windows and c1 < tm.revolution_start_count(k + 1):
                 # End a chunk between windows, never inside one (nor within the margin the
                 # receiver's AGC and the decoder's group timeout look across): each window is
                 # then captured and decoded whole, in one chunk, as in one revolution.
@@ -175,7 +178,8 @@ class TurretSimulator:
             cap = simulate_counts(self._visible, poses, c0, c1, timing=tm,
                                   receiver=self.receiver, mount=self.mount, rng=self.rng,
                                   windows=windows)
-            self.counts['reflections_injected'] += sum(w.beacon_id < 0 for w in cap.windows)
+            if cap.windows:
+                self.counts['reflections_injected'] += sum(w.beacon_id < 0 for w in cap.windows)
             out.append(CaptureChunk(k, time_at(tm.revolution_start_count(k)), cap))
             self.next_count = c1
         return out
