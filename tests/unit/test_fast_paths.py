@@ -1109,6 +1109,7 @@ def test_path_follower_and_odometry_equal_the_previous_forms():
     from robot_sim.drive import PurePursuit, WheelOdometry
 
     rng = np.random.default_rng(2000)
+    one_segment = 0          # projections found on one segment (the rest: the whole search)
     for loop in (True, False):
         pp = PurePursuit(rng.uniform(0, 3, (6, 2)), 0.3, loop)
         for _ in range(300):
@@ -1118,12 +1119,17 @@ def test_path_follower_and_odometry_equal_the_previous_forms():
             u = (ss - pp.cum[i]) / pp.seg_len[i] if pp.seg_len[i] > 0 else 0.0
             np.testing.assert_array_equal(pp.point_at(s),
                                           pp.points[i] + u * (pp.points[i + 1] - pp.points[i]))
-            pp.progress = float(rng.uniform(0.0, pp.length))
+            pp.progress = float(rng.uniform(0.0, 1.5 * pp.length))
             x, y = float(rng.uniform(0, 3)), float(rng.uniform(0, 3))
+            if rng.random() < 0.5:                  # near the path, as a follower is
+                x, y = pp._point_at(pp.progress + float(rng.uniform(-0.1, 0.5)))
+                x, y = x + float(rng.normal(0, 0.02)), y + float(rng.normal(0, 0.02))
             cand = pp.progress + pp._SEARCH
             p = pp.points_at(cand)
             d = (p[:, 0] - x) ** 2 + (p[:, 1] - y) ** 2
             assert pp._project(x, y) == max(float(cand[int(np.argmin(d))]), pp.progress)
+            one_segment += pp._closest_on_one_segment(x, y) is not None
+    assert 100 < one_segment < 300
     noise = WheelNoise(0.01, 0.02, 0.005, 0.01, 0.1)
     a, b = WheelOdometry(noise, np.random.default_rng(3)), np.random.default_rng(3)
     for _ in range(200):

@@ -77,11 +77,53 @@ class PurePursuit:
 
     def _project(self, x: float, y: float) -> float:
         """Arc length of the closest point of the path near the current progress."""
+        k = self._closest_on_one_segment(x, y)
+        if k is not None:
+            return max(self.progress + self._search_list[k], self.progress)
         s = self.progress + self._SEARCH
         sm = s % self.length if self.loop else np.clip(s, 0.0, self.length)   # = points_at(s)
         dx = np.interp(sm, self.cum, self._px) - x
         dy = np.interp(sm, self.cum, self._py) - y
         return max(float(s[int(np.argmin(dx * dx + dy * dy))]), self.progress)
+
+    _search_list = _SEARCH.tolist()
+
+    def _closest_on_one_segment(self, x: float, y: float) -> int | None:
+        """The index :meth:`_project`'s argmin finds, when every searched point lies on one
+        segment of the path (None otherwise): there the squared distance is a convex quadratic
+        of the arc length, whose smallest sample is next to its minimum; the samples around it
+        are computed as np.interp and the argmin compute them (same formula, same order)."""
+        if not self.loop:
+            return None
+        p, L, S = self.progress, self.length, self._search_list
+        first, last = (p + S[0]) % L, (p + S[-1]) % L
+        cum = self._cum_list
+        j = bisect.bisect_right(cum, first) - 1
+        if not (last > first and 0 <= j < len(cum) - 1 and last < cum[j + 1]):
+            return None                                   # wraps or crosses a vertex
+        c0, c1 = cum[j], cum[j + 1]
+        (ax, ay), (bx, by) = self._pts_list[j], self._pts_list[j + 1]
+        gx, gy = (bx - ax) / (c1 - c0), (by - ay) / (c1 - c0)      # np.interp's slopes
+        gg = gx * gx + gy * gy
+        if not (gg > 0.0 and math.isfinite(gg)):
+            return None
+        s_min = c0 + ((x - ax) * gx + (y - ay) * gy) / gg          # the continuous minimum
+        n = len(S)
+        k0 = int(min(max((s_min - first) / (S[1] - S[0]), -1.0), n)) - 1
+
+        def dist2(k: int) -> float:
+            sm = (p + S[k]) % L
+            px = ax if sm == c0 else gx * (sm - c0) + ax
+            py = ay if sm == c0 else gy * (sm - c0) + ay
+            dx, dy = px - x, py - y
+            return dx * dx + dy * dy
+
+        best_k, best_d = None, math.inf
+        for k in range(max(k0 - 1, 0), min(k0 + 4, n)):
+            d = dist2(k)
+            if d < best_d:                                # the first of equal ones, as argmin
+                best_k, best_d = k, d
+        return best_k
 
     def command(self, st: State) -> tuple[float, float]:
         """(v, omega) toward the look-ahead point."""
