@@ -6,8 +6,8 @@ and where the time goes.
 
 Each run is ``beams_system.offline.simulate`` of the default system and scenario (seeds 0, 1,
 ...), timed whole (wall and CPU); then one more run (seed 0) with every stage of the pipeline
-wrapped in a timer gives the share of each stage (the wrappers add ~1 µs a call, counted in
-the stage's figure). ``--profile`` adds cProfile's top functions by own time (stderr).
+wrapped in a timer gives the share of each stage, its calls and CPU µs per call (the
+wrappers add ~1 µs a call, counted in the stage's figure). ``--profile`` adds cProfile's top functions by own time (stderr).
 ``--baseline FILE`` prints the speed-up against a previous ``--json`` output.
 """
 
@@ -37,8 +37,10 @@ STAGES = [
     ('decoder: BearingsDecoder.feed', 'beams_sensor.bearings', 'BearingsDecoder', 'feed'),
     ('localization: bearings (FusionCore)', 'localization.measurements', 'LocalizationInputs',
      'bearings'),
+    ('localization: revolution fix', 'localization.fusion', 'FusionCore', '_close_revolution'),
     ('localization: dpoa (FusionCore)', 'localization.measurements', 'LocalizationInputs',
      'dpoa'),
+    ('localization: TDOA fix', 'localization.fusion', 'FusionCore', '_tdoa_fix'),
     ('localization: odometry', 'localization.fusion', 'FusionCore', 'add_odometry'),
     ('localization: pose', 'localization.fusion', 'FusionCore', 'pose'),
     ('irlps: cell.measure', 'irlps_receivers.measurement', 'SingleEmitterCell', 'measure'),
@@ -46,13 +48,16 @@ STAGES = [
     ('evaluation: track scoring', 'beams_system.evaluation', 'TrackEvaluator', 'add_truth'),
     ('evaluation: track scoring', 'beams_system.evaluation', 'TrackEvaluator', 'add_estimate'),
     ('evaluation: track scoring', 'beams_system.evaluation', 'TrackEvaluator', 'summary'),
-    ('evaluation: records for the bound', 'beams_system.offline', None, 'bearing_records'),
     ('evaluation: records for the bound', 'beams_system.offline', None,
-     'range_difference_records'),
+     'bearing_records_batches'),
+    ('evaluation: records for the bound', 'beams_system.offline', None,
+     'range_difference_records_batches'),
     ('bound: posterior_bound_figures', 'beams_system.offline', None, 'posterior_bound_figures'),
 ]
 PARENT = {'turret: find_windows': 'turret: step (capture stream)',
-          'turret: simulate_counts': 'turret: step (capture stream)'}
+          'turret: simulate_counts': 'turret: step (capture stream)',
+          'localization: revolution fix': 'localization: bearings (FusionCore)',
+          'localization: TDOA fix': 'localization: dpoa (FusionCore)'}
 
 
 @contextlib.contextmanager
@@ -63,12 +68,14 @@ def stage_timers():
     import importlib
 
     acc: dict[str, float] = {}
+    calls: dict[str, int] = {}
     undo = []
     for name, mod_name, cls_name, attr in STAGES:
         mod = importlib.import_module(mod_name)
         owner = getattr(mod, cls_name) if cls_name else mod
         fn = getattr(owner, attr)
         acc.setdefault(name, 0.0)
+        calls.setdefault(name, 0)
 
         def wrapped(*a, __fn=fn, __name=name, **k):
             t0 = time.process_time()
@@ -76,9 +83,11 @@ def stage_timers():
                 return __fn(*a, **k)
             finally:
                 acc[__name] += time.process_time() - t0
+                calls[__name] += 1
         functools.update_wrapper(wrapped, fn)
         setattr(owner, attr, wrapped)
         undo.append((owner, attr, fn))
+    acc['__calls__'] = calls
     try:
         yield acc
     finally:
@@ -94,11 +103,14 @@ def breakdown(spec, duration: float) -> dict:
         t0 = time.process_time()
         simulate(spec, duration, 0)
         total = time.process_time() - t0
+    calls = acc.pop('__calls__')
     out = {}
     for name, s in acc.items():
-        out[name] = {'s': s, 'share': s / total}
+        out[name] = {'s': s, 'share': s / total, 'calls': calls[name],
+                     'us_per_call': 1e6 * s / calls[name] if calls[name] else None}
     own = total - sum(s for n, s in acc.items() if PARENT.get(n, '') == '')
-    out['simulate: own loop and the rest'] = {'s': own, 'share': own / total}
+    out['simulate: own loop and the rest'] = {'s': own, 'share': own / total, 'calls': None,
+                                              'us_per_call': None}
     return {'total_s': total, 'stages': out}
 
 
@@ -155,8 +167,9 @@ def main() -> int:
         b = out['breakdown']
         print(f'\nwhere the time goes (seed 0, {b["total_s"]:.3f} s of CPU with the timers):')
         for name, v in sorted(b['stages'].items(), key=lambda kv: -kv[1]['s']):
-            inner = '   (inside the turret step)' if PARENT.get(name) else ''
-            print(f'  {name:40s} {v["s"]:7.3f} s  {100 * v["share"]:5.1f} %{inner}')
+            inner = f'   (inside {PARENT[name].split(" (")[0]})' if PARENT.get(name) else ''
+            per = f'{v["us_per_call"]:8.1f} us x {v["calls"]:6d}' if v['calls'] else ' ' * 19
+            print(f'  {name:40s} {v["s"]:7.3f} s  {100 * v["share"]:5.1f} %  {per}{inner}')
     if args.profile:
         prof = cProfile.Profile()
         prof.runcall(simulate, spec, args.duration, 0)
