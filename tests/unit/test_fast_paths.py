@@ -1202,3 +1202,36 @@ def test_dpoa_records_and_ranges_equal_the_previous_forms():
             np.testing.assert_array_equal(got[name], want[name])
         n_pairs += pairs.size
     assert n_pairs > 50
+
+
+def test_stream_decoder_emits_the_same_detections_one_by_one_and_at_once():
+    """EdgeStreamDecoder classifies a few closed groups one at a time on ints
+    (classify_group) and many (a whole stream) with classify_groups: the same detections."""
+    from beams_sensor.decoder import EdgeStreamDecoder
+    from beams_sensor.turret import (BeaconEmitter, ReceiverModel, TurretTiming,
+                                     simulate_static_turns)
+
+    rng = np.random.default_rng(2300)
+    codes = {i: beams_code(i, 5) for i in range(1, 5)}
+    edges, t0 = [], 0
+    for k in range(120):                     # windows of random codes, some corrupted
+        bid = int(rng.integers(1, 5))
+        rx = ReceiverModel(first_edge_sigma_s=25e-6, edge_sigma_s=float(rng.choice([1.5e-6,
+                                                                                    8e-6])))
+        resp = simulate_static_turns(BeaconEmitter(bid, 1.0, 0.0, 0.0, codes[bid]),
+                                     math.radians(rng.uniform(1.0, 6.0)), 1.0, np.array([0]),
+                                     timing=TurretTiming(), receiver=rx, rng=rng,
+                                     phase_offsets_s=rng.uniform(0, 1e-3, 1))
+        r, f = resp.ticks()
+        n = int(resp.n_bursts[0])
+        base = t0 - int(r[0, 0]) if n else t0
+        for a, b in zip(r[0, :n].tolist(), f[0, :n].tolist()):
+            edges += [(a + base, 1), (b + base, 0)]
+        t0 = (edges[-1][0] if edges else t0) + 2000
+    at_once = EdgeStreamDecoder(codes)
+    batch = at_once.feed(edges) + at_once.flush()
+    one_by_one = EdgeStreamDecoder(codes)
+    single = [d for e in edges for d in one_by_one.feed([e])] + one_by_one.flush()
+    assert len(batch) == len(single) > 100
+    assert batch == single
+    assert len({d.status for d in batch}) > 1

@@ -461,11 +461,23 @@ class EdgeStreamDecoder:
             return []
         groups, self._closed = self._closed, []
         book = self.book
+        kw = dict(max_bad=self.max_bad, min_votes=self.min_votes,
+                  min_checksums=self.min_checksums)
+        if len(groups) > 8:
+            # a whole stream at once (decode_edges): the vectorised form (the same rows)
+            G, K = len(groups), max(len(g) for g, _ in groups)
+            rise, fall = np.zeros((G, K)), np.zeros((G, K))
+            for i, (g, _) in enumerate(groups):
+                arr = np.asarray(g, dtype=float)
+                rise[i, :len(g)], fall[i, :len(g)] = arr[:, 0], arr[:, 1]
+            res = classify_groups(rise, fall, np.array([len(g) for g, _ in groups]), book,
+                                  extra_bad=np.array([x for _, x in groups]), **kw)
+            rows = zip(res.status.tolist(), res.code_index.tolist(), res.votes.tolist(),
+                       res.bad.tolist())
+        else:
+            rows = (classify_group(g, book, extra_bad=extra, **kw)[:4] for g, extra in groups)
         out = []
-        for g, extra in groups:
-            status, best, votes, bad, _ = classify_group(
-                g, book, max_bad=self.max_bad, min_votes=self.min_votes,
-                min_checksums=self.min_checksums, extra_bad=extra)
+        for (g, _), (status, best, votes, bad) in zip(groups, rows):
             r, f = g[0][0], g[-1][1]
             st = STATUS_NAMES[status]
             bid = book.ids[best] if st == STATUS_OK else None
