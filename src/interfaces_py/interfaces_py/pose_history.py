@@ -281,6 +281,27 @@ class TwistPoseHistory(PoseHistory):
             yaw[late] = th
         return x, y, yaw
 
+    def motion_bound(self, t0: float, t1: float) -> tuple[float, float]:
+        """(speed [m/s], |yaw rate| [rad/s]): the largest the pose function reaches over
+        [t0, t1] (its segments between samples, the twist after the newest; still before the
+        first), e.g. to bound how far the robot gets within that span (the turret's window
+        search, beams_sensor.turret._screened_crossings)."""
+        rows, times = self._rows, self._t
+        if not rows:
+            raise ValueError('pose history is empty')
+        v = w = 0.0
+        if t1 > times[-1]:
+            vx, vy, wz = self.twist
+            v, w = math.hypot(vx, vy), abs(wz)
+        i = max(bisect.bisect_right(times, t0) - 1, 0)
+        j = min(bisect.bisect_left(times, t1), len(rows) - 1)
+        for k in range(i, j):
+            a, b = rows[k], rows[k + 1]
+            dt = times[k + 1] - times[k]
+            v = max(v, math.hypot(b[0] - a[0], b[1] - a[1]) / dt)
+            w = max(w, abs(b[2] - a[2]) / dt)
+        return v, w
+
     def state(self, t: float) -> tuple[float, float, float, float, float, float]:
         """(x, y, θ, dx/dt, dy/dt, dθ/dt) at one time t [s]: the pose as ``self(t)`` gives it
         (same arithmetic) and the velocity it moves with there."""

@@ -71,9 +71,9 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from interfaces_py.checks import MAX_COORDINATE_M, MAX_VARIANCE, MIN_VARIANCE
-from interfaces_py.planar import compose, compose_jacobians, inverse, relative, wrap_angle
+from interfaces_py.planar import compose, inverse, relative_floats, wrap_angle
 
-from .ekf import PoseEKF
+from .ekf import PoseEKF, predict_floats
 from .fixes import Fix, revolution_fix, tdoa_fix, tdoa_fix_at_base
 from .fusion_config import FusionConfig
 from .initialisation import Initialisation
@@ -136,6 +136,9 @@ class FusionCore:
         self._ekf = PoseEKF(c.noise, c.gate_probability)
         self._beacons: dict[int, tuple[float, float]] = {}
         self._odom = OdometryBuffer(c.max_extrapolation_s)
+        # odometry poses already interpolated, by time: exact ones only (at or before the newest
+        # sample: a later sample does not change them; a prune that removes samples clears it)
+        self._odom_poses: dict[float, tuple[tuple, bool]] = {}
         self._log = MeasurementLog(c.max_history)
         self._init = Initialisation(c)
         self._latest_t = -math.inf
@@ -267,22 +270,28 @@ class FusionCore:
         if not (tm.shape == ids.shape == v.shape == (n,)):
             raise ValueError(f'add_bearings: times {tm.shape}, beacon_ids {ids.shape}, bearings '
                              f'{z.shape} and variances {v.shape} must all have shape (N,)')
-        v = np.maximum(v, self.config.bearing_variance_floor)
+        # a revolution's part is a bearing or two: Python floats from here (np.maximum's
+        # NaN-propagating floor written out)
+        floor = self.config.bearing_variance_floor
+        tm, ids, z = tm.tolist(), ids.tolist(), z.tolist()
+        v = [x if not x < floor else floor for x in v.tolist()]
         outcomes: list[str | None] = [None] * n
         usable = []
+        beacons = self._beacons
+        t0_ok = abs(t0) <= MAX_TIME_S
         for i in range(n):
-            if not (abs(t0) <= MAX_TIME_S and abs(tm[i]) <= MAX_TIME_S and math.isfinite(z[i])
+            if not (t0_ok and abs(tm[i]) <= MAX_TIME_S and math.isfinite(z[i])
                     and MIN_VARIANCE <= v[i] <= MAX_VARIANCE):
                 outcomes[i] = 'invalid'
-            elif int(ids[i]) not in self._beacons:
+            elif int(ids[i]) not in beacons:
                 outcomes[i] = 'unknown_beacon'
             else:
                 usable.append(i)
-        for i, o in enumerate(outcomes):
+        for o in outcomes:
             if o is not None:
                 self._count(BEARING, o)
         if usable:
-            self._latest_t = max(self._latest_t, t0 + float(np.max(tm[usable])))
+            self._latest_t = max(self._latest_t, t0 + max(tm[i] for i in usable))
         fix = None
         rev = self._revolution
         if rev is not None and t0 > rev[0] + self.SAME_REVOLUTION_S:
@@ -291,8 +300,7 @@ class FusionCore:
                        or t0 >= self._revolution[0] - self.SAME_REVOLUTION_S):
             if self._revolution is None:
                 self._revolution = (t0, [])
-            self._revolution[1].extend((t0 + float(tm[i]), int(ids[i]), float(z[i]), float(v[i]))
-                                       for i in usable)
+            self._revolution[1].extend((t0 + tm[i], int(ids[i]), z[i], v[i]) for i in usable)
         if revolution_complete and self._init.needs_fix \
                 and self._revolution is not None:
             inits = self._events['initialisations'] + self._events['reinitialisations']
@@ -307,11 +315,8 @@ class FusionCore:
                 outcomes[i] = 'uninitialised'
                 self._count(BEARING, 'uninitialised')
             return BearingsResult(tuple(outcomes), fix)
-        entries = []
-        for i in usable:
-            b = self._beacons[int(ids[i])]
-            entries.append(self._log.new_entry(t0 + float(tm[i]), BEARING,
-                                           (np.array(b), float(z[i]), float(v[i]))))
+        entries = [self._log.new_entry(t0 + tm[i], BEARING, (beacons[int(ids[i])], z[i], v[i]))
+                   for i in usable]
         self._insert(entries)
         for i, e in zip(usable, entries):
             outcomes[i] = e.outcome
@@ -360,16 +365,25 @@ class FusionCore:
             raise ValueError(f'add_range_differences: receivers_xyz {ri.shape}, rd {d.shape}, '
                              f'variances {v.shape} must agree (N, 3)/(N,)/(N,); ref_xyz (3,)')
         rv = float(reference_variance)
-        with np.errstate(invalid='ignore'):
-            keep = (np.abs(d) <= 2 * MAX_COORDINATE_M) & (v >= 0) & (v <= MAX_VARIANCE) \
-                & np.all(np.abs(ri) <= MAX_COORDINATE_M, axis=1)
+        # a batch is a few rows: the domain tests on Python floats
+        vl = v.tolist()
+        keep = [abs(di) <= 2 * MAX_COORDINATE_M and 0 <= vi <= MAX_VARIANCE
+                and all(abs(c) <= MAX_COORDINATE_M for c in row)
+                for di, vi, row in zip(d.tolist(), vl, ri.tolist())]
         if (not abs(t) <= MAX_TIME_S or not _in_domain(*r0) or not 0 <= rv <= MAX_VARIANCE
-                or not keep.any()):
+                or not any(keep)):
             self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
-        ri, d, v = ri[keep], d[keep], v[keep]
+        if not all(keep):
+            k = np.array(keep, dtype=bool)
+            ri, d, v = ri[k], d[k], v[k]
+            vl = v.tolist()
         Q = np.diag(v) + rv
-        if not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:   # its inverse weighs the update
+        # its inverse weighs the update: λmin(Q) ≥ MIN_VARIANCE. Q = diag(v) + rv·11ᵀ (rv ≥ 0)
+        # has λmin ≥ min(v); with that far enough above the bound the eigenvalues (accurate to
+        # ~n·ε·‖Q‖) cannot fall below it and are not computed.
+        if not (min(vl) - MIN_VARIANCE > 1e-12 * (max(vl) + len(vl) * rv)) \
+                and not np.min(np.linalg.eigvalsh(Q)) >= MIN_VARIANCE:
             self._count(RANGE_DIFFERENCE, 'invalid')
             return RangeDifferencesResult('invalid', math.nan, None)
         self._latest_t = max(self._latest_t, t)
@@ -428,7 +442,7 @@ class FusionCore:
         otherwise at t [s] (not older than the rewind window; odometry-interpolated)."""
         if not self._init.initialised:
             return None
-        t_state, x, P = self._log.state_before(math.inf)
+        t_state, x, P = self._log.stored_state_before(math.inf)
         if t is None:
             t = max(t_state, self._odom.last_time if self._odom else t_state)
         t = float(t)
@@ -436,10 +450,10 @@ class FusionCore:
             raise ValueError(f'pose: t = {t:.6f} s is older than the filter history '
                              f'(from {self._log.base_t:.6f} s)')
         if t < t_state:
-            t_state, x, P = self._log.state_before(t)
+            t_state, x, P = self._log.stored_state_before(t)
         if t > t_state:
-            x, P = self._propagate(t_state, t, x, P)
-        return t, x, P
+            return (t, *self._propagate(t_state, t, x, P))
+        return t, np.array(x, dtype=float).reshape(3), np.array(P, dtype=float).reshape(3, 3)
 
     def map_to_odom(self, t: float | None = None) -> np.ndarray | None:
         """The map→odom transform (x, y, yaw) at t (for TF): pose_map ⊕ ⊖pose_odom."""
@@ -543,16 +557,33 @@ class FusionCore:
         keep_from = self._latest_t - self.config.history_s - self.config.odom_history_s
         if math.isfinite(self._log.base_t):
             keep_from = min(keep_from, self._log.base_t)
+        n = len(self._odom)
         self._odom.prune(keep_from)
+        if len(self._odom) != n:
+            self._odom_poses.clear()
+
+    def _odom_pose(self, t: float) -> tuple[tuple, bool]:
+        """``self._odom.at(t)`` as (three floats, exact), remembered when exact."""
+        out = self._odom_poses.get(t)
+        if out is None:
+            p, exact = self._odom.at(t)
+            out = (tuple(p.tolist()), exact)
+            if exact:
+                if len(self._odom_poses) > 512:
+                    self._odom_poses.clear()
+                self._odom_poses[t] = out
+        return out
 
     def _propagate(self, t_from: float, t_to: float, x, P) -> tuple[np.ndarray, np.ndarray]:
         """Prediction without touching the filter (for pose())."""
-        a, _ = self._odom.at(t_from)
-        b, _ = self._odom.at(t_to)
-        inc = relative(a, b)
-        F, G = compose_jacobians(x, inc)
-        Pn = F @ P @ F.T + G @ self.config.noise.increment_covariance(inc, t_to - t_from) @ G.T
-        return compose(x, inc), Pn
+        a, _ = self._odom_pose(t_from)
+        b, _ = self._odom_pose(t_to)
+        if type(x) is not tuple:
+            x = tuple(np.asarray(x, dtype=float).reshape(3).tolist())
+        if type(P) is not tuple:
+            P = tuple(np.asarray(P, dtype=float).reshape(9).tolist())
+        xn, Pn = predict_floats(x, P, relative_floats(a, b), t_to - t_from, self.config.noise)
+        return np.array(xn), np.array(Pn).reshape(3, 3)
 
     # ================================================================ internals: log / replay
     def _count(self, sensor: str, reason: str, k: int = 1) -> None:
@@ -593,17 +624,17 @@ class FusionCore:
         res = self._update(e)
         outcome = 'accepted' if res.accepted else 'gated'
         self._count(self._sensor(e), outcome)
-        return outcome, res.d2, self._ekf.kf.x.reshape(3).copy(), self._ekf.kf.P.copy(), \
-            provisional
+        x, P = self._ekf.state
+        return outcome, res.d2, x, P, provisional
 
     def _predict(self, t_from: float, t_to: float) -> bool:
         """Predict the filter from t_from to t_to with odometry; True if odometry was
         extrapolated (entry provisional)."""
         if t_to <= t_from:
             return False
-        a, ea = self._odom.at(t_from)
-        b, eb = self._odom.at(t_to)
-        self._ekf.predict(relative(a, b), t_to - t_from)
+        a, ea = self._odom_pose(t_from)
+        b, eb = self._odom_pose(t_to)
+        self._ekf.predict(relative_floats(a, b), t_to - t_from)
         return not (ea and eb)
 
     def _update(self, e: Entry):
@@ -629,7 +660,7 @@ class FusionCore:
     def _reset(self, t: float, x, P, reason: str) -> None:
         """(Re)initialise at time t; entries up to t are finalised, later ones replayed."""
         self._ekf.initialise(x, P)
-        self._log.restart(t, self._ekf.x, self._ekf.P)
+        self._log.restart(t, *self._ekf.state)
         self._latest_t = max(self._latest_t, t)
         self._events[self._init.reset(t, reason)] += 1
         if self._log:
