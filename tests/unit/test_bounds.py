@@ -17,7 +17,7 @@ from localization.bounds import (BearingRecord, PosteriorBound, RangeDifferenceR
 from localization.bearing_ls import bearing_model
 from localization.ekf import PoseEKF, range_difference_model
 from interfaces_py.planar import compose, compose_jacobians, relative
-from robot_sim.drive import OdometryNoise as WheelNoise
+from robot_sim.drive import WheelOdometryErrors as WheelNoise
 from robot_sim.drive import WheelOdometry
 
 BEACONS = np.array([[-0.062, -0.062], [-0.062, 2.062], [3.062, 2.062], [3.062, -0.062]])

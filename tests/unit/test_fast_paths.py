@@ -1102,7 +1102,7 @@ def test_range_difference_covariance_check_equals_the_eigenvalue_test():
 # --------------------------------------------------------------------------------------------
 
 def test_path_follower_and_odometry_equal_the_previous_forms():
-    from robot_sim.drive import OdometryNoise as WheelNoise
+    from robot_sim.drive import WheelOdometryErrors as WheelNoise
     from robot_sim.drive import PurePursuit, WheelOdometry
 
     rng = np.random.default_rng(2000)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_sim.drive import (OdometryNoise, PurePursuit, State, WheelOdometry, integrate)
+from robot_sim.drive import (WheelOdometryErrors, PurePursuit, State, WheelOdometry, integrate)
 
 
 def test_integrate_straight_and_arc():
@@ -40,7 +40,7 @@ def test_odometry_noise_is_motion_proportional_and_systematic_error_scales():
     ds, steps = 0.01, 100                  # 1 m in 1 cm steps
     finals = []
     for seed in range(300):
-        odo = WheelOdometry(OdometryNoise(linear_std_per_m=0.02, angular_std_per_rad=0.0,
+        odo = WheelOdometry(WheelOdometryErrors(linear_std_per_m=0.02, angular_std_per_rad=0.0,
                                           angular_std_per_m=0.0), np.random.default_rng(seed))
         for _ in range(steps):
             odo.step(ds, 0.0)
@@ -48,7 +48,7 @@ def test_odometry_noise_is_motion_proportional_and_systematic_error_scales():
     # After 1 m the random-walk std is linear_std_per_m = 2 cm (300 runs: +-10 % sampling).
     assert np.std(finals) == pytest.approx(0.02, rel=0.15)
     assert np.mean(finals) == pytest.approx(1.0, abs=0.005)
-    odo = WheelOdometry(OdometryNoise(0.0, 0.0, 0.0, wheel_radius_error=0.02),
+    odo = WheelOdometry(WheelOdometryErrors(0.0, 0.0, 0.0, wheel_radius_error=0.02),
                         np.random.default_rng(0))
     for _ in range(steps):
         odo.step(ds, 0.0)
@@ -56,7 +56,7 @@ def test_odometry_noise_is_motion_proportional_and_systematic_error_scales():
 
 
 def test_standing_still_adds_no_noise():
-    odo = WheelOdometry(OdometryNoise(), np.random.default_rng(1))
+    odo = WheelOdometry(WheelOdometryErrors(), np.random.default_rng(1))
     for _ in range(50):
         odo.step(0.0, 0.0)
     assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0)

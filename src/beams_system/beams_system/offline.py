@@ -38,7 +38,7 @@ from localization.consistency import ConsistencyConfig, ConsistencyMonitor
 from localization.fusion import FusionConfig, FusionCore
 from localization.measurements import LocalizationInputs
 from localization.motion import OdometryNoise
-from robot_sim.drive import OdometryNoise as WheelNoise
+from robot_sim.drive import WheelOdometryErrors as WheelNoise
 from robot_sim.drive import SimulatedBase
 
 from .cli import params_file_values

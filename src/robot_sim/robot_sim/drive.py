@@ -154,8 +154,10 @@ def integrate(st: State, v: float, w: float, dt: float) -> State:
 
 
 @dataclass(frozen=True)
-class OdometryNoise:
-    """Motion-proportional wheel odometry errors.
+class WheelOdometryErrors:
+    """Motion-proportional errors of the simulated wheel odometry: what the world does to it.
+    (The localization's model of them is ``localization.motion.OdometryNoise``, built from these
+    figures by ``OdometryNoise.from_wheel_odometry``.)
 
     Random parts grow like a random walk: after travelling 1 m the position error has a standard
     deviation of ``linear_std_per_m`` (variance proportional to the distance); the same for heading
@@ -174,7 +176,7 @@ class OdometryNoise:
 class WheelOdometry:
     """Integrates noisy body-frame increments into the ``odom`` frame (starts at the origin)."""
 
-    def __init__(self, noise: OdometryNoise, rng: np.random.Generator) -> None:
+    def __init__(self, noise: WheelOdometryErrors, rng: np.random.Generator) -> None:
         self.noise = noise
         self.rng = rng
         self.x = self.y = self.yaw = 0.0
@@ -206,7 +208,7 @@ class SimulatedBase:
     odometry after each control period. The robot_sim node and the offline pipeline step it."""
 
     def __init__(self, waypoints, speed_mps: float, loop: bool, max_yaw_rate_rps: float,
-                 initial_pose: tuple[float, float, float], noise: OdometryNoise,
+                 initial_pose: tuple[float, float, float], noise: WheelOdometryErrors,
                  rng: np.random.Generator) -> None:
         self.follower = PurePursuit(waypoints, speed_mps, loop, max_yaw_rate_rps=max_yaw_rate_rps)
         self.state = State(*initial_pose)

@@ -30,7 +30,7 @@ from interfaces_py.params import declare, reject_unknown
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
 
-from .drive import OdometryNoise, SimulatedBase
+from .drive import WheelOdometryErrors, SimulatedBase
 
 TELEPORT = 'ground_truth/teleport'
 
@@ -56,7 +56,7 @@ class RobotSimNode(ContainedNode):
         t = robot.trajectory
         x0, y0, yaw0 = robot.initial_pose
         self.base = SimulatedBase(t.waypoints, t.speed_mps, t.loop, t.max_yaw_rate_rps,
-                                  robot.initial_pose, OdometryNoise(**sc.noise['odometry']),
+                                  robot.initial_pose, WheelOdometryErrors(**sc.noise['odometry']),
                                   np.random.default_rng(None if seed < 0 else seed))
         self.gate = InputGate('teleport', frames=(frames.MAP,))   # the true pose lives in map
         self.drops = DropLedger(('teleport',))
