@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Create .venv from requirements.txt and install every package under src/ (editable), when missing
-# or when requirements.txt / a setup.py changed since the last install. Sourced by ./run and ./test.
+# or when requirements.txt / a setup.py / a setup.cfg changed since the last install. Sourced by
+# ./run and ./test.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$repo/.venv"
 stamp="$venv/.installed"
 python="${PYTHON:-python3}"
 
-want="$(cat "$repo/requirements.txt" "$repo"/src/*/setup.py | sha256sum | cut -d' ' -f1)"
+want="$(cat "$repo/requirements.txt" "$repo"/src/*/setup.py "$repo"/src/*/setup.cfg | sha256sum | cut -d' ' -f1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$venv/bin/python" ]; then
   exit 0
 fi
