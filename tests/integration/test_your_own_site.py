@@ -99,21 +99,32 @@ def _variant(tmp_path: Path, scenario: dict, edit) -> Path:
     return tmp_path / 'system.yaml'
 
 
-def _run_variant(tmp_path: Path, scenario: dict, edit, seconds: float) -> dict:
+def _run_variant(tmp_path: Path, scenario: dict, edit, seconds: float,
+                 stop_when=None) -> dict:
     """Run the default system with ``scenario`` and ``edit`` for ``seconds`` after the first
-    pose, the localization's diagnostics every 0.5 s."""
+    pose (or until ``stop_when(diagnostics history)``), the localization's diagnostics every
+    0.5 s."""
     spec = load_system(_variant(tmp_path, scenario, edit),
                        dict(NODE_SEEDS, localization={'diagnostics_period_s': 0.5}))
-    return inprocess.run(spec, seconds, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    return inprocess.run(spec, seconds, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+                         stop_when=stop_when)
 
 
-def _first_error(result, key: str):
+def _first_error_in(history, key: str):
     """The message of the first localization ERROR whose active findings include ``key``."""
-    for name, level, msg, values in result['diagnostics_history']:
+    for name, level, msg, values in history:
         if name.endswith('localization: pose') and level >= 2 and key in values.get(
                 'inconsistencies', ''):
             return msg
     return None
+
+
+def _run_until_error(tmp_path: Path, scenario: dict, edit, seconds: float, key: str):
+    """The first ERROR about ``key`` within ``seconds`` after the first pose (None if none): the
+    run stops as soon as it is published, the deadline stays ``seconds``."""
+    result = _run_variant(tmp_path, scenario, edit, seconds,
+                          stop_when=lambda history: _first_error_in(history, key) is not None)
+    return _first_error_in(result['diagnostics_history'], key)
 
 
 def test_a_turret_mounted_elsewhere_than_the_localization_assumes_is_an_error(tmp_path):
@@ -126,7 +137,7 @@ def test_a_turret_mounted_elsewhere_than_the_localization_assumes_is_an_error(tm
     def edit(nd):
         if nd['name'] == 'turret_simulator':
             nd['scenario'] = False          # configured by hand, at its params file's (0, 0)
-    msg = _first_error(_run_variant(tmp_path, sc, edit, 5.0), 'nis.')
+    msg = _run_until_error(tmp_path, sc, edit, 5.0, 'nis.')
     print(f'\nmounting mismatch: {msg}')
     assert msg is not None and 'innovations inconsistent with the model' in msg
     assert 'mean NIS' in msg and 'expected' in msg
@@ -141,7 +152,7 @@ def test_receivers_the_localization_does_not_know_are_an_error(tmp_path):
         if nd['name'] == 'irlps_receivers':
             nd['scenario'] = False
             nd['parameters'] = {'receiver_ids': [11, 12, 13, 14, 15]}
-    msg = _first_error(_run_variant(tmp_path, sc, edit, 4.0), 'receivers.unknown')
+    msg = _run_until_error(tmp_path, sc, edit, 4.0, 'receivers.unknown')
     print(f'\nreceiver mismatch: {msg}')
     assert msg is not None and 'expected ids 1 2 3 4 5' in msg
     assert any(f'{i}' in msg.split('dropped')[0] for i in (11, 12, 13, 14, 15))

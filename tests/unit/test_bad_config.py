@@ -1,7 +1,7 @@
 """Fault table row 9 (issue 6): bad configuration is refused at start with a message naming the
 parameter or key -- for every node (through its shipped parameter file with one fault in it),
 the system file and the scenario file. The process-level exit code 2 of each node is in
-tests/integration/test_bad_config_processes.py.
+tests/unit/test_bad_config_processes.py.
 
 The node cases build the node in-process on a private context (no DDS traffic is needed: the
 checks run in the constructor), loading a copy of its shipped params file that has one fault:

@@ -127,9 +127,12 @@ def test_table_one_cell_areas_and_wall_band():
 
 
 def test_three_metre_cell_at_one_centimetre_in_under_two_seconds():
-    t0 = time.perf_counter()
+    # The computation's own cost: CPU time of this process (all its threads), which the other
+    # processes on the machine cannot add to -- ./test runs this phase at idle priority beside
+    # the real-time tests, which may hold both cores for seconds. (0.03-0.09 s measured.)
+    t0 = time.process_time()
     m = coverage_map(HW, square_cell((0, 0), 3.0, 3.0), emitter_height_m=0.5, grid_m=0.01)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     assert m.shape == (300, 300)
     assert elapsed < 2.0, elapsed
 

@@ -14,6 +14,7 @@ import contextlib
 import importlib
 import inspect
 from importlib import metadata
+from typing import Callable
 
 from .system_file import NodeSpec, SystemSpec
 
@@ -71,16 +72,19 @@ def ros_session(domain_id: int | None = None):
 
 
 def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
-        warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0) -> dict:
+        warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0,
+        stop_when: Callable[[list], bool] | None = None) -> dict:
     """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
-    robot and score it like ``beams-system run`` does (``SystemMonitor``): returns
+    robot (or less: until ``stop_when(diagnostics_history)`` is true, checked as the graph runs
+    after that first pose; 'duration_s' in the result is how long it ran) and score it like
+    ``beams-system run`` does (``SystemMonitor``): returns
     {'robots': {ns: summary, with the posterior CRLB and the efficiencies}, 'diagnostics':
     {status name: (level, message, {key: value})} (the latest), 'diagnostics_history':
     [(status name, level, message, values), ...] (all), 'truth': {ns: [(t, x, y, yaw), ...]},
     'estimates': {ns: [(t, x, y, yaw, var_x, var_y, var_yaw), ...]} (the published poses),
     'measurements': {ns: {'bearings': evaluation.bearing_records rows, 'dpoa':
-    RangeDifferenceRecord list}}, 'beacons': {id: (x, y)}, 'first_pose_s': s}. A private rclpy
-    Context, always shut down."""
+    RangeDifferenceRecord list}}, 'beacons': {id: (x, y)}, 'first_pose_s': s, 'duration_s': s}.
+    A private rclpy Context, always shut down."""
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -118,11 +122,13 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         first = spin_until(lambda: all(monitor.tracks[r].estimates for r in robots),
                            t0 + first_pose_timeout_s)
         first_pose_s = time.monotonic() - t0 if first else None
-        t_end = time.monotonic() + duration_s
-        spin_until(lambda: False, t_end)
+        t_run = time.monotonic()
+        spin_until(lambda: first and stop_when is not None and stop_when(history),
+                   t_run + duration_s)
+        ran_s = min(time.monotonic() - t_run, duration_s)
         summaries = {}
         for r in robots:    # scored like beams-system run, its posterior CRLB included
-            summaries[r] = monitor.tracks[r].summary(duration_s)
+            summaries[r] = monitor.tracks[r].summary(ran_s)
             summaries[r].update(run_bound(system, monitor, r, monitor.tracks[r].errors())[0])
         return {'robots': summaries,
                 'measurements': {r: {'bearings': list(monitor.bearing_log[r]),
@@ -131,4 +137,4 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
                 'diagnostics': diagnostics, 'diagnostics_history': history,
                 'truth': {r: list(monitor.tracks[r].truth) for r in robots},
                 'estimates': {r: list(monitor.tracks[r].estimates) for r in robots},
-                'first_pose_s': first_pose_s}
+                'first_pose_s': first_pose_s, 'duration_s': ran_s}

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import contextlib
+import gc
 import json
 import math
 import sys
@@ -73,6 +74,11 @@ def executor(workers: int, dask: str | None):
             if cluster is not None:
                 cluster.close()
     elif workers > 1:
+        # The pool forks this process. Cyclic garbage holding native handles (rclpy nodes and
+        # contexts of a caller that used ROS before: a test, a notebook) is collected here first,
+        # where their middleware is intact: collected in a child, their destructors ran into
+        # middleware state a fork does not carry over (a worker segfaulted in its collector).
+        gc.collect()
         with cf.ProcessPoolExecutor(max_workers=workers) as pool:
             yield pool
     else:

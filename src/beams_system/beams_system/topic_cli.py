@@ -102,13 +102,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == 'list':
             # Discovery is asynchronous: poll until the graph stops growing or the budget ends.
+            # Our own node's topics (/rosout, /parameter_events) are there at once: the graph
+            # counts as stable only once another node has been discovered (on a loaded machine
+            # that took longer than the 0.6 s of stability, and the list came out empty).
             deadline, last, stable_since = time.monotonic() + args.wait, None, time.monotonic()
             while time.monotonic() < deadline:
                 rclpy.spin_once(node, timeout_sec=0.1)
                 names = node.get_topic_names_and_types()
                 if names != last:
                     last, stable_since = names, time.monotonic()
-                elif time.monotonic() - stable_since > 0.6 and names:
+                elif time.monotonic() - stable_since > 0.6 and names and \
+                        len(node.get_node_names()) > 1:
                     break
             for name, types in node.get_topic_names_and_types():
                 print(f'{name} [{", ".join(types)}] publishers={node.count_publishers(name)} '

@@ -38,7 +38,8 @@ def test_list_and_echo_decode_bearings(ros_context, executor):
     spinner.start()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     try:
-        listed = subprocess.run([str(BIN / 'beams-topic'), 'list', '--wait', '5'], env=env,
+        # a budget, not a wait: the list ends once the graph (another node in it) is stable
+        listed = subprocess.run([str(BIN / 'beams-topic'), 'list', '--wait', '30'], env=env,
                                 capture_output=True, text=True, timeout=60)
         echo = subprocess.run([str(BIN / 'beams-topic'), 'echo', '/beams/bearings', '--count',
                                '2', '--timeout', '30'], env=env, capture_output=True, text=True,

@@ -41,7 +41,7 @@ from interfaces_py.pointcloud import nonfinite_fields, pack, unpack
 from interfaces_py.scenario import load_scenario
 
 # numpy's overflow / invalid-value warnings are failures here: the numerics must never overflow
-pytestmark = [pytest.mark.integration, pytest.mark.filterwarnings('error::RuntimeWarning')]
+pytestmark = pytest.mark.filterwarnings('error::RuntimeWarning')
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'

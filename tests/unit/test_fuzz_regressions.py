@@ -17,7 +17,7 @@ from interfaces_py import frames, layouts
 from interfaces_py.conversions import fill_pose, pose_with_covariance_msg, seconds_to_stamp
 from interfaces_py.pointcloud import pack
 
-pytestmark = [pytest.mark.integration, pytest.mark.filterwarnings('error::RuntimeWarning')]
+pytestmark = pytest.mark.filterwarnings('error::RuntimeWarning')
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 SCENARIO = CONFIG / 'scenario_default.yaml'
 
