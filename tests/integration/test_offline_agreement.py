@@ -5,16 +5,20 @@ within that spread. Print the figures with -s."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 from scipy.stats import t as student
 
 from beams_system import inprocess
-from beams_system.sim_cli import run_jobs
 from beams_system.system_file import load_system
 
 pytestmark = pytest.mark.integration
@@ -38,25 +42,71 @@ def _lost_real_time(result: dict) -> dict:
     return lost
 
 
+class OfflineRuns:
+    """The N_OFFLINE offline runs (``beams-sim``, seeds 0..N-1, on the machine's cores) of the
+    live run's length, started as soon as that length is known (the live run's first pose): at
+    idle CPU priority (SCHED_IDLE) while the live graph runs, so that they only take the CPU time
+    it leaves unused and never any of its real time; at normal priority once it is over."""
+
+    def __init__(self) -> None:
+        self.proc: subprocess.Popen | None = None
+        self.duration: float | None = None
+
+    def start(self, first_pose_s: float) -> None:
+        self.stop()
+        self.duration = LIVE_S + first_pose_s          # the live run scores from its start
+        idle = ['chrt', '--idle', '0'] if shutil.which('chrt') else ['nice', '-n', '19']
+        workers = min(2, len(os.sched_getaffinity(0)))
+        self.proc = subprocess.Popen(
+            idle + [str(Path(sys.executable).parent / 'beams-sim'), '--system', str(SYSTEM),
+                    '--duration', repr(self.duration), '--runs', str(N_OFFLINE), '--seed', '0',
+                    '--workers', str(workers), '--json'],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def results(self) -> np.ndarray:
+        """Each run's fused position RMSE, once they are all done (at normal priority now)."""
+        for p in [psutil.Process(self.proc.pid)] + psutil.Process(self.proc.pid).children(
+                recursive=True):
+            for t in p.threads():
+                try:
+                    os.sched_setscheduler(t.id, os.SCHED_OTHER, os.sched_param(0))
+                    os.setpriority(os.PRIO_PROCESS, t.id, 0)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        out, err = self.proc.communicate(timeout=300)
+        assert self.proc.returncode == 0, err[-3000:]
+        report = json.loads(out)
+        assert report['runs'] == N_OFFLINE and report['duration_s'] == self.duration
+        return np.array(report['position_rmse_m']['per_run'], dtype=float)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
+
+
 def test_live_rmse_falls_inside_the_offline_spread():
     spec = load_system(SYSTEM)
-    # The comparison holds for a live run that kept real time; one that did not (the machine
-    # starved it: revolutions skipped, bearings too old) is reported and run once more.
-    for attempt in range(2):
-        live = inprocess.run(spec, LIVE_S, domain_id=int(os.environ['ROS_DOMAIN_ID']))
-        lost = _lost_real_time(live)
-        if not lost:
-            break
-        print(f'\nlive run {attempt + 1} did not keep real time: {lost}')
-    assert not lost, f'the live graph did not keep real time twice: {lost}'
-    live_rmse = live['robots']['/']['position_rmse_m']
-    duration = LIVE_S + (live['first_pose_s'] or 0.0)     # the live run scores from its start
-    # The offline runs are independent and CPU-bound (~0.4 s each): spread over the machine's
-    # cores (the same runs as inline, tests/unit/test_offline.py checks it), after the live run
-    # so that they never compete with its real time.
-    workers = min(2, len(os.sched_getaffinity(0)))
-    offline = np.array([r['fused']['position_rmse_m'] for r in run_jobs(
-        [(str(SYSTEM), None, duration, seed) for seed in range(N_OFFLINE)], workers=workers)])
+    offline_runs = OfflineRuns()
+    try:
+        # The comparison holds for a live run that kept real time; one that did not (the
+        # machine starved it: revolutions skipped, bearings too old) is reported and run once
+        # more (and its offline runs are started again for the new run's length).
+        for attempt in range(2):
+            live = inprocess.run(spec, LIVE_S, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+                                 on_first_pose=offline_runs.start)
+            lost = _lost_real_time(live)
+            if not lost:
+                break
+            print(f'\nlive run {attempt + 1} did not keep real time: {lost}')
+        assert not lost, f'the live graph did not keep real time twice: {lost}'
+        live_rmse = live['robots']['/']['position_rmse_m']
+        duration = LIVE_S + (live['first_pose_s'] or 0.0)     # the live run scores from its start
+        assert offline_runs.duration == duration
+        # (the same runs inline, on a pool and on dask: tests/unit/test_offline.py)
+        offline = offline_runs.results()
+    finally:
+        offline_runs.stop()
     m, s = float(offline.mean()), float(offline.std(ddof=1))
     half = float(student.ppf(0.975, N_OFFLINE - 1)) * s * math.sqrt(1 + 1 / N_OFFLINE)
     print(f'\nlive RMSE {100 * live_rmse:.3f} cm; offline {N_OFFLINE} runs of {duration:.1f} s: '

@@ -73,10 +73,12 @@ def ros_session(domain_id: int | None = None):
 
 def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         warmup_s: float = 2.0, first_pose_timeout_s: float = 30.0,
-        stop_when: Callable[[list], bool] | None = None) -> dict:
+        stop_when: Callable[[list], bool] | None = None,
+        on_first_pose: Callable[[float], None] | None = None) -> dict:
     """Run ``system`` in this process for ``duration_s`` after the first fused pose of every
     robot (or less: until ``stop_when(diagnostics_history)`` is true, checked as the graph runs
-    after that first pose; 'duration_s' in the result is how long it ran) and score it like
+    after that first pose; 'duration_s' in the result is how long it ran; ``on_first_pose`` is
+    called with 'first_pose_s' as soon as it is known) and score it like
     ``beams-system run`` does (``SystemMonitor``): returns
     {'robots': {ns: summary, with the posterior CRLB and the efficiencies}, 'diagnostics':
     {status name: (level, message, {key: value})} (the latest), 'diagnostics_history':
@@ -122,6 +124,8 @@ def run(system: SystemSpec, duration_s: float, *, domain_id: int | None = None,
         first = spin_until(lambda: all(monitor.tracks[r].estimates for r in robots),
                            t0 + first_pose_timeout_s)
         first_pose_s = time.monotonic() - t0 if first else None
+        if first and on_first_pose is not None:
+            on_first_pose(first_pose_s)
         t_run = time.monotonic()
         spin_until(lambda: first and stop_when is not None and stop_when(history),
                    t_run + duration_s)
