@@ -42,7 +42,7 @@ from interfaces_py.scenario import load_scenario
 from interfaces_py.wire import decoder_for
 
 # numpy's overflow / invalid-value warnings are failures here: the numerics must never overflow
-pytestmark = [pytest.mark.integration, pytest.mark.filterwarnings('error::RuntimeWarning')]
+pytestmark = pytest.mark.filterwarnings('error::RuntimeWarning')
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
