@@ -191,17 +191,21 @@ def _random_groups(rng, book_bits, n_groups, K):
     return rise, fall, nb
 
 
+# code books the decoder tests draw from: one code, families of 5- and 7-bit codes, a one-bit
+# code beside another, two short codes
+CODE_FAMILIES = [{0: beams_code(1, 5)},
+                 {i: beams_code(i, 5) for i in range(1, 5)},
+                 {i: beams_code(i, 7) for i in range(1, 6)},
+                 {0: '1', 1: beams_code(2, 5)},
+                 {7: '1011', 8: '110'}]
+
+
 @pytest.mark.parametrize('seed', RNG_SEEDS)
 def test_classify_groups_follows_the_rules_group_by_group(seed):
     from beams_sensor.decoder import CodeBook, classify_groups
 
     rng = np.random.default_rng(100 + seed)
-    families = [{0: beams_code(1, 5)},
-                {i: beams_code(i, 5) for i in range(1, 5)},
-                {i: beams_code(i, 7) for i in range(1, 6)},
-                {0: '1', 1: beams_code(2, 5)},
-                {7: '1011', 8: '110'}]
-    codes = families[seed % len(families)]
+    codes = CODE_FAMILIES[seed % len(CODE_FAMILIES)]
     book = CodeBook(codes, bit_ticks=19.25, tolerance_bits=float(rng.uniform(0.2, 0.45)))
     if seed % 4 < 2:
         K = int(rng.integers(0, 14))
@@ -724,12 +728,7 @@ def test_classify_group_equals_its_row_of_classify_groups(seed):
     from beams_sensor.decoder import CodeBook, classify_group, classify_groups
 
     rng = np.random.default_rng(1200 + seed)
-    families = [{0: beams_code(1, 5)},
-                {i: beams_code(i, 5) for i in range(1, 5)},
-                {i: beams_code(i, 7) for i in range(1, 6)},
-                {0: '1', 1: beams_code(2, 5)},
-                {7: '1011', 8: '110'}]
-    codes = families[seed % len(families)]
+    codes = CODE_FAMILIES[seed % len(CODE_FAMILIES)]
     book = CodeBook(codes, bit_ticks=19.25, tolerance_bits=float(rng.uniform(0.2, 0.45)))
     K = int(rng.integers(1, 14))
     rise, fall, nb = _random_groups(rng, 19.25, 300, K)
