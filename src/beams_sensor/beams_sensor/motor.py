@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .turret import TurretTiming
+from .turret import LINEAR_ANGLE_LAWS, TurretTiming
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,9 @@ class SlippingTurretTiming(TurretTiming):
     def revolution_start_count(self, k: int) -> float:
         """Continuous count of the switch instant that starts revolution ``k``."""
         return self.zero_count + k * self.true_ticks_per_turn
+
+
+LINEAR_ANGLE_LAWS.add(SlippingTurretTiming.turret_angle)   # θ at its true turn rate
 
 
 class TurnRateEstimator:

@@ -625,11 +625,7 @@ def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Re
     crosses zero once per turn, at the step where the unwrapped δ + h passes a multiple of 2π;
     the bounds on its increments bracket that step, and it is found by evaluating the grid
     counts there (the same formulas as :func:`_geometry`, on floats)."""
-    global _TURRET_ANGLE_FORMS
-    if _TURRET_ANGLE_FORMS is None:
-        from .motor import SlippingTurretTiming     # (motor imports this module)
-        _TURRET_ANGLE_FORMS = (TurretTiming.turret_angle, SlippingTurretTiming.turret_angle)
-    if type(timing).turret_angle not in _TURRET_ANGLE_FORMS:
+    if type(timing).turret_angle not in LINEAR_ANGLE_LAWS:
         return None                      # an angle law the float formulas below do not know
     f_hz, t0 = timing.timer_hz, timing.t0_s
     zc = timing.zero_count
@@ -756,8 +752,10 @@ def _screened_crossings(pose, timing: TurretTiming, mount, beacons, receiver: Re
     return b_out, c_out
 
 
-# The turret angle laws _screened_crossings writes out on floats (resolved at the first call).
-_TURRET_ANGLE_FORMS: tuple | None = None
+# The turret_angle implementations that are the law the float formulas of _screened_crossings
+# assume, θ(c) = 2π (c − zero_count) / true ticks per turn: TurretTiming's, and those a subclass
+# registers (motor.SlippingTurretTiming). Any other law takes the whole grid.
+LINEAR_ANGLE_LAWS: set = {TurretTiming.turret_angle}
 
 
 def _refine_windows(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
