@@ -290,11 +290,12 @@ def test_find_windows_matches_the_finite_difference_newton():
     assert found > 100          # the cases do have windows, rises and falls on both paths
 
 
-def _compare_find_windows(seed):
+def _random_turret_case(rng):
+    """(truth history, slipping timing, receiver, 1-6 beacons, turret mount) drawn from rng: the
+    window-search cases of the tests below."""
     from beams_sensor.motor import SlippingTurretTiming
-    from beams_sensor.turret import BeaconEmitter, ReceiverModel, find_windows
+    from beams_sensor.turret import BeaconEmitter, ReceiverModel
 
-    rng = np.random.default_rng(300 + seed)
     hist = _random_history(rng)
     timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
                                   t0_s=float(rng.uniform(-1, 1)),
@@ -305,6 +306,13 @@ def _compare_find_windows(seed):
                              float(rng.uniform(0, 0.5)), power_w_sr=float(rng.uniform(0.005, 0.2)))
                for i in range(int(rng.integers(1, 7)))]
     mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+    return hist, timing, rx, beacons, mount
+
+
+def _compare_find_windows(seed):
+
+    rng = np.random.default_rng(300 + seed)
+    hist, timing, rx, beacons, mount = _random_turret_case(rng)
     c_lo = float(timing.count_at(hist.last_time - rng.uniform(0.05, 1.0)))
     c_hi = c_lo + float(rng.uniform(100.0, 2 * 62_400))
     kw = dict(timing=timing, receiver=rx, mount=mount)
@@ -598,24 +606,12 @@ def test_bearings_decoder_records_hold_what_the_layout_defines(seed):
 # --------------------------------------------------------------------------------------------
 
 def test_screened_crossings_equal_the_whole_grid():
-    from beams_sensor.motor import SlippingTurretTiming
-    from beams_sensor.turret import (BeaconEmitter, ReceiverModel, _grid_crossings,
-                                     _refine_windows, _screened_crossings)
+    from beams_sensor.turret import _grid_crossings, _refine_windows, _screened_crossings
 
     screened = crossings = 0
     for seed in range(400):
         rng = np.random.default_rng(900 + seed)
-        hist = _random_history(rng)
-        timing = SlippingTurretTiming(zero_tick=int(rng.integers(0, 62_400)),
-                                      t0_s=float(rng.uniform(-1, 1)),
-                                      speed_error=float(rng.uniform(-0.02, 0.02)))
-        rx = ReceiverModel(fov_sigma_rad=math.radians(rng.uniform(0.5, 2.0)),
-                           max_half_window_rad=math.radians(rng.choice([3.0, 20.0])))
-        beacons = [BeaconEmitter(i, float(rng.uniform(-0.5, 3.5)),
-                                 float(rng.uniform(-0.5, 2.5)), float(rng.uniform(0, 0.5)),
-                                 power_w_sr=float(rng.uniform(0.005, 0.2)))
-                   for i in range(int(rng.integers(1, 7)))]
-        mount = (float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), 0.3)
+        hist, timing, rx, beacons, mount = _random_turret_case(rng)
         c_lo = float(timing.count_at(hist.last_time - rng.uniform(0.0, 1.0)))
         c_hi = c_lo + float(rng.choice([rng.uniform(100.0, 20_000.0),
                                         rng.uniform(100.0, 2 * 62_400)]))
