@@ -121,6 +121,7 @@ class CallbackGuard:
         return decoded
 
     def _throttled(self, key: str) -> bool:
+        """True when ``key`` was logged less than ``throttle_s`` ago; else notes it logged now."""
         now = self._clock()
         logged = self._logged_at.get(key)
         if logged is not None and now - logged < self.throttle_s:
@@ -132,12 +133,9 @@ class CallbackGuard:
         """Count one internal error of callback ``where`` and log it unless throttled."""
         self.counts[where] += 1
         self.last = f'{where}: {type(exc).__name__}: {exc}'
-        now = self._clock()
-        logged = self._logged_at.get(where)
-        if logged is not None and now - logged < self.throttle_s:
+        if self._throttled(where):
             self._unlogged[where] += 1
             return
-        self._logged_at[where] = now
         since = self._unlogged.pop(where, 0)
         text = (f'internal error in callback {where} (input dropped, node goes on): '
                 f'{type(exc).__name__}: {exc}')

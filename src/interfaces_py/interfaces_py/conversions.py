@@ -156,19 +156,21 @@ def pose_with_covariance_bytes(t: float, frame_id: str, x: float, y: float, yaw:
     """The message of :func:`pose_with_covariance_msg`, serialized (``interfaces_py.wire``): what
     a publisher's ``publish`` takes, for a node that publishes it at sensor rate (built and
     serialized in ~10 µs; rclpy's object and its conversion in publish cost ~100 µs more)."""
-    from .wire import encode, message_classes
+    from .wire import encode, header, message_classes
 
     c = message_classes()
-    sec, nanosec = stamp_parts(t)
-    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
     return encode(c['geometry_msgs/msg/PoseWithCovarianceStamped'](
-        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
-            sec=sec, nanosec=nanosec), frame_id=frame_id),
-        pose=c['geometry_msgs/msg/PoseWithCovariance'](
-            pose=c['geometry_msgs/msg/Pose'](
-                position=c['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0),
-                orientation=c['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw)),
-            covariance=cov3_to_cov6_array(cov3))))
+        header=header(*stamp_parts(t), frame_id),
+        pose=c['geometry_msgs/msg/PoseWithCovariance'](pose=_wire_pose(c, x, y, yaw),
+                                                       covariance=cov3_to_cov6_array(cov3))))
+
+
+def _wire_pose(c: dict, x: float, y: float, yaw: float):
+    """The geometry_msgs/Pose of :func:`fill_pose`, from the wire message classes ``c``."""
+    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+    return c['geometry_msgs/msg/Pose'](
+        position=c['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0),
+        orientation=c['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw))
 
 
 def odometry_bytes(stamp, frame_id: str, child_frame_id: str, x: float, y: float, yaw: float,
@@ -178,22 +180,17 @@ def odometry_bytes(stamp, frame_id: str, child_frame_id: str, x: float, y: float
     (v [m/s] forward, w [rad/s] about z), for a node publishing it at sensor rate. ``stamp``:
     anything with ``sec`` and ``nanosec``; pose covariance zero, ``twist_covariance`` 36 floats
     or zero."""
-    from .wire import encode, message_classes
+    from .wire import encode, header, message_classes
 
     c = message_classes()
     vec = c['geometry_msgs/msg/Vector3']
-    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
     twist_cov = np.zeros(36) if twist_covariance is None \
         else np.asarray(twist_covariance, dtype=np.float64)
     return encode(c['nav_msgs/msg/Odometry'](
-        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
-            sec=int(stamp.sec), nanosec=int(stamp.nanosec)), frame_id=frame_id),
+        header=header(stamp.sec, stamp.nanosec, frame_id),
         child_frame_id=child_frame_id,
-        pose=c['geometry_msgs/msg/PoseWithCovariance'](
-            pose=c['geometry_msgs/msg/Pose'](
-                position=c['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0),
-                orientation=c['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw)),
-            covariance=np.zeros(36)),
+        pose=c['geometry_msgs/msg/PoseWithCovariance'](pose=_wire_pose(c, x, y, yaw),
+                                                       covariance=np.zeros(36)),
         twist=c['geometry_msgs/msg/TwistWithCovariance'](
             twist=c['geometry_msgs/msg/Twist'](linear=vec(x=float(v), y=0.0, z=0.0),
                                                angular=vec(x=0.0, y=0.0, z=float(w))),

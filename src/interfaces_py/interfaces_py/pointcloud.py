@@ -139,9 +139,7 @@ def pack_bytes(layout: Layout, records: np.ndarray, *, stamp, frame_id: str) -> 
     dtype = layout.dtype
     width = len(data) // dtype.itemsize
     return wire.encode(c['sensor_msgs/msg/PointCloud2'](
-        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](
-            sec=int(stamp.sec), nanosec=int(stamp.nanosec)), frame_id=frame_id),
-        height=1, width=width,
+        header=wire.header(stamp.sec, stamp.nanosec, frame_id), height=1, width=width,
         fields=[field_cls(name=f.name, offset=dtype.fields[f.name][1], datatype=f.datatype,
                           count=1) for f in layout.fields],
         is_bigendian=False, point_step=dtype.itemsize, row_step=dtype.itemsize * width,

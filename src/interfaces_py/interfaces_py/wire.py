@@ -88,6 +88,14 @@ def message_classes() -> dict[str, type]:
     return _store().types
 
 
+def header(sec: int, nanosec: int, frame_id: str):
+    """A std_msgs/Header of :func:`message_classes` (the part every outgoing message shares)."""
+    c = _store().types
+    return c['std_msgs/msg/Header'](
+        stamp=c['builtin_interfaces/msg/Time'](sec=int(sec), nanosec=int(nanosec)),
+        frame_id=frame_id)
+
+
 def encode(msg) -> bytes:
     """The serialized CDR of a message built from :func:`message_classes` — what rclpy's
     ``Publisher.publish`` takes as bytes, skipping its own conversion of a Python message."""
