@@ -1,8 +1,8 @@
 """Fault row 7, node death: SIGKILL the turret sensor, the receivers and the localization node
-itself during a run of the full default system. The orchestrator restarts them per policy, cleans
-the FastDDS shared memory the dead processes left, localization re-initialises, and the report
-counts the restarts and the seconds without a pose. With restarts disabled, the localization's
-diagnostics report the degraded mode."""
+itself during a run of the full default system. The orchestrator restarts them per policy,
+localization re-initialises, and the report counts the restarts and the seconds without a pose;
+the FastDDS shared memory the dead processes left is cleaned once the run has stopped. With
+restarts disabled, the localization's diagnostics report the degraded mode."""
 
 import json
 import signal
@@ -41,7 +41,8 @@ def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path, ros_cont
         node = report['nodes'][victim]
         assert node['restarts'] == 1, (victim, node)
         assert node['exit_codes'][0] == -signal.SIGKILL and node['exit_code'] == 0
-    assert report['fastdds_shm_cleanups'] >= 3
+    # Three SIGKILLs, one clean of /dev/shm once every process had stopped (not under live nodes).
+    assert report['forced_kills'] == 3 and report['fastdds_shm_cleanups'] == 1
     robot = report['robots']['/']
     # The localization process was down (restart back-off + start-up + first fix): measured.
     assert 0.3 < robot["seconds_without_pose"] < 10.0, (robot, out[-6000:])
@@ -50,7 +51,7 @@ def test_killed_nodes_are_restarted_and_localization_recovers(tmp_path, ros_cont
     assert robot['position_rmse_m'] < 0.02, robot
     print(f"\nnode death: seconds without pose {robot['seconds_without_pose']:.2f}, "
           f"max gap {robot['max_pose_gap_s']:.2f} s, RMSE {robot['position_rmse_m'] * 100:.2f} cm, "
-          f"shm cleanups {report['fastdds_shm_cleanups']}")
+          f"forced kills {report['forced_kills']}, shm cleanups {report['fastdds_shm_cleanups']}")
 
 
 def test_without_restarts_diagnostics_report_degraded_mode(tmp_path, ros_context, executor):

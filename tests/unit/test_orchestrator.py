@@ -138,7 +138,8 @@ def test_killed_node_is_restarted_and_counted(tmp_path):
     assert node['restarts'] == 1, out
     assert node['exit_codes'][0] == -signal.SIGKILL
     assert node['exit_code'] == 0          # the restarted process stopped cleanly at the end
-    assert r['fastdds_shm_cleanups'] >= 1  # the dead process's /dev/shm segments were cleaned
+    # The dead process's /dev/shm segments were cleaned, once, after every process had stopped.
+    assert r['forced_kills'] == 1 and r['fastdds_shm_cleanups'] == 1
     assert orch.proc.returncode == 0, out
 
 

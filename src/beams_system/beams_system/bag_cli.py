@@ -25,7 +25,7 @@ from pathlib import Path
 
 from interfaces_py.errors import ConfigError
 from interfaces_py.progress import add_progress_arguments, progress
-from interfaces_py.runner import shut_down, stop_on_signals
+from interfaces_py.runner import dump_stacks_on_sigusr1, shut_down, stop_on_signals
 
 EXIT_BAD_INPUT = 2
 
@@ -94,8 +94,9 @@ def format_info(info) -> str:
 
 def _stop_on_signals():
     """SIGINT/SIGTERM -> a flag the loops poll (the nodes' own handler: it never raises, an
-    exception from a handler could land inside rclpy)."""
+    exception from a handler could land inside rclpy); SIGUSR1 prints the stacks, as a node's."""
     stop = stop_on_signals()
+    dump_stacks_on_sigusr1()
     return lambda: stop.signal is not None
 
 
@@ -129,7 +130,7 @@ def _record(args, ros_args: list[str]) -> int:
                           f'a new directory')
     rclpy.init(args=['beams-bag'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     stopped = _stop_on_signals()
-    node = None
+    node = executor = None
     try:
         print(f'[beams-bag] recording into {args.dir}'
               + (f' for {args.duration:g} s' if args.duration else ' until SIGINT'),
@@ -148,7 +149,7 @@ def _record(args, ros_args: list[str]) -> int:
         print(f'[beams-bag] recorded {total} messages on {len(node.connections)} topics into '
               f'{args.dir}', file=sys.stderr, flush=True)
     finally:
-        shut_down(node)
+        shut_down(node, executor)
     return 0
 
 

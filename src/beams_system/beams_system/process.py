@@ -3,8 +3,10 @@ stop with escalating signals.
 
 Each child runs in its own session (process group), so a stop reaches the node and anything it
 spawned, and nothing is left orphaned. Stop order: SIGINT (the node's clean path), then SIGTERM,
-then SIGKILL, each after its deadline. After a SIGKILL -- ours or anyone's -- FastDDS leaves
-shared-memory segments in /dev/shm; the supervisor cleans them (``fastdds shm clean``).
+then SIGKILL, each after its deadline; a node still running after the SIGINT deadline is first
+asked for its threads' stacks (SIGUSR1), so the log says where it was stuck. After a SIGKILL --
+ours or anyone's -- FastDDS leaves shared-memory segments in /dev/shm; the supervisor cleans them
+(``fastdds shm clean``) once the run's processes have stopped.
 """
 
 from __future__ import annotations
@@ -137,6 +139,8 @@ class ManagedProcess:
                     break
                 except subprocess.TimeoutExpired:
                     self._emit(f'did not stop on {signal.Signals(sig).name} within {timeout} s')
+                    if sig == signal.SIGINT:
+                        self._dump_stacks()
             if self.proc.returncode == -signal.SIGKILL and self.on_killed is not None:
                 self.on_killed()
             self.record.exit_code = self.proc.returncode
@@ -147,6 +151,20 @@ class ManagedProcess:
             self.record.downtime_s += self.clock() - self._down_since
             self._down_since = None
         return self.proc.returncode
+
+    def _dump_stacks(self, wait_s: float = 0.5) -> None:
+        """Ask a stuck node where it is stuck: our node processes print every thread's stack on
+        SIGUSR1 (``interfaces_py.runner.dump_stacks_on_sigusr1``) into the log this process
+        forwards. Only sent to a process that catches it (``SigCgt`` in /proc): for any other
+        program, such as a driver of the user's, SIGUSR1 would be a kill."""
+        if not catches_signal(self.proc.pid, signal.SIGUSR1):
+            return
+        self._emit('its threads\' stacks (SIGUSR1) follow')
+        try:
+            os.kill(self.proc.pid, signal.SIGUSR1)
+            self.proc.wait(timeout=wait_s)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
 
     def _signal_group(self, sig: int, quiet: bool = False) -> None:
         try:
@@ -163,6 +181,19 @@ class ManagedProcess:
             self._reader = None
 
 
+def catches_signal(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (Linux: the ``SigCgt`` mask of
+    /proc/<pid>/status); False when that cannot be read."""
+    try:
+        with open(f'/proc/{pid}/status') as status:
+            for line in status:
+                if line.startswith('SigCgt:'):
+                    return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
 def clean_fastdds_shm(out: TextIO = sys.stdout) -> bool:
     """Run ``fastdds shm clean`` (removes segments of dead participants); True on success."""
     exe = os.path.join(os.path.dirname(sys.executable), 'fastdds')
@@ -170,5 +201,8 @@ def clean_fastdds_shm(out: TextIO = sys.stdout) -> bool:
         out.write('[beams-system] fastdds tool not found; /dev/shm not cleaned\n')
         return False
     result = subprocess.run([exe, 'shm', 'clean'], capture_output=True, text=True, timeout=30)
-    out.write(f'[beams-system] fastdds shm clean: exit {result.returncode}\n')
+    # Its report ("3 zombie ports cleaned", ...) on the same line, for the log.
+    counts = '; '.join(line.strip() for line in result.stdout.splitlines() if 'cleaned' in line)
+    out.write(f'[beams-system] fastdds shm clean: exit {result.returncode}'
+              + (f' ({counts})' if counts else '') + '\n')
     return result.returncode == 0

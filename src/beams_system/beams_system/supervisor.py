@@ -98,6 +98,7 @@ class Supervisor:
         self.sigint_timeout_s = sigint_timeout_s
         self.sigterm_timeout_s = sigterm_timeout_s
         self.stop_requested: str | None = None
+        self.forced_kills = 0
         self.shm_cleanups = 0
         os.makedirs(self.log_dir, exist_ok=True)
         self.log_file = open(os.path.join(self.log_dir, 'system.log'), 'a', buffering=1)
@@ -119,8 +120,19 @@ class Supervisor:
         self.log_file.write(line)
 
     def _killed(self) -> None:
-        self.shm_cleanups += 1
-        clean_fastdds_shm(self.out)
+        """A process died by SIGKILL: its FastDDS segments and ports stay in /dev/shm. They are
+        cleaned when the run's processes have stopped, not now: the live nodes still have the
+        dead one's ports mapped, and removing them under a live writer is the hazard FastDDS's
+        own zombie-port handling guards against (a restarted node's participant reclaims its
+        zombie ports itself)."""
+        self.forced_kills += 1
+
+    def _clean_shm_after_kills(self) -> None:
+        if self.forced_kills:
+            self.say(f'{self.forced_kills} process(es) ended by SIGKILL in this run: cleaning the '
+                     f'FastDDS segments they left in /dev/shm')
+            self.shm_cleanups += 1
+            clean_fastdds_shm(self.out)
 
     def _on_signal(self, signum, frame):  # noqa: ARG002
         self.stop_requested = signal.Signals(signum).name
@@ -210,6 +222,7 @@ class Supervisor:
             for s, h in old.items():
                 signal.signal(s, signal.SIG_IGN)
             self._stop_all()
+            self._clean_shm_after_kills()
             for s, h in old.items():
                 signal.signal(s, h)
         for p in self.procs:
@@ -349,6 +362,7 @@ class Supervisor:
                                            'gave_up': p.record.gave_up,
                                            'downtime_s': round(p.record.downtime_s, 3)}
                            for p in self.procs}
+        report['forced_kills'] = self.forced_kills
         report['fastdds_shm_cleanups'] = self.shm_cleanups
         report['topics_seen'] = topics_seen
         report['beacons'] = {str(k): v for k, v in sorted(monitor.beacons.items())}

@@ -11,6 +11,7 @@ tell a configuration problem from a crash.
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 
@@ -39,7 +40,9 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = stop_on_signals()
+    dump_stacks_on_sigusr1()
     node = None
+    executor = None
     code = 0
     try:
         node = node_cls(**node_kwargs)
@@ -57,7 +60,7 @@ def run_node(node_cls, args=None, **node_kwargs) -> None:
         print(f'[{name}] configuration error: {exc}', file=sys.stderr, flush=True)
         code = EXIT_CONFIG_ERROR
     finally:
-        shut_down(node)
+        shut_down(node, executor)
     sys.exit(code)
 
 
@@ -114,13 +117,27 @@ def stop_on_signals() -> '_StopRequest':
     return stop
 
 
-def shut_down(node=None) -> None:
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+def dump_stacks_on_sigusr1() -> None:
+    """SIGUSR1 prints every thread's Python stack to stderr, from C, so it works while the main
+    thread is stuck inside the middleware. The orchestrator sends it to a node that did not stop
+    on SIGINT in time, before it escalates: the log then says where the node was stuck."""
+    faulthandler.register(STACK_DUMP_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+
+
+def shut_down(node=None, executor=None) -> None:
     """The end of a node process: ignore further SIGINT/SIGTERM (a second Ctrl-C must not
-    interrupt the teardown), destroy ``node`` if there is one, shut rclpy down."""
+    interrupt the teardown), stop the executor, destroy ``node`` if there is one, shut rclpy
+    down. The executor goes first (rclpy's own order): destroying a node whose entities an
+    executor still holds leaves their destruction to that executor's own teardown."""
     import rclpy
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
