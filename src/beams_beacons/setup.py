@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'beacon_node = beams_beacons.beacon_node:main',
+            'beacon_node = beams_beacons.executables:beacon_node',
         ],
     },
 )

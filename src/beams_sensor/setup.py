@@ -24,8 +24,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'turret_sensor_node = beams_sensor.sensor_node:main',
-            'turret_simulator = beams_sensor.simulator_node:main',
+            'turret_sensor_node = beams_sensor.executables:turret_sensor_node',
+            'turret_simulator = beams_sensor.executables:turret_simulator',
             'beams-table2 = beams_sensor.table2:main',
         ],
     },

@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'receivers_node = irlps_receivers.receivers_node:main',
+            'receivers_node = irlps_receivers.executables:receivers_node',
             'irlps-precision = irlps_receivers.precision_cli:main',
             'irlps-coverage = irlps_receivers.coverage_cli:main',
         ],

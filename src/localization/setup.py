@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'localization_node = localization.localization_node:main',
+            'localization_node = localization.executables:localization_node',
         ],
     },
 )

@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'robot_sim_node = robot_sim.robot_sim_node:main',
+            'robot_sim_node = robot_sim.executables:robot_sim_node',
         ],
     },
 )

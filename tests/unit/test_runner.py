@@ -62,3 +62,37 @@ def test_config_error_exits_2_with_one_clear_line():
     proc = _spawn('-p', 'rate_hzz:=2.0')
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2 and 'unknown parameter(s) rate_hzz' in out
+
+
+SLOW_IMPORT_MODULE = '''
+import sys, time
+print('importing', flush=True)
+time.sleep(3)          # rclpy, numpy and scipy take about this long on a loaded machine
+from rclpy.node import Node
+
+class SlowNode(Node):
+    def __init__(self, **kw):
+        super().__init__('slow_node', **kw)
+        print('node built', flush=True)
+'''
+
+
+def test_sigint_while_the_node_module_imports_is_a_clean_stop(tmp_path):
+    """A node executable (``lazy_main``) has its stop handler before the node's imports: a
+    SIGINT then ends the process with exit 0 and no node, not a KeyboardInterrupt traceback."""
+    (tmp_path / 'slow_node_module.py').write_text(SLOW_IMPORT_MODULE)
+    code = ('from interfaces_py.runner import lazy_main\n'
+            "lazy_main('slow_node_module', 'SlowNode')()\n")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+               PYTHONPATH=f'{tmp_path}{os.pathsep}{os.environ.get("PYTHONPATH", "")}')
+    proc = subprocess.Popen([sys.executable, '-c', code], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'importing'
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out and 'node built' not in out, out

@@ -227,7 +227,11 @@ class Supervisor:
                 signal.signal(s, h)
         for p in self.procs:
             r = p.record
-            if r.exit_code not in (0, None) and not (r.stopped_by_us and r.exit_code == 0):
+            # -SIGINT after our SIGINT: a program that had no handler for it yet (a node in its
+            # first ~50 ms, before its executable installed one) or never has one (a plain
+            # driver) ended as it was asked to.
+            asked = r.stopped_by_us and r.exit_code == -signal.SIGINT
+            if r.exit_code not in (0, None) and not asked:
                 if p.spec.required or r.gave_up:
                     problems.append(f'{r.name} exited with code {r.exit_code}')
         recording = self._recording_summary(problems)

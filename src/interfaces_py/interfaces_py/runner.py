@@ -32,15 +32,39 @@ class _StopRequest:
         self.signal = signum
 
 
-def run_node(node_cls, args=None, **node_kwargs) -> None:
-    """Initialise rclpy, build ``node_cls(**node_kwargs)``, spin it until interrupted, clean up."""
+def lazy_main(module: str, class_name: str):
+    """A node executable's ``main(args=None)`` (setup.py console_scripts) that installs the stop
+    handler *before* it imports the node's module. Importing rclpy, numpy and scipy takes a
+    second or more; a SIGINT in that time used to end the process with a KeyboardInterrupt
+    traceback from inside an import (exit -2), which the orchestrator counts as a failed node.
+    Now it is a clean stop: exit 0, no node built."""
+
+    def main(args=None) -> None:
+        stop = stop_on_signals()
+        dump_stacks_on_sigusr1()
+        import importlib
+
+        node_cls = getattr(importlib.import_module(module), class_name)
+        run_node(node_cls, args, stop=stop)
+
+    main.__doc__ = f'Run {module}.{class_name} as a node process.'
+    return main
+
+
+def run_node(node_cls, args=None, stop: '_StopRequest | None' = None, **node_kwargs) -> None:
+    """Initialise rclpy, build ``node_cls(**node_kwargs)``, spin it until interrupted, clean up.
+    ``stop``: the stop request installed before the imports (``lazy_main``); a stop already
+    requested means no node is built."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    if stop is None:
+        stop = stop_on_signals()
+        dump_stacks_on_sigusr1()
+    if stop.signal is not None:       # stopped while the node's modules were being imported
+        sys.exit(0)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    dump_stacks_on_sigusr1()
     node = None
     executor = None
     code = 0
