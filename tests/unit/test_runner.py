@@ -96,3 +96,43 @@ def test_sigint_while_the_node_module_imports_is_a_clean_stop(tmp_path):
             proc.kill()
     assert proc.returncode == 0, out
     assert 'Traceback' not in out and 'node built' not in out, out
+
+
+def test_shut_down_really_destroys_the_node_on_the_events_executor(ros_context, executor):
+    """The EventsExecutor holds every subscription of its nodes "in use": ``destroy_node`` alone
+    only defers their destruction, and the node's DDS entities lived on until the interpreter's
+    exit tore the executor down (measured: still in the graph 5 s later). ``shut_down`` stops
+    the executor first, so the node leaves the graph when it is destroyed."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from std_msgs.msg import String
+
+    from interfaces_py.runner import make_executor, shut_down, spin_for
+
+    observer = Node('teardown_observer', context=ros_context)
+    executor.add_node(observer)
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        victim = Node('teardown_victim', context=context)
+        victim.create_subscription(String, 'teardown_chatter', lambda _: None, 10)
+        events = make_executor(context)
+        assert type(events).__name__ == 'EventsExecutor'
+        events.add_node(victim)
+        spin_for(events, 0.1)
+        spin_until(executor, lambda: 'teardown_victim' in observer.get_node_names(), 20.0,
+                   'the victim node in the graph')
+        previous = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+        try:
+            shut_down(victim, events)
+        finally:
+            signal.signal(signal.SIGINT, previous[0])
+            signal.signal(signal.SIGTERM, previous[1])
+        deadline = time.monotonic() + 2.0
+        while 'teardown_victim' in observer.get_node_names():
+            assert time.monotonic() < deadline, 'the destroyed node is still in the graph'
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        rclpy.try_shutdown(context=context)

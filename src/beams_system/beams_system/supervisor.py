@@ -238,9 +238,8 @@ class Supervisor:
         report = self._report(monitor, up, startup_s, run_s, topics_seen, problems)
         if recording is not None:
             report['recording'] = recording
-        executor.remove_node(monitor)
+        executor.shutdown()        # first: the events executor holds the monitor's entities
         monitor.destroy_node()
-        executor.shutdown()
         rclpy.try_shutdown(context=context)
         self._print_summary(report)
         if report_path:

@@ -154,8 +154,10 @@ def dump_stacks_on_sigusr1() -> None:
 def shut_down(node=None, executor=None) -> None:
     """The end of a node process: ignore further SIGINT/SIGTERM (a second Ctrl-C must not
     interrupt the teardown), stop the executor, destroy ``node`` if there is one, shut rclpy
-    down. The executor goes first (rclpy's own order): destroying a node whose entities an
-    executor still holds leaves their destruction to that executor's own teardown."""
+    down. The executor goes first: the EventsExecutor holds every subscription of its nodes "in
+    use", so ``destroy_node`` alone only defers their destruction, and the node's DDS entities
+    lived on until the interpreter's exit tore the executor down (measured: the node still in
+    the graph 5 s after ``destroy_node``; tests/unit/test_runner.py)."""
     import rclpy
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
