@@ -85,8 +85,10 @@ class OfflineRuns:
             self.proc.communicate()
 
 
-def test_live_rmse_falls_inside_the_offline_spread():
-    spec = load_system(SYSTEM)
+def _live_against_offline(spec) -> dict:
+    """One live run of the default system and the N_OFFLINE offline runs of its length: the
+    live RMSE, the offline mean and sd, and the 95 % prediction interval for one run
+    (mean ± t·s·√(1 + 1/n))."""
     offline_runs = OfflineRuns()
     try:
         # The comparison holds for a live run that kept real time; one that did not (the
@@ -109,7 +111,29 @@ def test_live_rmse_falls_inside_the_offline_spread():
         offline_runs.stop()
     m, s = float(offline.mean()), float(offline.std(ddof=1))
     half = float(student.ppf(0.975, N_OFFLINE - 1)) * s * math.sqrt(1 + 1 / N_OFFLINE)
+    figures = {'live': live_rmse, 'mean': m, 'sd': s, 'low': m - half, 'high': m + half,
+               'duration': duration}
     print(f'\nlive RMSE {100 * live_rmse:.3f} cm; offline {N_OFFLINE} runs of {duration:.1f} s: '
           f'mean {100 * m:.3f} cm, sd {100 * s:.3f} cm, 95 % prediction interval '
           f'[{100 * (m - half):.3f}, {100 * (m + half):.3f}] cm')
-    assert m - half <= live_rmse <= m + half
+    return figures
+
+
+def _inside(f: dict) -> bool:
+    return f['low'] <= f['live'] <= f['high']
+
+
+def test_live_rmse_falls_inside_the_offline_spread():
+    """A live run inside the offline 95 % prediction interval passes. One outside it is
+    confirmed by a second, independent live run (new noise, new offline runs) before the test
+    fails: a single 95 % interval is missed by 1 correct run in 20 by construction, which would
+    fail CI at random; the two-stage test misses a correct live path 1 time in ~400, and a live
+    path that is really off (its RMSE outside the offline spread) still fails both."""
+    spec = load_system(SYSTEM)
+    first = _live_against_offline(spec)
+    if _inside(first):
+        return
+    print('\nthe live run fell outside the offline interval: confirming with a second live run')
+    second = _live_against_offline(spec)
+    assert _inside(second), (
+        f'two live runs outside the offline 95 % prediction interval: {first}, {second}')
