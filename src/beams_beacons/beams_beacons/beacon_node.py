@@ -9,11 +9,13 @@ the same node with the beacon's measured position and code (drift 0).
 Start-up refuses, with a ConfigError (the process exits 2): an invalid code (validate_codes), or an
 id already used by another beacon. For the latter the node listens on ``/beams/beacons`` for
 ``startup_check_s`` before publishing; if two start together, the one with the later stamp gives
-way. Only a record describing a possible beacon counts as another beacon: a message the input gate
-refuses (``interfaces_py.input_gate``, as every node reading ``/beams/beacons``: malformed, another
-frame, stamped ahead of the clock, empty, NaN/Inf records) or a corrupted record (impossible code,
-power, phase, position: ``interfaces_py.checks``) is ignored and counted by reason, reported with
-the beacon's state on ``/diagnostics`` as ``beacons.dropped.<reason>``.
+way (``interfaces_py.beacon_map.claim_key``: the stamp, then phase, x, y, z; the rule every
+node's beacon map applies). Only a record describing a possible beacon counts as another beacon:
+a message the input gate refuses (``interfaces_py.input_gate``, as every node reading
+``/beams/beacons``: malformed, another frame, stamped ahead of the clock, empty, NaN/Inf records)
+or a corrupted record (impossible code, power, phase, position: ``interfaces_py.checks``) is
+ignored and counted by reason, reported with the beacon's state on ``/diagnostics`` as
+``beacons.dropped.<reason>``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.beacon_map import claim_key
 from interfaces_py.checks import beacon_record_problems
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import stamp_to_seconds
@@ -198,8 +201,9 @@ class BeaconNode(ContainedNode):
                 raise ConfigError(f'parameter {self.get_name()}.id: {other}; refusing to start')
             theirs = stamp_to_seconds(msg.header.stamp)
             ours = stamp_to_seconds(self.stamp)
-            if theirs < ours or (theirs == ours and (float(rec['phase']), float(rec['x']))
-                                 < (self.phase, self.position[0])):
+            # the one rule of a contested id, every node's (interfaces_py.beacon_map)
+            if claim_key(theirs, rec['phase'], rec['x'], rec['y'], rec['z']) < \
+                    claim_key(ours, self.phase, *self.position):
                 raise ConfigError(f'parameter {self.get_name()}.id: {other} (started first); '
                                   f'refusing to run')
             self.get_logger().error(f'{other}, which started after this one and will stop',

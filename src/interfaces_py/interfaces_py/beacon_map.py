@@ -11,9 +11,11 @@ they cannot disagree about a beacon:
 - the same beacon announced again (same code, position within ``tolerance_m``) replaces its
   entry when the announcement is newer (a restarted beacon node re-phases its emission) and is
   otherwise a repeat;
-- two different beacons claiming one id are a ``conflict``: the one whose announcement is stamped
-  earliest stays, whichever arrives first — beacon_node's own start-up rule (the node started
-  later refuses the id), so a late-joining consumer keeps the beacon the others kept.
+- two different beacons claiming one id are a ``conflict``: the claim with the smallest
+  :func:`claim_key` stays (the announcement stamped earliest; on equal stamps the smaller phase,
+  then x, y, z), whichever arrives first. beacon_node applies the same key to give way (the node
+  started later refuses the id), so a late-joining consumer, every other node and the beacon
+  nodes themselves keep the same beacon, equal stamps included.
 """
 
 from __future__ import annotations
@@ -25,7 +27,15 @@ import numpy as np
 
 from .checks import beacon_record_problems
 
-__all__ = ['MappedBeacon', 'MapUpdate', 'BeaconMap']
+__all__ = ['MappedBeacon', 'MapUpdate', 'BeaconMap', 'claim_key']
+
+
+def claim_key(stamp: float, phase: float, x: float, y: float, z: float
+              ) -> tuple[float, float, float, float, float]:
+    """The order of two claims to one beacon id: the smaller key keeps the id. The stamp [s]
+    first (the beacon that started first); the rest only breaks equal stamps, with values every
+    node reads from the same record, so that no arrival order decides."""
+    return (float(stamp), float(phase), float(x), float(y), float(z))
 
 
 @dataclass(frozen=True)
@@ -47,6 +57,11 @@ class MappedBeacon:
     @property
     def xy(self) -> tuple[float, float]:
         return self.x, self.y
+
+    @property
+    def claim_key(self) -> tuple[float, float, float, float, float]:
+        """This beacon's claim to its id (:func:`claim_key`)."""
+        return claim_key(self.stamp, self.phase, self.x, self.y, self.z)
 
     def same_beacon(self, other: 'MappedBeacon', tolerance_m: float) -> bool:
         return (self.code_bits, self.code_length) == (other.code_bits, other.code_length) \
@@ -117,7 +132,7 @@ class BeaconMap:
                 else:
                     out.repeated.append(bid)
             else:
-                keep, other = (old, new) if old.stamp <= new.stamp else (new, old)
+                keep, other = (old, new) if old.claim_key <= new.claim_key else (new, old)
                 out.refused.append(('conflict', bid, (
                     f'two beacons claim id {bid}: ({other.x:.3f}, {other.y:.3f}, {other.z:.3f}) '
                     f'and ({keep.x:.3f}, {keep.y:.3f}, {keep.z:.3f}); keeping the one announced '
