@@ -52,7 +52,8 @@ from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d
 from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
-from interfaces_py.input_gate import InputGate
+from interfaces_py.drop_log import DropLog
+from interfaces_py.input_gate import DropLedger, InputGate
 from interfaces_py.params import declare, reject_unknown, yield_to_scenario
 from interfaces_py.pose_history import PoseHistory
 from interfaces_py.pointcloud import pack_bytes
@@ -99,7 +100,12 @@ class _Robot:
     def __init__(self, namespace: str, offset: np.ndarray, history_s: float) -> None:
         self.namespace = namespace                 # '' in single-robot mode (relative topics)
         self.offset = offset                       # emitter on base_link x, y, z [m]
-        self.drops = DropCounter()                 # of the ground_truth input, by reason
+        # The ground_truth input's drops, by reason (diagnostics 'ground_truth.dropped.<reason>'
+        # in this robot's status); the ledger's input is named with the robot's namespace so
+        # that the log line of a drop says whose pose it was.
+        self.input_name = _topic(namespace, 'ground_truth')
+        self.ledger = DropLedger((self.input_name,))
+        self.drop_log = None                       # DropLog, set by the node (needs its logger)
         self.gate: InputGate | None = None
         self.track = PoseHistory(history_s, angle=None)   # the emitter's (x, y, z)
         self.latest = None                         # (stamp msg, t [s], emitter (3,))
@@ -115,6 +121,11 @@ class _Robot:
     @property
     def label(self) -> str:
         return self.namespace or 'robot'
+
+    @property
+    def drops(self) -> DropCounter:
+        """The ground_truth input's drops by reason."""
+        return self.ledger[self.input_name]
 
     def publish_rate_hz(self, window_s: float = 5.0) -> float:
         now = time.monotonic()
@@ -249,7 +260,6 @@ class ReceiversNode(ContainedNode):
         self.cell = ReceiverCell(self.hw, receivers, main_receiver=main_index)
         self.receiver_ids = np.asarray(ids, dtype=np.uint32)
         self.rng = np.random.default_rng(None if seed < 0 else seed)
-        self.drops = DropCounter()       # single mode: the robot's counter (kept for callers)
         self.batches = 0
         self.pub_dpoa = None
         self.slotted: SlottedCell | None = None
@@ -258,6 +268,7 @@ class ReceiversNode(ContainedNode):
         self.pub_markers = self.create_publisher(MarkerArray, topics.MARKERS, qos.LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.RELIABLE)
         for rb in self.robots.values():
+            rb.drop_log = DropLog(self, rb.ledger)       # counted, logged (throttled)
             rb.pub = self.create_publisher(PointCloud2, _topic(rb.namespace, topics.DPOA),
                                            qos.SENSOR_PUB)
             # the one input gate (interfaces_py.input_gate): no age limit (a true pose is not
@@ -269,12 +280,13 @@ class ReceiversNode(ContainedNode):
         self.single: SingleEmitterCell | None = None
         if self.plan is None:
             only = self.robots['']
-            only.drops = self.drops
+            self.drops = only.drops     # single mode: the robot's ground_truth drops, by reason
             self.single = SingleEmitterCell(self.cell, self.receiver_ids, self.rng,
                                             f4_lag=self.apply_lag)
             self.pub_dpoa = only.pub
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         else:
+            self.drops = DropCounter()  # several robots: each counts its own (rb.drops)
             self.slotted = SlottedCell(self.cell, self.receiver_ids, self.rng, self.plan,
                                        pose_timeout_s=self.pose_timeout_s,
                                        pose_wait_s=self.pose_wait_s, history_s=history_s,
@@ -385,15 +397,11 @@ class ReceiversNode(ContainedNode):
         return self.slotted.slots_measured if self.slotted is not None else 0
 
     def _on_pose(self, rb: _Robot, msg: Odometry) -> None:
-        result = rb.gate.pose(msg, self._now_s(), _ground_truth)
-        for d in result.drops:
-            rb.drops.count(d.reason, d.n)
-            if d.reason == 'future_stamp':
-                self.get_logger().warning(f'ground truth {d.detail}: dropped',
-                                          throttle_duration_sec=5.0)
-        if not result.ok:
+        passed = rb.drop_log.admit(rb.input_name,
+                                   rb.gate.pose(msg, self._now_s(), _ground_truth))
+        if passed is None:
             return
-        pose, z = result.value
+        pose, z = passed.value
         emitter = emitter_position(pose.x, pose.y, pose.yaw, z, rb.offset)
         rb.latest = (msg.header.stamp, pose.t, emitter)
         rb.arrival = self._now_s()            # node clock: follows /clock under use_sim_time
