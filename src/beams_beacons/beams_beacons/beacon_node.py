@@ -37,12 +37,12 @@ from interfaces_py.diagnostics import OK, WARN, make_array, make_status
 from interfaces_py.drop_log import DropLog
 from interfaces_py.errors import ConfigError
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare_schema
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
 
-from .codes import (BIT_PERIOD_S, MAX_CODE_BITS, CodeWarning, beams_code, code_to_bits,
-                    validate_codes)
+from .codes import CodeWarning, beams_code, code_to_bits, validate_codes
+from .parameters import BEACON
 
 
 class BeaconNode(ContainedNode):
@@ -50,28 +50,14 @@ class BeaconNode(ContainedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('beacon_node', **kwargs)
-        self.beacon_id = declare(self, 'id', 1, 'unique beacon id', min_value=0,
-                                 max_value=2 ** 31 - 1)
-        position = declare(self, 'position', [0.0, 0.0, 0.35], 'beacon x, y, z in map [m]')
-        code = declare(self, 'code', '', "OOK code as a '0'/'1' string; empty: use code_index")
-        code_index = declare(self, 'code_index', 0, 'i of C_i = 1^i 0 1^(2Nc-i) 0 (eq. 6); 0: '
-                             'the beacon id', min_value=0, max_value=MAX_CODE_BITS)
-        n_codes = declare(self, 'n_codes', 5, 'Nc, number of codes of the family', min_value=1,
-                          max_value=(MAX_CODE_BITS - 2) // 2)
-        self.bit_period_s = declare(self, 'bit_period_s', BIT_PERIOD_S, 'bit duration T_b [s]',
-                                    min_value=1e-6, max_value=1e-3)
-        self.power = declare(self, 'power', 0.04, 'peak radiant intensity [W/sr]',
-                             min_value=1e-6, max_value=100.0)
-        self.drift_ppm = declare(self, 'clock_drift_ppm', 0.0, 'beacon clock drift [ppm] '
-                                 '(simulation; 0 for a real beacon)', min_value=-1000.0,
-                                 max_value=1000.0)
-        phase = declare(self, 'initial_phase', -1.0, 'emission phase at start [s], in [0, code '
-                        'period); negative: random (beacons are not synchronised)')
-        self.startup_check_s = declare(self, 'startup_check_s', 0.5, 'listen this long for a '
-                                       'beacon with the same id before publishing [s]',
-                                       min_value=0.0, max_value=30.0)
-        seed = declare(self, 'seed', -1, 'seed of the random initial phase; negative: entropy')
-        reject_unknown(self)
+        values = declare_schema(self, BEACON)             # the one table (parameters.py)
+        self.beacon_id = values['id']
+        position, code, code_index = values['position'], values['code'], values['code_index']
+        n_codes, phase, seed = values['n_codes'], values['initial_phase'], values['seed']
+        self.bit_period_s = values['bit_period_s']
+        self.power = values['power']
+        self.drift_ppm = values['clock_drift_ppm']
+        self.startup_check_s = values['startup_check_s']
 
         if len(position) != 3 or not all(math.isfinite(v) for v in position):
             raise ConfigError(f'parameter {self.get_name()}.position must be 3 finite numbers '

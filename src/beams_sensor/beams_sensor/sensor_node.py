@@ -45,16 +45,17 @@ from interfaces_py.conversions import odometry_to_pose2d, seconds_to_stamp, stam
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.drop_log import DropLog
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.params import declare_schema, yield_to_scenario
 from interfaces_py.pose_history import TwistPoseHistory
 from interfaces_py.scenario import load_scenario_param
 from interfaces_py.pointcloud import pack_bytes
 from interfaces_py.runner import run_node
 
-from .bearings import BearingBatch, BearingsDecoder, DecoderSettings
-from .motor import SlippingTurretTiming
-from .simulation import TurretFaults, TurretSimulator
-from .turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel
+from .bearings import BearingBatch
+from .parameters import (FAULT_PARAMETERS, TURRET_SENSOR, TURRET_SIMULATOR, bearings_decoder,
+                         fault_value, receiver_model, turret_faults, turret_mount, turret_timing)
+from .simulation import TurretSimulator
+from .turret import BeaconEmitter
 from .variance import bearing_variance
 
 
@@ -92,118 +93,39 @@ class TurretSensorNode(ContainedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        scenario_file = d('scenario_file', '', 'scenario YAML: the turret mounting (its robot\'s '
-                          'turret_offset) and the code bit period are taken from it when set')
-        self.source = d('source', 'simulate', 'simulate the turret, or decode beams/edges from a '
-                        'real driver', choices=['simulate', 'edges']) if self.DECODES \
-            else 'simulate'
-        # The decoder's parameters are not the simulator's: it does not declare them (a params
-        # file setting one for it is refused as unknown).
-        dd = d if self.DECODES else (lambda name, default, *a, **k: default)
-        self.mount = (d('mount_x', 0.0, 'turret offset on base_link, x [m]'),
-                      d('mount_y', 0.0, 'turret offset on base_link, y [m]'),
-                      d('mount_z', 0.35, 'turret height on base_link [m]'))
-        timer_hz = d('timer_hz', 625_000.0, 'common timer clock [Hz]', min_value=1e3)
-        ticks_per_turn = d('ticks_per_turn', 62_400, 'virtual motor steps per turn', min_value=16)
-        self.bit_period_s = d('bit_period_s', BIT_PERIOD_S, 'code bit period T_b [s]',
-                              min_value=1e-6, max_value=1e-3)
-        separation_bits = dd('separation_bits', 4.0, 'edge-group timeout [bits]', min_value=1.5,
-                            max_value=100.0)
-        tolerance_bits = dd('tolerance_bits', 0.4, 'duration classification tolerance [bits]',
-                           min_value=0.05, max_value=0.49)
-        max_bad = dd('max_bad_durations', 0, 'bad durations tolerated in an accepted group',
-                    min_value=0, max_value=100)
-        min_votes = dd('min_votes', 1, 'code triples needed to accept a group', min_value=1,
-                      max_value=100)
-        min_checksums = dd('min_checksums', 0, 'checksums (two complete bursts of the code, '
-                          'summing to 2 Nc) needed to accept a group; 0 = one code triple '
-                          'suffices', min_value=0, max_value=100)
-        first_slack = dd('first_edge_slack_bits', 4.0, 'extra length allowed to the first cut '
-                        'burst (AGC jitter) [bits]', min_value=0.0, max_value=50.0)
-        rx = ReceiverModel(
-            fov_sigma_rad=math.radians(d('fov_sigma_deg', 1.0, 'width (sigma) of the optical '
-                                         'power curve [deg]', min_value=0.01, max_value=30.0)),
-            threshold_w_m2=d('threshold_w_m2', 5.9e-4, 'receiver power threshold P_th [W/m^2]',
-                             min_value=1e-12),
-            and_hypothesis=d('and_hypothesis', True, 'bursts shorter than min_burst_s do not '
-                             'trigger the receiver (Section VII-E)'),
-            min_burst_s=d('min_burst_s', 0.56 * BIT_PERIOD_S, 'shortest burst that triggers [s]',
-                          min_value=0.0, max_value=1e-3),
-            first_edge_sigma_s=d('first_edge_sigma_s', 25e-6, 'jitter of the first edge after '
-                                 'a silence (AGC) [s]', min_value=0.0, max_value=1e-3),
-            edge_sigma_s=d('edge_sigma_s', 1.5e-6, 'jitter of the other edges [s]',
-                           min_value=0.0, max_value=1e-4),
-            first_edge_delay_s=d('first_edge_delay_s', 0.0, 'mean extra delay of the first edge '
-                                 '(AGC bias) [s]', min_value=-1e-3, max_value=1e-3),
-            noise_burst_rate_hz=d('noise_burst_rate_hz', 0.0, 'spurious IR bursts per second',
-                                  min_value=0.0, max_value=1e5),
-        )
-        self.receiver = rx
-        self.publish_edges = (d('publish_edges', False, 'also publish the simulated capture '
-                                'stream on beams/edges') if self.DECODES else True)
-        seed = d('seed', -1, 'random seed of the simulation; negative: entropy')
-        self.gt_timeout_s = d('ground_truth_timeout_s', 0.5, 'simulate only while the ground '
-                              'truth is fresher than this [s]', min_value=0.01, max_value=60.0)
-        self.max_catch_up = d('max_catch_up_revolutions', 3, 'revolutions simulated at once '
-                              'when late; older ones are skipped', min_value=1, max_value=100)
-        diag_period = d('diagnostics_period_s', 1.0, 'diagnostics period [s]', min_value=0.05,
-                        max_value=60.0)
+        # The one table of each node (parameters.py); the simulator declares no decoder
+        # parameter (a params file setting one for it is refused as unknown): theirs are the
+        # defaults, unused.
+        values = TURRET_SENSOR.defaults() if not self.DECODES else {}
+        values.update(declare_schema(self, TURRET_SENSOR if self.DECODES else TURRET_SIMULATOR))
+        self.source = values['source']
+        self.publish_edges = values['publish_edges'] if self.DECODES else True
+        seed = values['seed']
+        self.gt_timeout_s = values['ground_truth_timeout_s']
+        self.max_catch_up = values['max_catch_up_revolutions']
+        diag_period = values['diagnostics_period_s']
+        self.gt_wait_s = values['ground_truth_wait_s']
+        if values['scenario_file']:
+            sc = load_scenario_param(self, values['scenario_file'])
+            values.update(yield_to_scenario(
+                self, scenario_binding.turret_sensor(sc, self.get_namespace()),
+                {k: values[k] for k in ('mount_x', 'mount_y', 'mount_z', 'bit_period_s')}))
+        self.mount = turret_mount(values)
+        self.bit_period_s = values['bit_period_s']
+        timer_hz, ticks_per_turn = values['timer_hz'], values['ticks_per_turn']
+        self.receiver = rx = receiver_model(values)
         # Fault injection (simulation only; the dynamic ones can be changed at run time with
         # set_parameters) and the turn-rate correction (both sources).
-        self.fault = {
-            'occluded_beacons': self._check_fault(
-                'occluded_beacons', d('occluded_beacons', [], 'beacon ids whose light is blocked '
-                                      '(an obstacle between them and the turret); dynamic',
-                                      read_only=False)),
-            'reflection_rate': d('reflection_rate', 0.0, 'share of the detections that are '
-                                 'mirror images of a beacon in reflection_wall (a shiny wall: '
-                                 'valid code, wrong bearing); dynamic', min_value=0.0,
-                                 max_value=0.5, read_only=False),
-            'reflection_wall': self._check_fault(
-                'reflection_wall', d('reflection_wall', [0.0, 2.3, 3.0, 2.3], 'the mirror: two '
-                                     'points x1, y1, x2, y2 of its line in map [m]; dynamic',
-                                     read_only=False)),
-            'reflection_gain': d('reflection_gain', 0.5, 'radiant intensity of a mirror image '
-                                 'over its beacon\'s [-]; dynamic', min_value=1e-3,
-                                 max_value=1.0, read_only=False),
-            'turn_rate_correction': dd('turn_rate_correction', True, 'angles from the ticks per '
-                                      'turn measured between optical-switch zero references '
-                                      '(false: the nominal ticks_per_turn); dynamic',
-                                      read_only=False),
-        }
-        speed_error = d('turret_speed_error', 0.0, 'simulation: relative error of the true turret '
-                        'speed (motor slip; 0.01 = 1 % fast) [-]', min_value=-0.1, max_value=0.1)
-        turn_window = dd('turn_rate_window', 8, 'zero-reference periods averaged to measure the '
-                        'ticks per turn [turns]', min_value=1, max_value=1000)
-        self.gt_wait_s = d('ground_truth_wait_s', 0.25, 'simulation: the capture waits at most '
-                           'this long behind the clock for the ground truth covering it (then the '
-                           'pose is extrapolated with the last twist, counted in '
-                           'chunks_extrapolated) [s]', min_value=0.0, max_value=1.0)
-        reject_unknown(self)
-        if scenario_file:
-            sc = load_scenario_param(self, scenario_file)
-            eff = yield_to_scenario(self, scenario_binding.turret_sensor(sc, self.get_namespace()),
-                                    {'mount_x': self.mount[0], 'mount_y': self.mount[1],
-                                     'mount_z': self.mount[2], 'bit_period_s': self.bit_period_s})
-            self.mount = (eff['mount_x'], eff['mount_y'], eff['mount_z'])
-            self.bit_period_s = eff['bit_period_s']
+        self.fault = {name: self._check_fault(name, values[name]) for name in FAULT_PARAMETERS}
 
         rng = np.random.default_rng(seed if seed >= 0 else None)
         # Faults draw from their own stream so that switching one on leaves the physics' noise.
         fault_rng = np.random.default_rng(seed + 1 if seed >= 0 else None)
         zero_tick = int(rng.integers(0, ticks_per_turn))   # timer value at the first switch
         self.t_start = self.get_clock().now().nanoseconds * 1e-9
-        self.timing = SlippingTurretTiming(timer_hz=timer_hz, ticks_per_turn=ticks_per_turn,
-                                           t0_s=self.t_start, zero_tick=zero_tick,
-                                           speed_error=speed_error)
+        self.timing = turret_timing(values, t0_s=self.t_start, zero_tick=zero_tick)
         # The one path from edges to bearings (a real driver's stream or the simulator's).
-        self.bearings = None if not self.DECODES else BearingsDecoder(
-            timer_hz=timer_hz, ticks_per_turn=ticks_per_turn, bit_period_s=self.bit_period_s,
-            receiver=rx, settings=DecoderSettings(separation_bits, tolerance_bits, max_bad,
-                                                  min_votes, first_slack, min_checksums),
-            turn_rate_window=turn_window,
-            turn_rate_correction=self.fault['turn_rate_correction'])
+        self.bearings = bearings_decoder(values) if self.DECODES else None
         self.simulator = TurretSimulator(self.timing, rx, self.mount, rng, fault_rng,
                                          faults=self._faults(), max_catch_up=self.max_catch_up,
                                          ground_truth_wait_s=self.gt_wait_s,
@@ -357,37 +279,11 @@ class TurretSensorNode(ContainedNode):
     # ---------------------------------------------------------------- simulation
     def _check_fault(self, name: str, value):
         """Validated value of a fault-injection / correction parameter; ConfigError naming it."""
-        where = f'parameter {self.get_fully_qualified_name()}.{name}'
-        if hasattr(value, 'tolist'):
-            value = value.tolist()
-
-        def number(v) -> bool:
-            return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        if name == 'occluded_beacons':
-            items = list(value) if isinstance(value, (list, tuple)) else None
-            if items is None or not all(isinstance(i, int) and not isinstance(i, bool)
-                                        for i in items):
-                raise ConfigError(f'{where}: expected a list of beacon ids (integers), got '
-                                  f'{value!r}')
-            return frozenset(items)
-        if name == 'reflection_wall':
-            items = list(value) if isinstance(value, (list, tuple)) else []
-            if len(items) != 4 or not all(number(i) for i in items):
-                raise ConfigError(f'{where}: expected 4 finite numbers x1, y1, x2, y2 [m], got '
-                                  f'{value!r}')
-            x1, y1, x2, y2 = (float(i) for i in items)
-            if math.hypot(x2 - x1, y2 - y1) < 1e-6:
-                raise ConfigError(f'{where}: the two points of the mirror line must differ')
-            return (x1, y1, x2, y2)
-        if name == 'turn_rate_correction':
-            if not isinstance(value, bool):
-                raise ConfigError(f'{where}: expected a bool, got {value!r}')
-            return value
-        limits = {'reflection_rate': (0.0, 0.5), 'reflection_gain': (1e-3, 1.0)}[name]
-        if not number(value) or not limits[0] <= value <= limits[1]:
-            raise ConfigError(f'{where}: expected a number in [{limits[0]}, {limits[1]}], got '
-                              f'{value!r}')
-        return float(value)
+        try:
+            return fault_value(name, value)
+        except ValueError as exc:
+            raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: {exc}') \
+                from exc
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time changes of the dynamic fault-injection parameters (all or nothing)."""
@@ -409,9 +305,7 @@ class TurretSensorNode(ContainedNode):
         return SetParametersResult(successful=True)
 
     def _faults(self) -> TurretFaults:
-        f = self.fault
-        return TurretFaults(f['occluded_beacons'], f['reflection_rate'], f['reflection_wall'],
-                            f['reflection_gain'])
+        return turret_faults(self.fault)
 
     def _simulate(self) -> None:
         """The capture stream up to what the ground truth covers (``TurretSimulator.step``),

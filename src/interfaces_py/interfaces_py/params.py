@@ -1,8 +1,9 @@
 """Typed, validated ROS parameters.
 
-``declare`` is the one way our nodes declare a parameter: it attaches a descriptor (description,
-range) so introspection shows it, accepts an integer where a float is expected (YAML writes ``1``
-for ``1.0``), and raises ``ConfigError`` naming the node and the parameter when the value has the
+``declare`` is the one way our nodes declare a parameter (``declare_schema``: a node's whole
+table, ``interfaces_py.param_schema``): it attaches a descriptor (description, range) so
+introspection shows it, accepts an integer where a float is expected (YAML writes ``1`` for
+``1.0``), and raises ``ConfigError`` naming the node and the parameter when the value has the
 wrong type or is out of range. ``reject_unknown`` catches typos in parameter files: rclpy silently
 ignores an override nobody declares, which would leave a misspelt setting at its default.
 """
@@ -13,59 +14,8 @@ from typing import Any, Iterable
 
 from rcl_interfaces.msg import ParameterDescriptor
 
-from .errors import ConfigError
-
-_ALWAYS_KNOWN = ('use_sim_time', 'start_type_description_service')
-
-
-def _type_name(v: Any) -> str:
-    if isinstance(v, bool):
-        return 'bool'
-    if isinstance(v, int):
-        return 'integer'
-    if isinstance(v, float):
-        return 'float'
-    if isinstance(v, str):
-        return 'string'
-    if isinstance(v, (list, tuple)):
-        return 'list'
-    return type(v).__name__
-
-
-def _coerce(where: str, default: Any, value: Any) -> Any:
-    """Return ``value`` converted to the type of ``default`` or raise ConfigError."""
-    if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
-    elif isinstance(default, int):
-        if isinstance(value, int) and not isinstance(value, bool):
-            return int(value)
-    elif isinstance(default, float):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-    elif isinstance(default, str):
-        if isinstance(value, str):
-            return value
-    elif isinstance(default, (list, tuple)):
-        if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
-            items = list(value.tolist() if hasattr(value, 'tolist') else value)
-            if default and isinstance(default[0], float):
-                if all(isinstance(i, (int, float)) and not isinstance(i, bool) for i in items):
-                    return [float(i) for i in items]
-            elif default and isinstance(default[0], bool):
-                if all(isinstance(i, bool) for i in items):
-                    return items
-            elif default and isinstance(default[0], int):
-                if all(isinstance(i, int) and not isinstance(i, bool) for i in items):
-                    return [int(i) for i in items]
-            elif default and isinstance(default[0], str):
-                if all(isinstance(i, str) for i in items):
-                    return items
-            else:
-                return items
-    raise ConfigError(f'{where}: expected {_type_name(default)}'
-                      f'{" of " + _type_name(default[0]) if isinstance(default, (list, tuple)) and default else ""}'
-                      f', got {_type_name(value)} {value!r}')
+from .param_schema import (ALWAYS_KNOWN, ParamSchema, check_value, describe,
+                           unknown_parameters_error)
 
 
 def declare(node, name: str, default: Any, description: str, *, min_value: float | None = None,
@@ -77,41 +27,40 @@ def declare(node, name: str, default: Any, description: str, *, min_value: float
     ``min_value``/``max_value`` bound a number or every element of a numeric list (inclusive).
     """
     where = f'parameter {node.get_fully_qualified_name()}.{name}'
-    rng = ''
-    if min_value is not None or max_value is not None:
-        rng = f' [{min_value if min_value is not None else "-inf"}, ' \
-              f'{max_value if max_value is not None else "inf"}]'
     if choices is not None:
         choices = list(choices)
-        rng += f' one of {choices}'
-    descriptor = ParameterDescriptor(description=description + rng, dynamic_typing=True,
-                                     read_only=read_only)
+    descriptor = ParameterDescriptor(description=describe(description, min_value, max_value,
+                                                          choices),
+                                     dynamic_typing=True, read_only=read_only)
     raw = node.declare_parameter(name, default, descriptor).value
-    value = _coerce(where, default, raw)
-    numbers = value if isinstance(value, list) else [value]
-    for v in numbers:
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            if v != v or v in (float('inf'), float('-inf')):
-                raise ConfigError(f'{where}: value {v} is not a finite number')
-            if min_value is not None and v < min_value:
-                raise ConfigError(f'{where}: {v} is below the minimum {min_value}')
-            if max_value is not None and v > max_value:
-                raise ConfigError(f'{where}: {v} is above the maximum {max_value}')
-    if choices is not None and value not in choices:
-        raise ConfigError(f'{where}: {value!r} is not one of {choices}')
-    return value
+    return check_value(where, default, raw, min_value, max_value, choices)
+
+
+def declare_schema(node, schema: ParamSchema, *, reject: bool = True) -> dict[str, Any]:
+    """Declare every parameter of ``schema`` on ``node`` in table order (``declare``: the
+    descriptor, the ConfigError naming a bad one, each ``check`` as soon as its value is known);
+    then, with ``reject``, refuse an override the table does not have (``reject_unknown``).
+    The values by name, as ``schema.resolve`` gives them offline."""
+    where = f'parameter {node.get_fully_qualified_name()}'
+    values: dict[str, Any] = {}
+    for p in schema:
+        value = declare(node, p.name, p.default_for(values), p.description,
+                        min_value=p.min_value, max_value=p.max_value, choices=p.choices,
+                        read_only=p.read_only)
+        values[p.name] = p.validate(where, value, values) if p.check is not None else value
+    if reject:
+        reject_unknown(node)
+    return values
 
 
 def reject_unknown(node, ignore_prefixes: Iterable[str] = ('qos_overrides.',)) -> None:
     """Raise ConfigError when a parameter file or ``-p`` set a parameter ``node`` never declared."""
     declared = set(node._parameters)  # rclpy keeps declared parameters here
     overrides = set(getattr(node, '_parameter_overrides', {}))
-    unknown = sorted(n for n in overrides - declared - set(_ALWAYS_KNOWN)
+    unknown = sorted(n for n in overrides - declared - set(ALWAYS_KNOWN)
                      if not any(n.startswith(p) for p in ignore_prefixes))
     if unknown:
-        known = ', '.join(sorted(declared - set(_ALWAYS_KNOWN)))
-        raise ConfigError(f'node {node.get_fully_qualified_name()}: unknown parameter(s) '
-                          f'{", ".join(unknown)} (a typo?). Known parameters: {known}')
+        raise unknown_parameters_error(node.get_fully_qualified_name(), unknown, declared)
 
 
 def yield_to_scenario(node, binding, current: dict[str, Any]) -> dict[str, Any]:

@@ -46,7 +46,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from interfaces_py import frames, layouts, qos, scenario_binding, topics
+from interfaces_py import layouts, qos, scenario_binding, topics
 from interfaces_py.checks import MAX_COORDINATE_M
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import odometry_to_pose2d
@@ -54,17 +54,18 @@ from interfaces_py.diagnostics import OK, WARN, DropCounter, make_array, make_st
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.drop_log import DropLog
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.params import declare_schema, yield_to_scenario
 from interfaces_py.pose_history import PoseHistory
 from interfaces_py.pointcloud import pack_bytes
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
 
-from .cell import ReceiverCell, square_cell
+from .cell import ReceiverCell
 from .coverage import coverage_map
 from .measurement import MEASURED, MISSED, NO_PAIR, SingleEmitterCell, SlottedCell, \
     emitter_position
-from .hardware import default_hardware_path, load_hardware
+from .hardware import load_hardware
+from .parameters import RECEIVERS, cell_layout, hardware_path
 from .slots import SlotPlan, settle_residual
 
 NODE_NAME = 'irlps_receivers'
@@ -142,95 +143,35 @@ class ReceiversNode(ContainedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         where = f'parameter {self.get_fully_qualified_name()}'
-        hw_file = declare(self, 'hardware_file', '', 'hardware YAML (units in key names); empty = '
-                          'the package config/irlps_hardware.yaml')
-        scenario_file = declare(self, 'scenario_file', '', 'scenario YAML: receivers, emitter '
-                                'offsets and the IR-LPS slot plan are taken from it when set '
-                                '(empty = the parameters below)')
-        self.rate_hz = declare(self, 'rate_hz', 10.0, 'DPOA batch rate [Hz] (single robot; the '
-                               'slot plan sets it for several)', min_value=0.1, max_value=1000.0)
-        robot_ns = declare(self, 'robot_namespaces', [], 'robots served by this cell, one '
-                           'namespace each (e.g. [/robot1, /robot2]); empty = one robot, '
-                           'relative topics')
-        slot_s = declare(self, 'slot_s', 0.1, 'IR-LPS time slot length [s] (several robots)',
-                         min_value=1e-3, max_value=10.0)
-        slot_order = declare(self, 'slot_order', [], 'robot namespace of each slot of a cycle '
-                             '(may repeat a robot); empty = robot_namespaces')
-        guard_s = declare(self, 'slot_guard_s', 0.001, 'switch-over guard: the DPOAs of a slot '
-                          'are read this long before its end [s]', min_value=0.0, max_value=1.0)
-        self.pose_wait_s = declare(self, 'pose_wait_s', 0.25, 'several robots: how long to wait '
-                                   'for a pose after a slot\'s readout instant before giving '
-                                   'the slot up [s]', min_value=0.0, max_value=10.0)
-        centre = declare(self, 'cell_center_m', [1.5, 1.0], 'cell centre x, y in map [m] (used '
-                         'for the default receiver layout)')
-        side = declare(self, 'cell_side_m', 3.0, 'separation of the corner receivers [m] (default '
-                       'layout)', min_value=0.1, max_value=100.0)
-        ceiling = declare(self, 'ceiling_height_m', 3.0, 'receiver height [m] (default layout)',
-                          min_value=0.1, max_value=100.0)
-        if len(centre) != 2:
-            raise ConfigError(f'{where}.cell_center_m: expected [x, y], got {centre}')
-        default_positions = square_cell(centre, side, ceiling).ravel().tolist()
-        flat = declare(self, 'receiver_positions_m', default_positions,
-                       'receiver positions in map, flat [x1, y1, z1, x2, ...] [m]; default: four '
-                       'corners then the centre of the cell')
-        if len(flat) < 3 or len(flat) % 3:
-            raise ConfigError(f'{where}.receiver_positions_m: expected x, y, z triples, got '
-                              f'{len(flat)} numbers')
-        receivers = np.asarray(flat, dtype=float).reshape(-1, 3)
-        if not np.all(np.isfinite(receivers)):
-            raise ConfigError(f'{where}.receiver_positions_m: must be finite')
-        ids = declare(self, 'receiver_ids', list(range(1, receivers.shape[0] + 1)),
-                      'receiver ids, one per receiver (default 1..N)', min_value=0,
-                      max_value=2 ** 32 - 1)
-        if len(ids) != receivers.shape[0] or len(set(ids)) != len(ids):
-            raise ConfigError(f'{where}.receiver_ids: expected {receivers.shape[0]} distinct '
-                              f'ids, got {ids}')
-        offset = declare(self, 'emitter_offset_m', [0.0, 0.0, 0.5],
-                         'emitter position on base_link x, y, z [m] (Table I: 0.5 m high)')
-        if len(offset) != 3:
-            raise ConfigError(f'{where}.emitter_offset_m: expected [x, y, z], got {offset}')
-        main_id = declare(self, 'main_receiver_id', -1, 'main (reference) receiver: -1 = the best '
-                          'signal (Section II-A); a receiver id = that receiver wherever it is '
-                          'above threshold (Section VII: the centre RP5), else the best signal',
-                          min_value=-1, max_value=2 ** 32 - 1)
-        seed = declare(self, 'seed', -1, 'noise seed (-1 = random)', min_value=-1)
-        self.frame_id = declare(self, 'frame_id', frames.MAP, 'map frame of poses and receivers')
-        self.pose_timeout_s = declare(self, 'pose_timeout_s', 1.0, 'no pose for this long = stale '
-                                      '[s]', min_value=0.0)
-        grid = declare(self, 'coverage_grid_m', 0.05, 'resolution of the published CI grid [m]',
-                       min_value=0.001, max_value=10.0)
-        margin = declare(self, 'coverage_margin_m', 0.0, 'CI grid extends beyond the table (the '
-                         'scenario\'s) or the receivers by '
-                         'this much [m]', min_value=0.0)
-        wall = declare(self, 'wall_margin_m', 0.0, 'band along the grid border excluded from '
-                       'coverage (walls; paper: 0.7 m) [m]', min_value=0.0)
-        self.apply_lag = declare(self, 'apply_f4_lag', True, 'lag the true ranges through the '
-                                 'first-order F4 (Section V-B: movement error)')
-        diag_period = declare(self, 'diagnostics_period_s', 1.0, 'diagnostics period [s]',
-                              min_value=0.05)
-        # Fault injection (run time): every receiver loses the emitters (issue 6, row 3).
-        self.blackout = declare(self, 'blackout', False, 'fault injection, settable at run time: '
-                                'no receiver gets any emitter, no DPOA is published',
-                                read_only=False)
+        values = declare_schema(self, RECEIVERS)          # the one table (parameters.py)
+        self.rate_hz = values['rate_hz']
+        self.pose_wait_s = values['pose_wait_s']
+        self.frame_id = values['frame_id']
+        self.pose_timeout_s = values['pose_timeout_s']
+        self.apply_lag = values['apply_f4_lag']
+        self.blackout = values['blackout']
         self.blacked_out = 0
-        reject_unknown(self)
+        seed, diag_period = values['seed'], values['diagnostics_period_s']
+        grid, margin, wall = (values['coverage_grid_m'], values['coverage_margin_m'],
+                              values['wall_margin_m'])
+        offset = values['emitter_offset_m']
 
-        path = hw_file or str(default_hardware_path())
+        path = hardware_path(values)
         self.hw = load_hardware(path)
         self.hardware_path = path
-        namespaces = self._namespaces(where + '.robot_namespaces', robot_ns)
-        sc = load_scenario_param(self, scenario_file) if scenario_file else None
+        namespaces = self._namespaces(where + '.robot_namespaces', values['robot_namespaces'])
+        sc = load_scenario_param(self, values['scenario_file']) if values['scenario_file'] \
+            else None
         if sc is not None:
             binding = scenario_binding.receivers(sc, self.get_namespace(), namespaces)
             if not binding.applies:
                 raise ConfigError(f'{where}.scenario_file: {binding.reason}: this site has no '
                                   f'IR-LPS cell to simulate (the orchestrator does not start '
                                   f'the receivers node for it)')
-            eff = yield_to_scenario(self, binding, {
-                'receiver_positions_m': flat, 'receiver_ids': ids, 'emitter_offset_m': offset,
-                'slot_s': slot_s, 'slot_order': slot_order})
-            receivers = np.asarray(eff['receiver_positions_m'], dtype=float).reshape(-1, 3)
-            ids = eff['receiver_ids']
+            values.update(yield_to_scenario(self, binding, {
+                k: values[k] for k in ('receiver_positions_m', 'receiver_ids',
+                                       'emitter_offset_m', 'slot_s', 'slot_order')}))
+        receivers = np.asarray(values['receiver_positions_m'], dtype=float).reshape(-1, 3)
 
         # Each robot's emitter offset: its scenario section, else emitter_offset_m.
         def emitter_of(ns: str) -> np.ndarray:
@@ -242,7 +183,8 @@ class ReceiversNode(ContainedNode):
         offsets = {ns: emitter_of(ns) for ns in (namespaces or [''])}   # each robot known?
         self.plan: SlotPlan | None = None
         if namespaces:
-            self.plan = self._slot_plan(where, sc, namespaces, slot_s, slot_order, guard_s)
+            self.plan = self._slot_plan(where, sc, namespaces, values['slot_s'],
+                                        values['slot_order'], values['slot_guard_s'])
         elif sc is not None and sc.irlps_slots is not None:
             self.get_logger().warn(f'{sc.path} has an IR-LPS slot plan but robot_namespaces is '
                                    f'empty: serving one robot in {self.get_namespace()}')
@@ -253,12 +195,10 @@ class ReceiversNode(ContainedNode):
             if np.any(receivers[:, 2] <= rb.offset[2]):
                 raise ConfigError(f'{where}.emitter_offset_m: the emitter of {rb.label} '
                                   f'({rb.offset[2]} m) must be below every receiver')
-        if main_id >= 0 and main_id not in ids:
-            raise ConfigError(f'{where}.main_receiver_id: {main_id} is not a receiver id '
-                              f'({", ".join(map(str, ids))}); -1 = best signal')
-        main_index = list(ids).index(main_id) if main_id >= 0 else None
-        self.cell = ReceiverCell(self.hw, receivers, main_receiver=main_index)
-        self.receiver_ids = np.asarray(ids, dtype=np.uint32)
+        layout = cell_layout(values, self.get_fully_qualified_name())
+        main_index = layout.main_index
+        self.cell = ReceiverCell(self.hw, layout.receivers, main_receiver=main_index)
+        self.receiver_ids = np.asarray(layout.ids, dtype=np.uint32)
         self.rng = np.random.default_rng(None if seed < 0 else seed)
         self.batches = 0
         self.pub_dpoa = None
@@ -322,7 +262,8 @@ class ReceiversNode(ContainedNode):
                 f'time slots: {p.n_slots} x {p.slot_s * 1e3:g} ms, order {", ".join(p.order)}; '
                 + ', '.join(f'{ns} {p.rate_hz(ns):.3g} Hz' for ns in p.robots)
                 + f'; F4 residual at readout {residual:.1e}'
-                + (f'; rate_hz ({self.rate_hz:g}) unused' if self.rate_hz != 10.0 else ''))
+                + (f'; rate_hz ({self.rate_hz:g}) unused'
+                   if self.rate_hz != RECEIVERS['rate_hz'].default else ''))
 
     # ---- configuration ----
     @staticmethod

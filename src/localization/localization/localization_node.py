@@ -23,7 +23,6 @@ layout (``receiver_ids``/``receiver_positions_m``, or the scenario's receivers).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections import deque
@@ -34,7 +33,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 
-from interfaces_py import frames, layouts, qos, scenario_binding, topics
+from interfaces_py import layouts, qos, scenario_binding, topics
 from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.checks import covariance_problem
 from interfaces_py.containment import ContainedNode
@@ -45,14 +44,14 @@ from interfaces_py.diagnostics import ERROR, OK, WARN, make_array, make_status
 from interfaces_py.errors import ConfigError, LayoutError
 from interfaces_py.drop_log import DropLog
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown, yield_to_scenario
+from interfaces_py.params import declare_schema, yield_to_scenario
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import NOISE_DEFAULTS, load_scenario_param
 
-from .consistency import ConsistencyConfig, ConsistencyMonitor
-from .fusion import FusionConfig, FusionCore
+from .consistency import ConsistencyMonitor
+from .fusion import FusionCore
 from .measurements import LocalizationInputs
-from .motion import OdometryNoise
+from .parameters import LOCALIZATION, localization_settings, receiver_layout
 
 # Without a scenario the filter models the default scenario's wheel odometry.
 DEFAULT_ODOMETRY_NOISE = NOISE_DEFAULTS['odometry']
@@ -84,111 +83,44 @@ def _odometry(msg):
 class LocalizationNode(ContainedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('localization', **kwargs)
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731 - local shorthand
-        scenario_file = d('scenario_file', '', 'scenario YAML: sensor mounting offsets are taken '
-                          'from its robot section when set')
-        self.map_frame = d('map_frame', frames.MAP, 'frame of the published pose')
-        self.odom_frame = d('odom_frame', frames.ODOM, 'frame of the odometry input')
-        self.base_frame = d('base_link_frame', frames.BASE_LINK, 'robot body frame')
-        self.turret_frame = d('turret_frame', frames.TURRET, 'frame of the bearings input')
-        self.use_beams = d('use_beams', True, 'fuse BeAMS bearings')
-        self.use_irlps = d('use_irlps', True, 'fuse IR-LPS range differences')
-        turret = d('turret_offset', [0.0, 0.0, 0.0], 'turret pose on base_link: x [m], y [m], '
-                   'yaw [rad]')
-        emitter = d('emitter_offset', [0.0, 0.0, 0.5], 'IR emitter position on base_link: '
-                    'x, y, z [m] (z = height above the floor)')
-        alphas = d('process_noise_alphas', [], 'odometry increment noise alpha1..alpha5: '
-                   'rad²/rad, rad²/m, m²/m, m²/rad, m²/m. Unset (empty): derived from the '
-                   'scenario\'s noise.odometry (x1.5 margin) when scenario_file is set, else '
-                   'from the default scenario\'s', min_value=0.0)
-        q = d('process_noise_floor', [1e-8, 1e-8], 'time floor of the process noise: '
-              'q_xy [m²/s], q_theta [rad²/s]', min_value=0.0)
-        gate = d('mahalanobis_gate_probability', 0.999, 'chi-square probability of the '
-                 'Mahalanobis gate of every measurement', min_value=0.5, max_value=0.999999)
-        history = d('history_length', 2.0, 'rewind/replay window for late measurements [s]',
-                    min_value=0.1, max_value=30.0)
-        self.max_future = d('max_future_stamp_s', 0.5, 'drop inputs stamped further in the '
-                            'future than this [s]', min_value=0.0)
-        self.max_age = d('max_stamp_age_s', 5.0, 'drop inputs older than this [s]',
-                         min_value=0.0)
-        dr_timeout = d('sensor_timeout', 1.0, 'no absolute measurement for longer: status '
-                       'dead_reckoning [s]', min_value=0.01)
-        kidnap_window = d('kidnap_window_s', 0.5, 'window of the kidnap detector [s]',
-                          min_value=0.05)
-        kidnap_min = d('kidnap_min_rejections', 10, 'gated measurements within the window that '
-                       'declare a kidnapping', min_value=1)
-        kidnap_frac = d('kidnap_reject_fraction', 0.8, 'share of gated measurements within the '
-                        'window that declares a kidnapping', min_value=0.01, max_value=1.0)
-        var_floor = d('bearing_variance_floor', 0.0, 'lower bound of every bearing variance '
-                      '[rad²]', min_value=0.0)
-        rx_ids = d('receiver_ids', [], 'IR-LPS receiver ids of the cell, with '
-                   'receiver_positions_m: a DPOA record naming another receiver, or placing one '
-                   'elsewhere, is dropped (unknown_receiver). Empty: the scenario\'s receivers '
-                   'when scenario_file is set, else no check')
-        rx_pos = d('receiver_positions_m', [], 'x, y, z [m] in map of each receiver of '
-                   'receiver_ids (3 numbers per receiver)')
-        rx_tolerance = d('receiver_position_tolerance_m', 0.01, 'a DPOA record whose '
-                              'receiver or reference position differs from the known layout by '
-                              'more than this is dropped [m]', min_value=0.0, max_value=1.0)
-        self.stream_timeout = d('stream_timeout_s', 1.0, 'an enabled input silent for longer '
-                                'is reported as degraded in diagnostics [s]', min_value=0.05)
-        self.diag_period = d('diagnostics_period_s', 1.0, 'diagnostics publication period [s]',
-                             min_value=0.05)
-        consistency_window = d('consistency_window_s', 3.0, 'window of the run-time consistency '
-                               'checks (NIS per sensor, unknown receivers / beacons) [s]',
-                               min_value=0.5, max_value=60.0)
-        reject_unknown(self)
+        node = self.get_fully_qualified_name()
+        values = declare_schema(self, LOCALIZATION)       # the one table (parameters.py)
+        self.map_frame = values['map_frame']
+        self.odom_frame = values['odom_frame']
+        self.base_frame = values['base_link_frame']
+        self.turret_frame = values['turret_frame']
+        self.use_beams, self.use_irlps = values['use_beams'], values['use_irlps']
+        self.max_future, self.max_age = values['max_future_stamp_s'], values['max_stamp_age_s']
+        self.stream_timeout = values['stream_timeout_s']
+        self.diag_period = values['diagnostics_period_s']
         for name, frame in (('map_frame', self.map_frame), ('odom_frame', self.odom_frame),
                             ('base_link_frame', self.base_frame),
                             ('turret_frame', self.turret_frame)):
             if not frame or any(c.isspace() for c in frame) or frame.startswith('/'):
-                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: '
-                                  f'{frame!r} is not a frame id (non-empty, no spaces, no '
-                                  f'leading /)')
-        tuned_noise = bool(alphas)
-        odometry_noise = OdometryNoise.from_wheel_odometry(**DEFAULT_ODOMETRY_NOISE)
+                raise ConfigError(f'parameter {node}.{name}: {frame!r} is not a frame id '
+                                  f'(non-empty, no spaces, no leading /)')
+        wheel_noise = DEFAULT_ODOMETRY_NOISE
         self.scenario_name = ''
-        self.receiver_layout = self._receiver_layout(rx_ids, rx_pos)  # the parameters' own check
-        if scenario_file:
-            sc = load_scenario_param(self, scenario_file)
+        # the parameters' own check, before the scenario replaces them
+        receiver_layout(node, values['receiver_ids'], values['receiver_positions_m'])
+        if values['scenario_file']:
+            sc = load_scenario_param(self, values['scenario_file'])
             self.scenario_name = sc.name
-            eff = yield_to_scenario(self, scenario_binding.localization(sc, self.get_namespace()),
-                                    {'turret_offset': turret, 'emitter_offset': emitter,
-                                     'receiver_ids': rx_ids, 'receiver_positions_m': rx_pos})
-            turret, emitter = eff['turret_offset'], eff['emitter_offset']
-            self.receiver_layout = self._receiver_layout(eff['receiver_ids'],
-                                                         eff['receiver_positions_m'])
-            odometry_noise = OdometryNoise.from_wheel_odometry(**sc.noise['odometry'])
+            values.update(yield_to_scenario(
+                self, scenario_binding.localization(sc, self.get_namespace()),
+                {k: values[k] for k in ('turret_offset', 'emitter_offset', 'receiver_ids',
+                                        'receiver_positions_m')}))
+            wheel_noise = sc.noise['odometry']
             self.use_beams = self.use_beams and sc.sensors['beams']
             self.use_irlps = (self.use_irlps and sc.sensors['irlps']
                               and scenario_binding.irlps_available(sc))
-        if tuned_noise:
-            if len(alphas) != 5:
-                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.'
-                                  f'process_noise_alphas: expected 5 numbers, got {len(alphas)}')
-            if not all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in alphas):
-                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.'
-                                  f'process_noise_alphas: expected numbers, got {alphas!r}')
-            odometry_noise = OdometryNoise(*(float(a) for a in alphas))
-        for name, value, n in (('turret_offset', turret, 3), ('emitter_offset', emitter, 3),
-                               ('process_noise_floor', q, 2)):
-            if len(value) != n:
-                raise ConfigError(f'parameter {self.get_fully_qualified_name()}.{name}: '
-                                  f'expected {n} numbers, got {len(value)}')
-        try:
-            config = FusionConfig(
-                turret_offset=tuple(turret), emitter_offset=tuple(emitter),
-                noise=dataclasses.replace(odometry_noise, q_xy=q[0], q_theta=q[1]),
-                gate_probability=gate,
-                history_s=history, dead_reckoning_timeout_s=dr_timeout,
-                kidnap_window_s=kidnap_window, kidnap_min_rejections=kidnap_min,
-                kidnap_reject_fraction=kidnap_frac, bearing_variance_floor=var_floor)
-        except ValueError as exc:
-            raise ConfigError(f'node {self.get_fully_qualified_name()}: {exc}') from exc
-        self.core = FusionCore(config)
-        self.consistency = ConsistencyMonitor(ConsistencyConfig(window_s=consistency_window))
+        turret, emitter = values['turret_offset'], values['emitter_offset']
+        settings = localization_settings(values, node, wheel_noise)
+        self.receiver_layout = settings.receiver_layout
+        self.core = FusionCore(settings.fusion)
+        self.consistency = ConsistencyMonitor(settings.consistency)
         self.inputs = LocalizationInputs(self.core, self.consistency, self.receiver_layout,
-                                         rx_tolerance)
+                                         settings.receiver_tolerance_m)
         # finding key -> (monotonic time it was logged, last time it was active)
         self._findings_logged: dict[str, tuple[float, float]] = {}
         self.drops = DropLedger(('odom', 'bearings', 'dpoa', 'beacons', 'initialpose'))
@@ -257,27 +189,6 @@ class LocalizationNode(ContainedNode):
     # order, rewind window). The first failing check names the reason a message (or a record,
     # for per-record reasons) is counted under in /diagnostics as '<source>.dropped.<reason>';
     # the node keeps running on whatever remains.
-    def _receiver_layout(self, ids: list, positions: list) -> dict[int, np.ndarray] | None:
-        """The receiver_ids / receiver_positions_m parameters as {id: (x, y, z)}, None if unset."""
-        where = f'parameter {self.get_fully_qualified_name()}'
-        if not ids and not positions:
-            return None
-        if not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < 2 ** 32
-                   for i in ids):
-            raise ConfigError(f'{where}.receiver_ids: expected a list of integers in '
-                              f'[0, 2^32), got {list(ids)!r}')
-        if len(set(ids)) != len(ids):
-            raise ConfigError(f'{where}.receiver_ids: ids must be unique, got {list(ids)}')
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                   for v in positions):
-            raise ConfigError(f'{where}.receiver_positions_m: expected finite numbers [m], got '
-                              f'{list(positions)!r}')
-        if len(positions) != 3 * len(ids) or not ids:
-            raise ConfigError(f'{where}.receiver_positions_m: expected 3 numbers (x, y, z) per '
-                              f'receiver of receiver_ids ({3 * len(ids)}), got {len(positions)}')
-        xyz = np.asarray(positions, dtype=float).reshape(-1, 3)
-        return {int(i): xyz[k] for k, i in enumerate(ids)}
-
     def _now(self) -> float:
         return stamp_to_seconds(self.get_clock().now().to_msg())
 

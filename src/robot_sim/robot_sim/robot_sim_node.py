@@ -26,11 +26,12 @@ from interfaces_py.diagnostics import OK, make_array, make_status
 from interfaces_py.drop_log import DropLog
 from interfaces_py.errors import ConfigError
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare_schema
 from interfaces_py.runner import run_node
 from interfaces_py.scenario import load_scenario_param
 
 from .drive import WheelOdometryErrors, SimulatedBase
+from .parameters import ROBOT_SIM, base_settings
 
 TELEPORT = 'ground_truth/teleport'
 
@@ -40,14 +41,11 @@ class RobotSimNode(ContainedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('robot_sim', **kwargs)
-        scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (trajectory, initial '
-                                'pose, odometry noise)')
-        self.rate_hz = declare(self, 'rate_hz', 50.0, 'ground truth / odometry rate (Hz)',
-                               min_value=1.0, max_value=1000.0)
-        seed = declare(self, 'seed', -1, 'random seed of the odometry noise (-1: random)',
-                       min_value=-1)
-        self.odom_enabled = declare(self, 'publish_odom', True, 'publish wheel odometry')
-        reject_unknown(self)
+        values = declare_schema(self, ROBOT_SIM)          # the one table (parameters.py)
+        settings = base_settings(values)
+        scenario_file = values['scenario_file']
+        self.rate_hz = settings.rate_hz
+        self.odom_enabled = settings.publish_odom
         if not scenario_file:
             raise ConfigError(f'parameter {self.get_fully_qualified_name()}.scenario_file: '
                               f'required (the trajectory and noise come from the scenario)')
@@ -57,7 +55,7 @@ class RobotSimNode(ContainedNode):
         x0, y0, yaw0 = robot.initial_pose
         self.base = SimulatedBase(t.waypoints, t.speed_mps, t.loop, t.max_yaw_rate_rps,
                                   robot.initial_pose, WheelOdometryErrors(**sc.noise['odometry']),
-                                  np.random.default_rng(None if seed < 0 else seed))
+                                  np.random.default_rng(settings.seed))
         self.gate = InputGate('teleport', frames=(frames.MAP,))   # the true pose lives in map
         self.drops = DropLedger(('teleport',))
         self.drop_log = DropLog(self, self.drops)
@@ -65,7 +63,7 @@ class RobotSimNode(ContainedNode):
         self.odom_pub = self.create_publisher(Odometry, topics.ODOM, qos.SENSOR_PUB)
         self.create_subscription(PoseWithCovarianceStamped, TELEPORT, self._teleport,
                                  qos.RELIABLE)
-        self.dt = 1.0 / self.rate_hz
+        self.dt = settings.step_s
         self.last = self.get_clock().now()
         self.timer = self.create_timer(self.dt, self._tick)
         self.ticks = 0
