@@ -24,22 +24,24 @@ from typing import Any
 import numpy as np
 
 from beams_beacons.codes import beams_code
-from beams_sensor.bearings import BearingsDecoder, DecoderSettings
-from beams_sensor.motor import SlippingTurretTiming
-from beams_sensor.simulation import TurretFaults, TurretSimulator
-from beams_sensor.turret import BIT_PERIOD_S, BeaconEmitter, ReceiverModel
+from beams_beacons.parameters import BEACON
+from beams_sensor.parameters import (TURRET_SENSOR, TURRET_SIMULATOR, bearings_decoder,
+                                     receiver_model, turret_faults, turret_mount, turret_timing)
+from beams_sensor.simulation import TurretSimulator
+from beams_sensor.turret import BeaconEmitter
+from interfaces_py.param_schema import ParamSchema
 from interfaces_py.pose_history import TwistPoseHistory
-from interfaces_py.scenario import Scenario
 from interfaces_py.scenario_binding import irlps_available
-from irlps_receivers.cell import ReceiverCell
-from irlps_receivers.hardware import default_hardware_path, load_hardware
-from irlps_receivers.measurement import SingleEmitterCell, emitter_position
-from localization.consistency import ConsistencyConfig, ConsistencyMonitor
-from localization.fusion import FusionConfig, FusionCore
+from irlps_receivers.hardware import load_hardware
+from irlps_receivers.measurement import emitter_position
+from irlps_receivers.parameters import RECEIVERS, hardware_path, single_emitter_cell
+from localization.consistency import ConsistencyMonitor
+from localization.fusion import FusionCore
 from localization.measurements import LocalizationInputs
-from localization.motion import OdometryNoise
+from localization.parameters import LOCALIZATION, localization_settings
 from robot_sim.drive import WheelOdometryErrors as WheelNoise
 from robot_sim.drive import SimulatedBase
+from robot_sim.parameters import ROBOT_SIM, base_settings
 
 from .cli import params_file_values
 from .evaluation import (TrackEvaluator, bearing_records_batches, posterior_bound_figures,
@@ -47,16 +49,53 @@ from .evaluation import (TrackEvaluator, bearing_records_batches, posterior_boun
 from .system_file import SystemSpec
 
 
-def node_parameters(system: SystemSpec, executable: str) -> dict[str, Any] | None:
-    """The parameters the first node running ``executable`` starts with: its parameter files'
-    values, then its explicit ones, then what the scenario decides (None: no such node)."""
-    for spec in system.nodes:
-        if spec.executable == executable:
-            params = {k: v for k, (v, _) in params_file_values(spec).items()}
-            params.update(spec.parameters)
-            params.update({k: b.value for k, b in spec.bound.items()})
-            return params
-    return None
+# Each node's parameter table (<package>.parameters), by executable: what the node declares.
+SCHEMAS: dict[str, ParamSchema] = {
+    'beacon_node': BEACON, 'turret_sensor_node': TURRET_SENSOR,
+    'turret_simulator': TURRET_SIMULATOR, 'receivers_node': RECEIVERS,
+    'localization_node': LOCALIZATION, 'robot_sim_node': ROBOT_SIM}
+
+
+def _node_spec(system: SystemSpec, executable: str, robot: str | None = None):
+    """The node running ``executable``: the one of robot namespace ``robot`` when there is one,
+    else the first (None: no such node)."""
+    specs = [s for s in system.nodes if s.executable == executable]
+    if robot is not None:
+        mine = [s for s in specs if s.robot.strip('/') == robot.strip('/')]
+        specs = mine or specs
+    return specs[0] if specs else None
+
+
+def _given_parameters(spec) -> dict[str, Any]:
+    """What a node starts with: its parameter files' values, then its explicit ones, then what
+    the scenario decides."""
+    params = {k: v for k, (v, _) in params_file_values(spec).items()}
+    params.update(spec.parameters)
+    params.update({k: b.value for k, b in spec.bound.items()})
+    return params
+
+
+def node_parameters(system: SystemSpec, executable: str,
+                    robot: str | None = None) -> dict[str, Any] | None:
+    """The parameter values the node running ``executable`` (of robot namespace ``robot`` when
+    there is one, else the first) declares: its parameter files, its explicit values and the
+    scenario's binding, resolved against its table (``SCHEMAS``: a name it does not declare is
+    the ConfigError it gives, one unset is the declared default). None: no such node."""
+    spec = _node_spec(system, executable, robot)
+    if spec is None:
+        return None
+    return SCHEMAS[executable].resolve(_given_parameters(spec), spec.fqn)
+
+
+def _node_values(system: SystemSpec, executable: str,
+                 robot: str | None = None) -> tuple[dict[str, Any], str]:
+    """(``node_parameters``, the node's fully qualified name); the table's defaults and its
+    default name when the system has no such node."""
+    spec = _node_spec(system, executable, robot)
+    schema = SCHEMAS[executable]
+    if spec is None:
+        return schema.defaults(), '/' + schema.node_name
+    return schema.resolve(_given_parameters(spec), spec.fqn), spec.fqn
 
 
 @dataclass(frozen=True)
@@ -79,51 +118,14 @@ class RunResult:
     recording: dict | None = None
 
 
-def _receiver(p: dict) -> ReceiverModel:
-    d = ReceiverModel()
-    return ReceiverModel(
-        fov_sigma_rad=math.radians(p.get('fov_sigma_deg', math.degrees(d.fov_sigma_rad))),
-        threshold_w_m2=p.get('threshold_w_m2', d.threshold_w_m2),
-        and_hypothesis=p.get('and_hypothesis', d.and_hypothesis),
-        min_burst_s=p.get('min_burst_s', d.min_burst_s),
-        first_edge_sigma_s=p.get('first_edge_sigma_s', d.first_edge_sigma_s),
-        edge_sigma_s=p.get('edge_sigma_s', d.edge_sigma_s),
-        first_edge_delay_s=p.get('first_edge_delay_s', d.first_edge_delay_s),
-        noise_burst_rate_hz=p.get('noise_burst_rate_hz', d.noise_burst_rate_hz))
-
-
-def _fusion_config(p: dict, scenario: Scenario, robot) -> FusionConfig:
-    alphas = p.get('process_noise_alphas') or []
-    noise = OdometryNoise(*alphas) if alphas else \
-        OdometryNoise.from_wheel_odometry(**scenario.noise['odometry'])
-    q = p.get('process_noise_floor', [1e-8, 1e-8])
-    d = FusionConfig()
-    return FusionConfig(
-        turret_offset=tuple(p.get('turret_offset', [robot.turret_offset.x,
-                                                    robot.turret_offset.y, 0.0])),
-        emitter_offset=tuple(p.get('emitter_offset', [robot.emitter_offset.x,
-                                                      robot.emitter_offset.y,
-                                                      robot.emitter_offset.z])),
-        noise=OdometryNoise(noise.alpha1, noise.alpha2, noise.alpha3, noise.alpha4, noise.alpha5,
-                            q_xy=q[0], q_theta=q[1]),
-        gate_probability=p.get('mahalanobis_gate_probability', d.gate_probability),
-        history_s=p.get('history_length', d.history_s),
-        dead_reckoning_timeout_s=p.get('sensor_timeout', d.dead_reckoning_timeout_s),
-        kidnap_window_s=p.get('kidnap_window_s', d.kidnap_window_s),
-        kidnap_min_rejections=p.get('kidnap_min_rejections', d.kidnap_min_rejections),
-        kidnap_reject_fraction=p.get('kidnap_reject_fraction', d.kidnap_reject_fraction),
-        bearing_variance_floor=p.get('bearing_variance_floor', d.bearing_variance_floor))
-
-
 def localization(system: SystemSpec, robot) -> tuple[FusionCore, LocalizationInputs]:
-    """The localization node's filter and input rules, with its parameters from ``system``."""
-    sc = system.scenario
-    p = node_parameters(system, 'localization_node') or {}
-    core = FusionCore(_fusion_config(p, sc, robot))
-    layout = {r.id: np.array([r.x, r.y, r.z]) for r in sc.receivers} if sc.receivers else None
-    inputs = LocalizationInputs(core, ConsistencyMonitor(ConsistencyConfig(
-        window_s=p.get('consistency_window_s', 3.0))), layout,
-        p.get('receiver_position_tolerance_m', 0.01))
+    """The localization node's filter and input rules (``localization.parameters``), with its
+    parameters from ``system`` (the localization node of ``robot``, a scenario RobotSpec)."""
+    values, fqn = _node_values(system, 'localization_node', robot.namespace)
+    settings = localization_settings(values, fqn, system.scenario.noise['odometry'])
+    core = FusionCore(settings.fusion)
+    inputs = LocalizationInputs(core, ConsistencyMonitor(settings.consistency),
+                                settings.receiver_layout, settings.receiver_tolerance_m)
     return core, inputs
 
 
@@ -138,76 +140,48 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     rng = np.random.default_rng(seed)
     streams = [np.random.default_rng(s) for s in rng.integers(0, 2 ** 63, 6)]
     robot = sc.robot(system.robots[0] if system.robots else '/')
-    sim_p = node_parameters(system, 'robot_sim_node') or {}
-    # The turret's physics from its simulator node (the default system), else from the turret
-    # sensor node simulating it itself; the decoder's settings from the turret sensor node.
-    decoder_p = node_parameters(system, 'turret_sensor_node') or {}
-    turret_p = node_parameters(system, 'turret_simulator') or decoder_p
+    ns = robot.namespace
+    # Every part from its node's parameters through the builder that node uses
+    # (<package>.parameters). The turret's physics from its simulator node (the default
+    # system), else from the turret sensor node simulating it itself; the decoder from the
+    # turret sensor node.
+    base_step_s = base_settings(_node_values(system, 'robot_sim_node', ns)[0]).step_s
+    decoder_p = _node_values(system, 'turret_sensor_node', ns)[0]
+    turret_p = node_parameters(system, 'turret_simulator', ns) or decoder_p
     rx_p = node_parameters(system, 'receivers_node')
-    loc_p = node_parameters(system, 'localization_node') or {}
+    loc_p = _node_values(system, 'localization_node', ns)[0]
 
-    base_dt = 1.0 / sim_p.get('rate_hz', 50.0)
     tr = robot.trajectory
     base = SimulatedBase(tr.waypoints, tr.speed_mps, tr.loop, tr.max_yaw_rate_rps,
                          robot.initial_pose, WheelNoise(**sc.noise['odometry']), streams[0])
 
     # BeAMS: the beacons as their nodes announce them, the turret, its decoder.
-    timer_hz = turret_p.get('timer_hz', 625_000.0)
-    ticks = turret_p.get('ticks_per_turn', 62_400)
-    bit_period = turret_p.get('bit_period_s', BIT_PERIOD_S)
-    receiver = _receiver(turret_p)
-    timing = SlippingTurretTiming(timer_hz=timer_hz, ticks_per_turn=ticks, t0_s=0.0,
-                                  zero_tick=int(streams[1].integers(0, ticks)),
-                                  speed_error=turret_p.get('turret_speed_error', 0.0))
-    mount = (turret_p.get('mount_x', robot.turret_offset.x),
-             turret_p.get('mount_y', robot.turret_offset.y),
-             turret_p.get('mount_z', robot.turret_offset.z))
+    timing = turret_timing(turret_p, t0_s=0.0,
+                           zero_tick=int(streams[1].integers(0, turret_p['ticks_per_turn'])))
     codes = {b.id: beams_code(b.code_index, sc.n_codes) for b in sc.beacons}
     emitters = {b.id: BeaconEmitter(b.id, b.x, b.y, b.z, codes[b.id], sc.bit_period_s,
                                     b.power_w_sr, float(streams[1].uniform(
                                         0.0, len(codes[b.id]) * sc.bit_period_s)),
                                     b.clock_drift_ppm, 0.0) for b in sc.beacons}
-    turret = TurretSimulator(timing, receiver, mount, streams[2], streams[3],
-                             faults=TurretFaults(frozenset(turret_p.get('occluded_beacons', [])),
-                                                 turret_p.get('reflection_rate', 0.0),
-                                                 tuple(turret_p.get('reflection_wall',
-                                                                    (0.0, 2.3, 3.0, 2.3))),
-                                                 turret_p.get('reflection_gain', 0.5)),
+    turret = TurretSimulator(timing, receiver_model(turret_p), turret_mount(turret_p),
+                             streams[2], streams[3], faults=turret_faults(turret_p),
                              max_catch_up=10 ** 9)
     turret.emitters = emitters
-    dp = decoder_p
-    decoder = BearingsDecoder(
-        timer_hz=dp.get('timer_hz', timer_hz), ticks_per_turn=dp.get('ticks_per_turn', ticks),
-        bit_period_s=dp.get('bit_period_s', bit_period), receiver=_receiver(dp),
-        settings=DecoderSettings(dp.get('separation_bits', 4.0),
-                                 dp.get('tolerance_bits', 0.4),
-                                 dp.get('max_bad_durations', 0),
-                                 dp.get('min_votes', 1),
-                                 dp.get('first_edge_slack_bits', 4.0),
-                                 dp.get('min_checksums', 0)),
-        turn_rate_window=dp.get('turn_rate_window', 8),
-        turn_rate_correction=dp.get('turn_rate_correction', True))
+    decoder = bearings_decoder(decoder_p)
     decoder.set_codes(codes)
     truth = TwistPoseHistory(max_age_s=2.0)
 
     # IR-LPS: the cell serving this robot (none on a site without two receivers).
-    use_beams = loc_p.get('use_beams', True) and sc.sensors['beams']
-    use_irlps = loc_p.get('use_irlps', True) and sc.sensors['irlps'] and irlps_available(sc) \
+    use_beams = loc_p['use_beams'] and sc.sensors['beams']
+    use_irlps = loc_p['use_irlps'] and sc.sensors['irlps'] and irlps_available(sc) \
         and rx_p is not None
     cell = None
     rx_period = math.inf
     if use_irlps:
-        hw = load_hardware(rx_p.get('hardware_file') or default_hardware_path())
-        xyz = np.asarray(rx_p['receiver_positions_m'], dtype=float).reshape(-1, 3)
-        ids = rx_p['receiver_ids']
-        main = rx_p.get('main_receiver_id', -1)
-        cell = SingleEmitterCell(ReceiverCell(hw, xyz, main_receiver=ids.index(main)
-                                              if main >= 0 else None), ids, streams[4],
-                                 f4_lag=rx_p.get('apply_f4_lag', True))
-        rx_period = 1.0 / rx_p.get('rate_hz', 10.0)
-    emitter_offset = rx_p.get('emitter_offset_m', [robot.emitter_offset.x,
-                                                   robot.emitter_offset.y,
-                                                   robot.emitter_offset.z]) if rx_p else None
+        rx_fqn = _node_spec(system, 'receivers_node').fqn
+        cell = single_emitter_cell(rx_p, rx_fqn, load_hardware(hardware_path(rx_p)), streams[4])
+        rx_period = 1.0 / rx_p['rate_hz']
+    emitter_offset = rx_p['emitter_offset_m'] if rx_p else None
 
     # The localization, on the same record-level rules as its node.
     core, inputs = localization(system, robot)
@@ -243,10 +217,10 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     next_rx = rx_period
     st = base.state
     truth.add(t, (st.x, st.y, st.yaw))
-    steps = int(round(duration_s / base_dt))
+    steps = int(round(duration_s / base_step_s))
     for _ in range(steps):
-        t += base_dt
-        v, w = base.step(base_dt)
+        t += base_step_s
+        v, w = base.step(base_step_s)
         st = base.state
         truth.add(t, (st.x, st.y, st.yaw), (v, 0.0, w))
         fused.add_truth(t, st.x, st.y, st.yaw)

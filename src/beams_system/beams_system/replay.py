@@ -28,6 +28,7 @@ from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_
 from interfaces_py.errors import LayoutError
 from interfaces_py.pointcloud import nonfinite_fields, unpack
 from interfaces_py.scenario_binding import irlps_available
+from localization.parameters import LOCALIZATION
 
 from .evaluation import TrackEvaluator
 from .offline import localization, node_parameters
@@ -62,9 +63,9 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
     robot = system.scenario.robot(namespace)
     core, inputs = localization(system, robot)
     # The sensors the localization fuses, as its node would: parameters and scenario.
-    p = node_parameters(system, 'localization_node') or {}
-    use = {'bearings': p.get('use_beams', True) and system.scenario.sensors['beams'],
-           'dpoa': p.get('use_irlps', True) and system.scenario.sensors['irlps']
+    p = node_parameters(system, 'localization_node', robot.namespace) or LOCALIZATION.defaults()
+    use = {'bearings': p['use_beams'] and system.scenario.sensors['beams'],
+           'dpoa': p['use_irlps'] and system.scenario.sensors['irlps']
            and irlps_available(system.scenario)}
     if not use['bearings']:
         name['bearings'] = name['edges'] = None

@@ -191,9 +191,10 @@ def coerce(where: str, default: Any, value: Any) -> Any:
                     return items
             else:
                 return items
-    raise ConfigError(f'{where}: expected {_type_name(default)}'
-                      f'{" of " + _type_name(default[0]) if isinstance(default, (list, tuple)) and default else ""}'
-                      f', got {_type_name(value)} {value!r}')
+    element = ' of ' + _type_name(default[0]) \
+        if isinstance(default, (list, tuple)) and default else ''
+    raise ConfigError(f'{where}: expected {_type_name(default)}{element}, got '
+                      f'{_type_name(value)} {value!r}')
 
 
 def check_value(where: str, default: Any, raw: Any, min_value: float | None = None,
