@@ -264,3 +264,18 @@ def test_the_table_refuses_what_the_node_refuses():
         LOCALIZATION.resolve({'use_beams': 1}, '/x')
     assert LOCALIZATION.resolve({'use_sim_time': True, 'qos_overrides./a.depth': 3}, '/x') \
         == LOCALIZATION.defaults()
+
+
+def test_the_tables_and_builders_import_no_ros():
+    """The tables live beside the ROS-free cores: the offline pipeline reads them without ROS."""
+    import subprocess
+    import sys
+
+    code = ('import sys\n'
+            'import interfaces_py.param_schema, beams_beacons.parameters, '
+            'beams_sensor.parameters, irlps_receivers.parameters, localization.parameters, '
+            'robot_sim.parameters\n'
+            'ros = sorted(m for m in sys.modules if m.split(".")[0] in '
+            '("rclpy", "rcl_interfaces", "rosidl_runtime_py"))\n'
+            'assert not ros, ros\n')
+    subprocess.run([sys.executable, '-c', code], check=True)
