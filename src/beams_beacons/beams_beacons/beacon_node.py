@@ -9,11 +9,13 @@ the same node with the beacon's measured position and code (drift 0).
 Start-up refuses, with a ConfigError (the process exits 2): an invalid code (validate_codes), or an
 id already used by another beacon. For the latter the node listens on ``/beams/beacons`` for
 ``startup_check_s`` before publishing; if two start together, the one with the later stamp gives
-way. Only a record describing a possible beacon counts as another beacon: a message the input gate
-refuses (``interfaces_py.input_gate``, as every node reading ``/beams/beacons``: malformed, another
-frame, stamped ahead of the clock, empty, NaN/Inf records) or a corrupted record (impossible code,
-power, phase, position: ``interfaces_py.checks``) is ignored and counted by reason, reported with
-the beacon's state on ``/diagnostics`` as ``beacons.dropped.<reason>``.
+way (``interfaces_py.beacon_map.claim_key``: the stamp, then phase, x, y, z; the rule every
+node's beacon map applies). Only a record describing a possible beacon counts as another beacon:
+a message the input gate refuses (``interfaces_py.input_gate``, as every node reading
+``/beams/beacons``: malformed, another frame, stamped ahead of the clock, empty, NaN/Inf records)
+or a corrupted record (impossible code, power, phase, position: ``interfaces_py.checks``) is
+ignored and counted by reason, reported with the beacon's state on ``/diagnostics`` as
+``beacons.dropped.<reason>``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from interfaces_py import frames, layouts, qos, topics
+from interfaces_py.beacon_map import claim_key
 from interfaces_py.checks import beacon_record_problems
 from interfaces_py.containment import ContainedNode
 from interfaces_py.conversions import stamp_to_seconds
@@ -34,12 +37,12 @@ from interfaces_py.diagnostics import OK, WARN, make_array, make_status
 from interfaces_py.drop_log import DropLog
 from interfaces_py.errors import ConfigError
 from interfaces_py.input_gate import DropLedger, InputGate
-from interfaces_py.params import declare, reject_unknown
+from interfaces_py.params import declare_schema
 from interfaces_py.pointcloud import pack
 from interfaces_py.runner import run_node
 
-from .codes import (BIT_PERIOD_S, MAX_CODE_BITS, CodeWarning, beams_code, code_to_bits,
-                    validate_codes)
+from .codes import CodeWarning, beams_code, code_to_bits, validate_codes
+from .parameters import BEACON
 
 
 class BeaconNode(ContainedNode):
@@ -47,28 +50,14 @@ class BeaconNode(ContainedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('beacon_node', **kwargs)
-        self.beacon_id = declare(self, 'id', 1, 'unique beacon id', min_value=0,
-                                 max_value=2 ** 31 - 1)
-        position = declare(self, 'position', [0.0, 0.0, 0.35], 'beacon x, y, z in map [m]')
-        code = declare(self, 'code', '', "OOK code as a '0'/'1' string; empty: use code_index")
-        code_index = declare(self, 'code_index', 0, 'i of C_i = 1^i 0 1^(2Nc-i) 0 (eq. 6); 0: '
-                             'the beacon id', min_value=0, max_value=MAX_CODE_BITS)
-        n_codes = declare(self, 'n_codes', 5, 'Nc, number of codes of the family', min_value=1,
-                          max_value=(MAX_CODE_BITS - 2) // 2)
-        self.bit_period_s = declare(self, 'bit_period_s', BIT_PERIOD_S, 'bit duration T_b [s]',
-                                    min_value=1e-6, max_value=1e-3)
-        self.power = declare(self, 'power', 0.04, 'peak radiant intensity [W/sr]',
-                             min_value=1e-6, max_value=100.0)
-        self.drift_ppm = declare(self, 'clock_drift_ppm', 0.0, 'beacon clock drift [ppm] '
-                                 '(simulation; 0 for a real beacon)', min_value=-1000.0,
-                                 max_value=1000.0)
-        phase = declare(self, 'initial_phase', -1.0, 'emission phase at start [s], in [0, code '
-                        'period); negative: random (beacons are not synchronised)')
-        self.startup_check_s = declare(self, 'startup_check_s', 0.5, 'listen this long for a '
-                                       'beacon with the same id before publishing [s]',
-                                       min_value=0.0, max_value=30.0)
-        seed = declare(self, 'seed', -1, 'seed of the random initial phase; negative: entropy')
-        reject_unknown(self)
+        values = declare_schema(self, BEACON)             # the one table (parameters.py)
+        self.beacon_id = values['id']
+        position, code, code_index = values['position'], values['code'], values['code_index']
+        n_codes, phase, seed = values['n_codes'], values['initial_phase'], values['seed']
+        self.bit_period_s = values['bit_period_s']
+        self.power = values['power']
+        self.drift_ppm = values['clock_drift_ppm']
+        self.startup_check_s = values['startup_check_s']
 
         if len(position) != 3 or not all(math.isfinite(v) for v in position):
             raise ConfigError(f'parameter {self.get_name()}.position must be 3 finite numbers '
@@ -198,8 +187,9 @@ class BeaconNode(ContainedNode):
                 raise ConfigError(f'parameter {self.get_name()}.id: {other}; refusing to start')
             theirs = stamp_to_seconds(msg.header.stamp)
             ours = stamp_to_seconds(self.stamp)
-            if theirs < ours or (theirs == ours and (float(rec['phase']), float(rec['x']))
-                                 < (self.phase, self.position[0])):
+            # the one rule of a contested id, every node's (interfaces_py.beacon_map)
+            if claim_key(theirs, rec['phase'], rec['x'], rec['y'], rec['z']) < \
+                    claim_key(ours, self.phase, *self.position):
                 raise ConfigError(f'parameter {self.get_name()}.id: {other} (started first); '
                                   f'refusing to run')
             self.get_logger().error(f'{other}, which started after this one and will stop',
