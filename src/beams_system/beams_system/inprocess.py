@@ -26,6 +26,9 @@ def node_class(spec: NodeSpec) -> type:
     dist = metadata.distribution(spec.package)
     for ep in dist.entry_points:
         if ep.group == 'console_scripts' and ep.name == spec.executable:
+            main = ep.load()
+            if hasattr(main, 'node_module'):       # interfaces_py.runner.lazy_main
+                return getattr(importlib.import_module(main.node_module), main.node_class_name)
             module = importlib.import_module(ep.module)
             classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
                        if issubclass(c, Node) and c is not Node and c.__module__ == module.__name__]

@@ -48,6 +48,7 @@ def lazy_main(module: str, class_name: str):
         run_node(node_cls, args, stop=stop)
 
     main.__doc__ = f'Run {module}.{class_name} as a node process.'
+    main.node_module, main.node_class_name = module, class_name   # for inprocess.node_class
     return main
 
 
