@@ -95,3 +95,23 @@ def test_the_offline_backend_records_what_it_measured(tmp_path):
     assert np.hypot(cmp.pose[0] - 1.5, cmp.pose[1] - 1.0) < 0.02
     assert cmp.simulated['beams_n'] > 10 and cmp.simulated['fused_n'] > 10
     assert 0.3 < cmp.ratio['beams'] < 3.0
+
+
+def test_a_replay_decodes_recorded_edges_with_the_turret_sensor_nodes_parameters():
+    """Recorded beams/edges (a real turret driver's) are decoded as the live turret sensor node
+    decodes them: its parameter files and explicit values, not the decoder's code defaults."""
+    from beams_sensor.bearings import DecoderSettings
+
+    from beams_system.replay import edges_decoder
+
+    default = edges_decoder(load_system(SYSTEM))
+    assert default.settings == DecoderSettings(**{
+        f: node_parameters(load_system(SYSTEM), 'turret_sensor_node')[k] for f, k in (
+            ('separation_bits', 'separation_bits'), ('tolerance_bits', 'tolerance_bits'),
+            ('max_bad', 'max_bad_durations'), ('min_votes', 'min_votes'),
+            ('first_edge_slack_bits', 'first_edge_slack_bits'),
+            ('min_checksums', 'min_checksums'))})
+    tuned = edges_decoder(load_system(SYSTEM, {'turret_sensor_node': {'tolerance_bits': 0.3,
+                                                                      'min_votes': 2}}))
+    assert tuned.settings.tolerance_bits == 0.3 and tuned.settings.min_votes == 2
+    assert tuned.settings != DecoderSettings()

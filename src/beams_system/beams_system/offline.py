@@ -87,8 +87,8 @@ def node_parameters(system: SystemSpec, executable: str,
     return SCHEMAS[executable].resolve(_given_parameters(spec), spec.fqn)
 
 
-def _node_values(system: SystemSpec, executable: str,
-                 robot: str | None = None) -> tuple[dict[str, Any], str]:
+def node_values(system: SystemSpec, executable: str,
+                robot: str | None = None) -> tuple[dict[str, Any], str]:
     """(``node_parameters``, the node's fully qualified name); the table's defaults and its
     default name when the system has no such node."""
     spec = _node_spec(system, executable, robot)
@@ -121,7 +121,7 @@ class RunResult:
 def localization(system: SystemSpec, robot) -> tuple[FusionCore, LocalizationInputs]:
     """The localization node's filter and input rules (``localization.parameters``), with its
     parameters from ``system`` (the localization node of ``robot``, a scenario RobotSpec)."""
-    values, fqn = _node_values(system, 'localization_node', robot.namespace)
+    values, fqn = node_values(system, 'localization_node', robot.namespace)
     settings = localization_settings(values, fqn, system.scenario.noise['odometry'])
     core = FusionCore(settings.fusion)
     inputs = LocalizationInputs(core, ConsistencyMonitor(settings.consistency),
@@ -145,11 +145,11 @@ def simulate(system: SystemSpec, duration_s: float, seed: int = 0,
     # (<package>.parameters). The turret's physics from its simulator node (the default
     # system), else from the turret sensor node simulating it itself; the decoder from the
     # turret sensor node.
-    base_step_s = base_settings(_node_values(system, 'robot_sim_node', ns)[0]).step_s
-    decoder_p = _node_values(system, 'turret_sensor_node', ns)[0]
+    base_step_s = base_settings(node_values(system, 'robot_sim_node', ns)[0]).step_s
+    decoder_p = node_values(system, 'turret_sensor_node', ns)[0]
     turret_p = node_parameters(system, 'turret_simulator', ns) or decoder_p
     rx_p = node_parameters(system, 'receivers_node')
-    loc_p = _node_values(system, 'localization_node', ns)[0]
+    loc_p = node_values(system, 'localization_node', ns)[0]
 
     tr = robot.trajectory
     base = SimulatedBase(tr.waypoints, tr.speed_mps, tr.loop, tr.max_yaw_rate_rps,

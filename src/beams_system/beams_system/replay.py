@@ -21,6 +21,7 @@ import numpy as np
 
 from beams_beacons.codes import bits_to_code
 from beams_sensor.bearings import BearingsDecoder
+from beams_sensor.parameters import bearings_decoder
 from interfaces_py import layouts, topics
 from interfaces_py.beacon_map import BeaconMap
 from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_to_pose2d,
@@ -28,10 +29,9 @@ from interfaces_py.conversions import (odometry_to_pose2d, pose_with_covariance_
 from interfaces_py.errors import LayoutError
 from interfaces_py.pointcloud import nonfinite_fields, unpack
 from interfaces_py.scenario_binding import irlps_available
-from localization.parameters import LOCALIZATION
 
 from .evaluation import TrackEvaluator
-from .offline import localization, node_parameters
+from .offline import localization, node_values
 from .recording import read_recording, recording_info
 from .system_file import SystemSpec
 
@@ -51,6 +51,13 @@ def _finite(batch: np.ndarray) -> np.ndarray:
     return batch[keep]
 
 
+def edges_decoder(system: SystemSpec, namespace: str = '/') -> BearingsDecoder:
+    """The decoder of a recorded capture stream: the one the turret sensor node of the robot in
+    ``namespace`` runs (its parameters from ``system``, its builder), so a replay decodes the
+    edges as the live node did."""
+    return bearings_decoder(node_values(system, 'turret_sensor_node', namespace)[0])
+
+
 def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
            warmup_s: float = 2.0) -> dict:
     """Replay ``recording``'s inputs of the robot in ``namespace`` (see the module doc)."""
@@ -63,7 +70,7 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
     robot = system.scenario.robot(namespace)
     core, inputs = localization(system, robot)
     # The sensors the localization fuses, as its node would: parameters and scenario.
-    p = node_parameters(system, 'localization_node', robot.namespace) or LOCALIZATION.defaults()
+    p = node_values(system, 'localization_node', robot.namespace)[0]
     use = {'bearings': p['use_beams'] and system.scenario.sensors['beams'],
            'dpoa': p['use_irlps'] and system.scenario.sensors['irlps']
            and irlps_available(system.scenario)}
@@ -74,7 +81,7 @@ def replay(recording: str | Path, system: SystemSpec, namespace: str = '/',
     # The bearings the localization received when they were recorded; the capture stream (a
     # real driver's, or the turret simulator's) decoded here only when they were not.
     use_edges = name['bearings'] not in info.topics and name['edges'] in info.topics
-    decoder = BearingsDecoder() if use_edges else None
+    decoder = edges_decoder(system, robot.namespace) if use_edges else None
     if not use_edges:
         name['edges'] = None
     fused, live = TrackEvaluator(), TrackEvaluator()    # windowed below, on common stamps
