@@ -164,6 +164,46 @@ def test_bearing_update_equals_filterpy_update():
     assert checked == 300
 
 
+def test_range_difference_update_equals_filterpy_update():
+    """update_range_differences' float path gives filterpy's ExtendedKalmanFilter.update
+    (Joseph form, K through S⁻¹), as the module used before, to 1e-12 on random cases (random
+    poses, covariances, 2-4 pairs, common-reference and general R)."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    rng = np.random.default_rng(15)
+    for _ in range(200):
+        pose = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(-math.pi, math.pi)])
+        A = rng.normal(0.0, 1.0, (3, 3)) * rng.uniform(1e-3, 0.3, 3)
+        P = A @ A.T + 1e-8 * np.eye(3)
+        n = int(rng.integers(2, 5))
+        rx = RECEIVERS[rng.permutation(4)[:n]] + rng.uniform(-0.2, 0.2, (n, 3))
+        offset = rng.uniform(-0.1, 0.1, 3) + [0.0, 0.0, 0.3]
+        if rng.uniform() < 0.5:
+            R = np.diag(10.0 ** rng.uniform(-6, -3, n)) + 10.0 ** rng.uniform(-6, -3)
+        else:
+            B = rng.normal(0.0, 1e-2, (n, n))
+            R = B @ B.T + 1e-6 * np.eye(n)
+        h, J = range_difference_model(pose, rx, RECEIVERS[4], offset)
+        z = h + rng.multivariate_normal(np.zeros(n), R + J @ P @ J.T)
+        ekf = PoseEKF(NOISE)
+        ekf.initialise(pose, P)
+        res = ekf.update_range_differences(rx, RECEIVERS[4], z, R, offset, gate=math.inf)
+        ref = ExtendedKalmanFilter(dim_x=3, dim_z=n)
+        ref.x = pose.reshape(3, 1).copy()
+        ref.x[2, 0] = math.remainder(pose[2], 2 * math.pi)
+        ref.P = P.copy()
+        ref.update(z.reshape(-1, 1), HJacobian=lambda _x: J, Hx=lambda _x: h.reshape(-1, 1),
+                   R=R)
+        assert res.accepted and res.dof == n
+        np.testing.assert_allclose(res.innovation, ref.y[:, 0], rtol=0, atol=1e-12)
+        nu = ref.y[:, 0]
+        assert res.d2 == pytest.approx(float(nu @ np.linalg.solve(ref.S, nu)), rel=1e-12)
+        np.testing.assert_allclose(ekf.x[:2], ref.x[:2, 0], rtol=0, atol=1e-12)
+        assert abs(math.remainder(ekf.x[2] - ref.x[2, 0], 2 * math.pi)) <= 1e-12
+        scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+        assert np.all(np.abs(ekf.P - ref.P) <= 1e-12 * (scale + np.max(np.abs(P))))
+
+
 def test_gating_rejects_outliers_and_reports_d2():
     ekf = PoseEKF(NOISE, gate_probability=0.999)
     pose = np.array([1.0, 1.0, 0.2])

@@ -1,5 +1,5 @@
 """Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0 (predict and
-the bearing update, the hot path, are filterpy's equations hand-written on floats: see predict).
+the updates, the hot path, are filterpy's equations hand-written on floats: see predict).
 
 - predict: from a body-frame odometry increment u = (dx, dy, dθ) (motion.relative of two odometry
   poses): x⁺ = x ⊕ u, P⁺ = F·P·Fᵀ + G·Σ_u·Gᵀ with Σ_u from motion.OdometryNoise (motion-
@@ -65,24 +65,11 @@ def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
     """Predicted range differences (N,) [m] and Jacobian (N, 3) w.r.t. pose (x, y, θ).
 
     The emitter is at (x, y, 0) + (R(θ)·(o_x, o_y), o_z) in map (base_link on the floor, z = 0)."""
-    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    ox, oy, oz = (float(v) for v in emitter_offset_xyz)
-    ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
-    e = np.array([ex, ey, oz])
-    de_dth = np.array([dex, dey])
-    ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
-    r0 = np.asarray(ref_xyz, dtype=float).reshape(3)
-    vi = e[None, :] - ri
-    v0 = e - r0
-    rho_i = np.linalg.norm(vi, axis=1)
-    rho_0 = float(np.linalg.norm(v0))
-    if rho_0 == 0.0 or np.any(rho_i == 0.0):
-        raise ValueError('range differences: the emitter is at a receiver position')
-    g = vi[:, :2] / rho_i[:, None] - v0[None, :2] / rho_0  # ∂h/∂e_xy
-    J = np.empty((ri.shape[0], 3))
-    J[:, :2] = g
-    J[:, 2] = g @ de_dth
-    return rho_i - rho_0, J
+    x, y, th = (float(v) for v in np.asarray(pose, dtype=float).reshape(-1)[:3])
+    rows = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3).tolist()
+    h, J = _range_difference_rows(x, y, th, rows, np.asarray(ref_xyz, dtype=float).reshape(3),
+                                  emitter_offset_xyz)
+    return np.array(h), np.array(J).reshape(-1, 3)
 
 
 _EYE3 = np.eye(3)
@@ -197,16 +184,6 @@ class PoseEKF:
         self._x, self._P = predict_floats(self._x, self._P, (u0, u1, u2), dt, self.noise)
 
     # ---- updates -----------------------------------------------------------------------------
-    def _gate(self, nu, H, R, gate, P):
-        S = H @ P @ H.T + R
-        try:
-            d2 = float(nu @ np.linalg.solve(S, nu))
-        except np.linalg.LinAlgError:
-            d2 = math.inf
-        dof = nu.shape[0]
-        thr = chi2_threshold(self.gate_probability, dof) if gate is None else float(gate)
-        return d2, thr, dof
-
     def update_bearing(self, beacon_xy, bearing: float, variance: float,
                        turret_offset=(0.0, 0.0, 0.0), gate: float | None = None) -> GateResult:
         """Fuse one bearing [rad] (counter-clockwise from the turret x axis) to the beacon at
@@ -218,7 +195,7 @@ class PoseEKF:
         # same order (K = P·Hᵀ·S⁻¹, Joseph form), but on Python floats. filterpy spends ~60 µs
         # here on 3×3 / 1×1 numpy temporaries, linalg.inv of a 1×1 S and deepcopies (measured,
         # bench_localization.py); the fast path takes ~10 µs and equals it to 1e-12
-        # (tests/unit/test_ekf.py). predict and the vector DPOA update keep filterpy.
+        # (tests/unit/test_ekf.py); predict too, the vector DPOA update keeps filterpy's calls.
         if type(beacon_xy) is tuple and len(beacon_xy) == 2:
             bx, by = float(beacon_xy[0]), float(beacon_xy[1])
         else:
@@ -295,29 +272,65 @@ class PoseEKF:
         if ri.shape[0] != n or Rm.shape != (n, n):
             raise ValueError(f'update_range_differences: receivers_xyz ({ri.shape}), '
                              f'range_diffs ({d.shape}) and R ({Rm.shape}) disagree in size')
-        keep = np.isfinite(d)
-        if not keep.any():
+        # A batch is a few rows: the checks and the model on Python floats, filterpy's update
+        # (Joseph form) as its numpy and scipy calls in its order, without the copies it keeps
+        # for inspection (range_difference_model, np.ix_ and the checks on arrays were ~100 µs
+        # of the ~120 µs a batch took); d² = νᵀ·S⁻¹·ν from the same S⁻¹.
+        dl = d.tolist()
+        keep = [i for i, v in enumerate(dl) if math.isfinite(v)]
+        if not keep:
             raise ValueError('update_range_differences: no finite range difference')
-        if not keep.all():
-            d, ri, Rm = d[keep], ri[keep], Rm[np.ix_(keep, keep)]
-        if not np.all(np.isfinite(Rm)):
+        rows = ri.tolist()
+        if len(keep) < n:
+            dl = [dl[i] for i in keep]
+            rows = [rows[i] for i in keep]
+            Rm = Rm[np.ix_(keep, keep)]
+        if not all(map(math.isfinite, Rm.ravel().tolist())):
             raise ValueError('update_range_differences: R must be finite')
-        h, J = range_difference_model(self._x, ri, ref_xyz, emitter_offset_xyz)
-        nu = d - h
-        P = self.P
-        d2, thr, dof = self._gate(nu, J, Rm, gate, P)
+        x, y, th = self._x
+        h, J = _range_difference_rows(x, y, th, rows, ref_xyz, emitter_offset_xyz)
+        nu = np.array([di - hi for di, hi in zip(dl, h)])
+        dof = len(dl)
+        thr = chi2_threshold(self.gate_probability, dof) if gate is None else float(gate)
+        H = np.array(J)
+        P = np.array(self._P).reshape(3, 3)
+        PHT = np.dot(P, H.T)
+        S = np.dot(H, PHT) + Rm
+        try:
+            SI = _scipy_inv(S)
+        except np.linalg.LinAlgError:
+            return GateResult(False, math.inf, thr, dof, nu)
+        d2 = float(nu @ SI @ nu)
         if not d2 <= thr:
             return GateResult(False, d2, thr, dof, nu)
-        # filterpy's ExtendedKalmanFilter.update (Joseph form), its numpy and scipy calls in its
-        # order, without the copies it keeps for inspection
-        x = np.array(self._x).reshape(3, 1)
-        PHT = np.dot(P, J.T)
-        S = np.dot(J, PHT) + Rm
-        K = PHT.dot(_scipy_inv(S))
-        x = x + np.dot(K, np.subtract(d.reshape(-1, 1), h.reshape(-1, 1)))
-        I_KH = _EYE3 - np.dot(K, J)
+        K = PHT.dot(SI)
+        dx0, dx1, dx2 = np.dot(K, nu).tolist()
+        I_KH = _EYE3 - np.dot(K, H)
         P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(K, Rm).dot(K.T)
-        x0, x1, x2 = x.reshape(3).tolist()
-        self._x = (x0, x1, wrap_angle(x2))
+        self._x = (x + dx0, y + dx1, wrap_angle(th + dx2))
         self._P = tuple(P.reshape(9).tolist())
         return GateResult(True, d2, thr, dof, nu)
+
+
+def _range_difference_rows(x: float, y: float, th: float, receivers: list, ref_xyz,
+                           emitter_offset_xyz) -> tuple[list, list]:
+    """range_difference_model on floats: (h, J rows) for receivers [[x, y, z], ...] (a batch
+    is a few rows: on lists)."""
+    ox, oy, oz = (float(v) for v in emitter_offset_xyz)
+    r0x, r0y, r0z = (float(v) for v in ref_xyz)
+    ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
+    ax, ay, az = ex - r0x, ey - r0y, oz - r0z
+    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
+    if rho_0 == 0.0:
+        raise ValueError('range differences: the emitter is at a receiver position')
+    g0x, g0y = ax / rho_0, ay / rho_0
+    h, J = [], []
+    for rx, ry, rz in receivers:
+        bx, by, bz = ex - rx, ey - ry, oz - rz
+        rho = math.sqrt(bx * bx + by * by + bz * bz)
+        if rho == 0.0:
+            raise ValueError('range differences: the emitter is at a receiver position')
+        j0, j1 = bx / rho - g0x, by / rho - g0y              # ∂h/∂e_xy
+        h.append(rho - rho_0)
+        J.append((j0, j1, j0 * dex + j1 * dey))
+    return h, J
