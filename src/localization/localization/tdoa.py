@@ -19,6 +19,7 @@ the paper positions the emitter "by nonlinear least squares (Gauss–Newton)". H
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,9 +115,14 @@ def chan_start(receivers, ref: int, range_diffs, z: float, cov=None) -> np.ndarr
     Raises SingularGeometryError if the linear system is rank deficient."""
     r, ref, d, z, used = _check(receivers, ref, range_diffs, z)
     q = _pair_covariance(cov, r.shape[0], ref, used)
-    m = used.size
     if q is None:
-        q = np.eye(m) + np.ones((m, m))
+        q = np.eye(used.size) + np.ones((used.size, used.size))
+    return _chan_start(r, ref, d, z, q, used)
+
+
+def _chan_start(r: np.ndarray, ref: int, d: np.ndarray, z: float, q: np.ndarray,
+                used: np.ndarray) -> np.ndarray:
+    """chan_start on the checked arguments (q: the used pairs' covariance)."""
     r0 = r[ref]
     ri = r[used]
     di = d[used]
@@ -138,16 +144,46 @@ def chan_start(receivers, ref: int, range_diffs, z: float, cov=None) -> np.ndarr
 
 
 def _model(xy, z, r, ref, used):
-    p = np.array([xy[0], xy[1], z])
-    e_i = p[None, :] - r[used]
-    e_0 = p - r[ref]
-    rho_i = np.linalg.norm(e_i, axis=1)
-    rho_0 = float(np.linalg.norm(e_0))
-    if rho_0 == 0.0 or np.any(rho_i == 0.0):
+    h, J = _model_floats(float(xy[0]), float(xy[1]), float(z), r[used].tolist(),
+                         r[ref].tolist())
+    return np.array(h), np.array(J).reshape(-1, 2)
+
+
+def _model_floats(x: float, y: float, z: float, receivers: list, ref_xyz: list
+                  ) -> tuple[list, list]:
+    """h_i(p) = |p − r_i| − |p − r_ref| and its Jacobian rows (∂/∂x, ∂/∂y) on floats, p = (x,
+    y, z) (a batch is a few pairs: on lists)."""
+    ax, ay, az = x - ref_xyz[0], y - ref_xyz[1], z - ref_xyz[2]
+    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
+    if rho_0 == 0.0:
         raise SingularGeometryError('TDOA: the emitter is at a receiver position')
-    h = rho_i - rho_0
-    J = e_i[:, :2] / rho_i[:, None] - e_0[None, :2] / rho_0
+    g0x, g0y = ax / rho_0, ay / rho_0
+    h, J = [], []
+    for rx, ry, rz in receivers:
+        bx, by, bz = x - rx, y - ry, z - rz
+        rho = math.sqrt(bx * bx + by * by + bz * bz)
+        if rho == 0.0:
+            raise SingularGeometryError('TDOA: the emitter is at a receiver position')
+        h.append(rho - rho_0)
+        J.append((bx / rho - g0x, by / rho - g0y))
     return h, J
+
+
+def _normal_matrix(J: list, Wl: list) -> tuple[float, float, float]:
+    """(a, b, c) of the 2 × 2 normal matrix Jᵀ·W·J = [[a, b], [b, c]] (W symmetric)."""
+    wj = [(sum([w * j[0] for w, j in zip(row, J)]), sum([w * j[1] for w, j in zip(row, J)]))
+          for row in Wl]
+    return (sum([j[0] * u[0] for j, u in zip(J, wj)]), sum([j[0] * u[1] for j, u in zip(J, wj)]),
+            sum([j[1] * u[1] for j, u in zip(J, wj)]))
+
+
+def _cond2(a: float, b: float, c: float) -> float:
+    """2-norm condition number of the symmetric positive semi-definite [[a, b], [b, c]] (its
+    eigenvalue ratio λ₊² / det, closed form: np.linalg.cond's SVD cost ~10 µs); inf when
+    singular, NaN when not finite."""
+    lam = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    det = a * c - b * b
+    return lam * lam / det if det > 0.0 else (math.inf if math.isfinite(lam) else math.nan)
 
 
 def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
@@ -162,39 +198,48 @@ def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
     W = np.linalg.inv(q)
     if x0 is None:
         try:
-            xy = chan_start(r, ref, d, z, cov if known_scale else None)
+            xy = _chan_start(r, ref, d, z, q, used)
         except SingularGeometryError:
             xy = np.mean(r[np.append(used, ref), :2], axis=0)  # let Gauss–Newton decide
     else:
         xy = np.asarray(x0, dtype=float).reshape(-1)[:2].copy()
         if not np.all(np.isfinite(xy)):
             raise ValueError('x0 must be finite [m]')
-    dm = d[used]
+    # The iterations on Python floats (a few pairs, a 2 × 2 normal matrix: numpy's per-call
+    # cost on them was most of a fix's ~500 µs); the same equations, summed in another order.
+    dm = d[used].tolist()
+    Wl = W.tolist()
+    rows, r0 = r[used].tolist(), r[ref].tolist()
 
     def cost_at(p):
-        h, J = _model(p, z, r, ref, used)
-        res = dm - h
-        return float(res @ W @ res), res, J
+        h, J = _model_floats(float(p[0]), float(p[1]), z, rows, r0)
+        res = [a - b for a, b in zip(dm, h)]
+        wr = [sum([w * e for w, e in zip(row, res)]) for row in Wl]
+        return sum([e * u for e, u in zip(res, wr)]), wr, J
 
-    cost, res, J = cost_at(xy)
+    cost, wr, J = cost_at(xy)
     it = 0
     for it in range(1, max_iter + 1):
-        N = J.T @ W @ J
-        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
+        a, b, c = _normal_matrix(J, Wl)
+        if not _cond2(a, b, c) <= 1e12:
             raise SingularGeometryError('TDOA: singular geometry (normal matrix not invertible)')
-        step_v = np.linalg.solve(N, J.T @ W @ res)
-        xy, cost, res, J, step = backtrack(cost_at, xy, step_v, cost)
+        g0 = sum([j[0] * u for j, u in zip(J, wr)])            # Jᵀ·W·res
+        g1 = sum([j[1] * u for j, u in zip(J, wr)])
+        det = a * c - b * b
+        step_v = np.array([(c * g0 - b * g1) / det, (a * g1 - b * g0) / det])
+        xy, cost, wr, J, step = backtrack(cost_at, xy, step_v, cost)
         if float(np.max(np.abs(step * step_v))) < tol or step < 1e-9:
             break
-    N = J.T @ W @ J
-    if np.linalg.cond(N) > 1e12:
+    a, b, c = _normal_matrix(J, Wl)
+    if _cond2(a, b, c) > 1e12:
         raise SingularGeometryError('TDOA: singular geometry at the solution')
-    C = np.linalg.inv(N)
+    det = a * c - b * b
+    C = np.array([[c / det, -b / det], [-b / det, a / det]])       # (Jᵀ·W·J)⁻¹
     dof = m - 2
     if not known_scale:
         # no covariance given: unit-weight σ² estimated from the residuals (a-posteriori factor)
         C = C * (cost / dof if dof > 0 else 0.0)
-    return TdoaFix(xy=xy, cov=0.5 * (C + C.T), chi2=cost, dof=dof, iterations=it, used=used)
+    return TdoaFix(xy=xy, cov=C, chi2=cost, dof=dof, iterations=it, used=used)
 
 
 def solve(receivers, ref: int, range_diffs, z: float, x0=None, cov=None) -> tuple[np.ndarray,
