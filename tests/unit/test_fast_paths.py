@@ -1171,8 +1171,10 @@ def test_dpoa_records_and_ranges_equal_the_previous_forms():
         e = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(0.2, 0.6)])
         state = cell.evaluate(e)
         diff = cell.receivers[None, :, :] - state.emitters[:, None, :]
-        np.testing.assert_array_equal(state.ranges_m,
-                                      np.sqrt(np.einsum('mnk,mnk->mn', diff, diff)))
+        # one emitter: evaluate sums dx² + dy² + dz² on Python floats, einsum in its own
+        # (vectorised) order: equal to the last bit or two
+        np.testing.assert_allclose(state.ranges_m, np.sqrt(np.einsum('mnk,mnk->mn', diff, diff)),
+                                   rtol=1e-15, atol=0)
         est = rng.normal(0.0, 0.1, cell.n)
         got = dpoa_records(cell, state, est, ids, 0.025)
         pairs = np.flatnonzero(state.pair_mask[0])

@@ -129,3 +129,31 @@ def test_fixed_main_receiver_is_the_centre_wherever_it_is_above_threshold():
     for bad in (5, -1, 1.0, True):
         with pytest.raises(ValueError, match='main_receiver'):
             ReceiverCell(HW, RECEIVERS, main_receiver=bad)
+
+
+@pytest.mark.parametrize('main_receiver', [None, 4, 0])
+def test_one_emitter_path_equals_the_vectorised_one(main_receiver):
+    """evaluate at one emitter (Python floats receiver by receiver) gives the vectorised path's
+    state: the same equations; log10 and powers of Python and numpy may differ in the last bit,
+    hence 1e-12 relative on the floats (the decisions: masks, main receiver, CI exactly).
+    Positions inside, at the edge of and beyond the cell, and tilted receivers."""
+    rng = np.random.default_rng(3)
+    tilted = np.array([[0.1, 0.0, -1.0], [0.0, -0.2, -1.0], [0.0, 0.0, -1.0], [0.3, 0.1, -1.0],
+                       [0.0, 0.0, -1.0]])
+    tilted /= np.linalg.norm(tilted, axis=1)[:, None]
+    for normals in (None, tilted):
+        cell = ReceiverCell(HW, RECEIVERS, receiver_normals=normals, main_receiver=main_receiver)
+        points = np.column_stack([rng.uniform(-2.0, 5.0, 300), rng.uniform(-2.5, 4.5, 300),
+                                  rng.uniform(0.0, 1.0, 300)])
+        points[:3] = [[1.5, 1.0, 0.5], RECEIVERS[4], [40.0, 0.0, 0.3]]   # centre, at RP5, far
+        for p in points:
+            one = cell.evaluate(p)
+            ref = cell.evaluate(np.vstack([p, p]))          # M = 2: the vectorised path
+            for name in ('above_threshold', 'coverage_index', 'main_index', 'pair_mask'):
+                np.testing.assert_array_equal(getattr(one, name)[0], getattr(ref, name)[0])
+            for name in ('emitters', 'ranges_m', 'photocurrent_a', 'snr_eff_db', 'snr_pll_db',
+                         'phase_std_rad', 'reference_phase_var_rad2', 'true_phase_rad',
+                         'range_difference_m', 'range_difference_var_m2', 'reference_var_m2'):
+                a, b = np.atleast_1d(getattr(one, name)[0]), np.atleast_1d(getattr(ref, name)[0])
+                assert a.shape == b.shape and a.dtype == b.dtype, name
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=0, err_msg=name)

@@ -18,6 +18,7 @@ covariance
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,8 @@ from . import dpoa
 from .coverage import check_main_receiver, choose_main
 from .frontend import FrontEnd
 from .hardware import HardwareParams
-from .radiometry import Optics, lens_arrangement, photocurrent_and_distance, photocurrent_rms
+from .radiometry import (DOWN, Optics, lens_arrangement, photocurrent_and_distance,
+                         photocurrent_rms)
 
 
 def square_cell(center_xy=(0.0, 0.0), side_m: float = 3.0, ceiling_m: float = 3.0) -> np.ndarray:
@@ -93,6 +95,11 @@ class ReceiverCell:
         self.frontend = FrontEnd.from_hardware(hw)
         self.optics: Optics = lens_arrangement(hw)
         self.errors = dpoa.EstimatorErrors.from_hardware(hw)
+        # for _evaluate_one: the receivers and their normals as rows of floats
+        self._rows = receivers.tolist()
+        self._normal_rows = (np.broadcast_to(DOWN, receivers.shape) if receiver_normals is None
+                             else np.broadcast_to(np.asarray(receiver_normals, dtype=float),
+                                                  receivers.shape)).tolist()
 
     @property
     def n(self) -> int:
@@ -111,6 +118,8 @@ class ReceiverCell:
         hw, fe = self.hw, self.frontend
         threshold = hw.snr_threshold_db if threshold_db is None else float(threshold_db)
         emitters = np.atleast_2d(np.asarray(emitters, dtype=float))
+        if emitters.shape[0] == 1:
+            return self._evaluate_one(emitters, threshold)
         # the photocurrent's distances are D_i (the same receivers − emitters, the same sum)
         current, ranges = photocurrent_and_distance(hw, emitters, self.receivers,
                                                     optics=self.optics,
@@ -138,6 +147,60 @@ class ReceiverCell:
                          true_phase_rad=rd / k, range_difference_m=rd,
                          range_difference_var_m2=var, reference_var_m2=ref_var * k * k)
 
+    def _evaluate_one(self, emitters: np.ndarray, threshold: float) -> LinkState:
+        """:meth:`evaluate` at one emitter position ((1, 3)), on Python floats: the same
+        equations receiver by receiver (numpy's per-call cost on (1, N) arrays was ~3/4 of a
+        readout); tests/unit/test_irlps_cell.py checks it against the vectorised path."""
+        hw, fe, optics = self.hw, self.frontend, self.optics
+        ex, ey, ez = emitters[0].tolist()
+        cos_fov = math.cos(optics.fov_half_angle_rad)
+        gain = hw.responsivity_a_per_w * hw.emitter_radiant_intensity_w_per_sr * optics.area_m2
+        order = hw.emitter_lambertian_order
+        ranges, current = [], []
+        for (rx, ry, rz), (nx, ny, nz) in zip(self._rows, self._normal_rows):
+            vx, vy, vz = rx - ex, ry - ey, rz - ez
+            d = math.sqrt(vx * vx + vy * vy + vz * vz)
+            i = 0.0
+            if d * d > 0.0:                  # (at a receiver, or closer than 1e-162 m: none)
+                # radiometry.link_geometry: cos θ_e = u_er · UP, cos θ_r = −u_er · u_r
+                ux, uy, uz = vx / d, vy / d, vz / d
+                cos_r = -(ux * nx + uy * ny + uz * nz)
+                if uz > 0.0 and cos_r > cos_fov:                          # Pi(.) of eq. (1)
+                    i = gain / d ** 2 * uz ** order * cos_r                     # eq. (1)
+            ranges.append(d)
+            current.append(i)
+        snr_db = [_db(fe.snr_eff(i)) for i in current]                   # eq. (9)-(12)
+        above = [s >= threshold for s in snr_db]                         # eq. (21)
+        # coverage.choose_main: the best signal above threshold, or the fixed main receiver
+        main = -1
+        for j, (a, i) in enumerate(zip(above, current)):
+            if a and (main < 0 or i > current[main]):
+                main = j
+        if self.main_receiver is not None and above[self.main_receiver]:
+            main = self.main_receiver
+        nan = math.nan
+        if main >= 0:
+            snr_pll_db = _db(fe.snr_pll(current[main]))
+            ref_var = _pow10(-snr_pll_db / 10.0)
+            r_main = ranges[main]
+        else:
+            snr_pll_db, ref_var, r_main = -math.inf, nan, nan
+        phase_std = [_pow10(-s / 20.0) for s in snr_db]       # dpoa.channel_phase_std_rad
+        pair = [a and main >= 0 and j != main for j, a in enumerate(above)]
+        k = hw.metres_per_radian
+        rd = [r - r_main if p else nan for r, p in zip(ranges, pair)]
+        var = [(ps ** 2 + ref_var) * k * k if p else nan for ps, p in zip(phase_std, pair)]
+        rd_a = np.array([rd])
+        return LinkState(emitters=emitters, ranges_m=np.array([ranges]),
+                         photocurrent_a=np.array([current]), snr_eff_db=np.array([snr_db]),
+                         above_threshold=np.array([above]),
+                         coverage_index=np.array([sum(above)]), main_index=np.array([main]),
+                         snr_pll_db=np.array([snr_pll_db]), phase_std_rad=np.array([phase_std]),
+                         reference_phase_var_rad2=np.array([ref_var]), pair_mask=np.array([pair]),
+                         true_phase_rad=rd_a / k, range_difference_m=rd_a,
+                         range_difference_var_m2=np.array([var]),
+                         reference_var_m2=np.array([ref_var * k * k]))
+
     def draw_dpoa(self, state: LinkState, rng: np.random.Generator,
                   true_range_difference_m: np.ndarray | None = None) -> np.ndarray:
         """Noisy DPOAs [rad] of every pair, eq. (14) (NaN where there is no pair).
@@ -153,3 +216,16 @@ class ReceiverCell:
         snr_pll = np.where(np.isfinite(state.snr_pll_db), state.snr_pll_db, np.inf)
         est = dpoa.simulate_batch(phase, snr, snr_pll, self.errors, rng)
         return np.where(state.pair_mask, est, np.nan)
+
+
+def _db(x: float) -> float:
+    """10·log10(x) [dB] of a float, −inf at 0 (as numpy's under errstate(divide='ignore'))."""
+    return 10.0 * math.log10(x) if x > 0.0 else -math.inf
+
+
+def _pow10(x: float) -> float:
+    """10 ** x of a float, inf when it overflows (as numpy's under errstate(over='ignore'))."""
+    try:
+        return 10.0 ** x
+    except OverflowError:
+        return math.inf

@@ -180,7 +180,7 @@ class FrontEnd:
                    float(np.sum(base * w)), float(np.sum(per_amp * w)), float(b0), float(p0))
 
     def _dc(self, i_rms):
-        return np.asarray(i_rms, dtype=float) + self.hw.detector_dark_current_a \
+        return _values(i_rms) + self.hw.detector_dark_current_a \
             + self.hw.background_photocurrent_a
 
     @property
@@ -192,7 +192,7 @@ class FrontEnd:
     def k3(self, i_rms):
         """Stage-III amplitude K3 = I_p0 K01 K_Z K02 K03 of eq. (18), I_p0 = sqrt(2) I_0 [V]."""
         hw = self.hw
-        return math.sqrt(2.0) * np.asarray(i_rms, dtype=float) * hw.transimpedance_gain_v_per_a \
+        return math.sqrt(2.0) * _values(i_rms) * hw.transimpedance_gain_v_per_a \
             * hw.stage2_gain * hw.stage3_gain
 
     def noise_power(self, i_rms):
@@ -212,7 +212,7 @@ class FrontEnd:
     def snr_pll(self, i_rms):
         """Linear loop SNR of the PLL tracking a main receiver with photocurrent ``i_rms``."""
         hw = self.hw
-        amp = math.sqrt(2.0) * np.asarray(i_rms, dtype=float) * self.kz_ohm   # at the i-v output
+        amp = math.sqrt(2.0) * _values(i_rms) * self.kz_ohm   # at the i-v output
         eta0 = self.eta0_base + self.eta0_per_amp * self._dc(i_rms)
         return 0.5 * amp ** 2 / (eta0 * hw.pll_phase_bandwidth_hz)
 
@@ -233,3 +233,8 @@ class FrontEnd:
         s0 = self.noise_sum_base + s1 * (hw.detector_dark_current_a
                                          + hw.background_photocurrent_a)
         return float((s1 + math.sqrt(s1 * s1 + 4.0 * a * s0)) / (2.0 * a))
+
+
+def _values(i_rms):
+    """A float stays a float (ReceiverCell's one-emitter path), anything else is an array."""
+    return i_rms if type(i_rms) is float else np.asarray(i_rms, dtype=float)

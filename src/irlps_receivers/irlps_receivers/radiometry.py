@@ -68,14 +68,16 @@ def link_geometry(emitters: np.ndarray, receivers: np.ndarray,
     """
     emitters = np.atleast_2d(np.asarray(emitters, dtype=float))
     receivers = np.atleast_2d(np.asarray(receivers, dtype=float))
-    normals = np.broadcast_to(DOWN if receiver_normals is None
-                              else np.asarray(receiver_normals, dtype=float), receivers.shape)
     v = receivers[None, :, :] - emitters[:, None, :]            # (M, N, 3) emitter -> receiver
     dist = np.sqrt(np.einsum('mnk,mnk->mn', v, v))
     with np.errstate(invalid='ignore', divide='ignore'):
         u = v / dist[..., None]
     cos_e = np.einsum('mnk,k->mn', u, np.asarray(emitter_normal, dtype=float))
-    cos_r = -np.einsum('mnk,nk->mn', u, normals)
+    if receiver_normals is None:     # all pointing down (no (N, 3) broadcast: ~7 µs a call)
+        cos_r = -np.einsum('mnk,k->mn', u, DOWN)
+    else:
+        normals = np.broadcast_to(np.asarray(receiver_normals, dtype=float), receivers.shape)
+        cos_r = -np.einsum('mnk,nk->mn', u, normals)
     return dist, cos_e, cos_r
 
 
