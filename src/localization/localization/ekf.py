@@ -24,7 +24,6 @@ from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from scipy.linalg import inv as _scipy_inv
 from scipy.stats import chi2
 
 from interfaces_py.planar import compose, mount_point, wrap_angle
@@ -70,9 +69,6 @@ def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
     h, J = _range_difference_rows(x, y, th, rows, np.asarray(ref_xyz, dtype=float).reshape(3),
                                   emitter_offset_xyz)
     return np.array(h), np.array(J).reshape(-1, 3)
-
-
-_EYE3 = np.eye(3)
 
 
 def predict_floats(x: tuple, P: tuple, inc: tuple, dt: float,
@@ -195,7 +191,7 @@ class PoseEKF:
         # same order (K = P·Hᵀ·S⁻¹, Joseph form), but on Python floats. filterpy spends ~60 µs
         # here on 3×3 / 1×1 numpy temporaries, linalg.inv of a 1×1 S and deepcopies (measured,
         # bench_localization.py); the fast path takes ~10 µs and equals it to 1e-12
-        # (tests/unit/test_ekf.py); predict too, the vector DPOA update keeps filterpy's calls.
+        # (tests/unit/test_ekf.py); predict and the vector DPOA update are written out too.
         if type(beacon_xy) is tuple and len(beacon_xy) == 2:
             bx, by = float(beacon_xy[0]), float(beacon_xy[1])
         else:
@@ -272,44 +268,109 @@ class PoseEKF:
         if ri.shape[0] != n or Rm.shape != (n, n):
             raise ValueError(f'update_range_differences: receivers_xyz ({ri.shape}), '
                              f'range_diffs ({d.shape}) and R ({Rm.shape}) disagree in size')
-        # A batch is a few rows: the checks and the model on Python floats, filterpy's update
-        # (Joseph form) as its numpy and scipy calls in its order, without the copies it keeps
-        # for inspection (range_difference_model, np.ix_ and the checks on arrays were ~100 µs
-        # of the ~120 µs a batch took); d² = νᵀ·S⁻¹·ν from the same S⁻¹.
+        # A batch is a few rows: filterpy's update (Joseph form) written out on Python floats,
+        # like update_bearing (numpy's and scipy's per-call cost on the 3 × N temporaries was
+        # most of the ~120 µs a batch took); S⁻¹ applied through S's Cholesky factor (S =
+        # J·P·Jᵀ + R is symmetric positive definite), to 1e-12 (tests/unit/test_ekf.py).
         dl = d.tolist()
         keep = [i for i, v in enumerate(dl) if math.isfinite(v)]
         if not keep:
             raise ValueError('update_range_differences: no finite range difference')
+        Rl = Rm.tolist()
         rows = ri.tolist()
         if len(keep) < n:
             dl = [dl[i] for i in keep]
             rows = [rows[i] for i in keep]
-            Rm = Rm[np.ix_(keep, keep)]
-        if not all(map(math.isfinite, Rm.ravel().tolist())):
+            Rl = [[Rl[i][j] for j in keep] for i in keep]
+        if not all(math.isfinite(v) for row in Rl for v in row):
             raise ValueError('update_range_differences: R must be finite')
         x, y, th = self._x
         h, J = _range_difference_rows(x, y, th, rows, ref_xyz, emitter_offset_xyz)
-        nu = np.array([di - hi for di, hi in zip(dl, h)])
-        dof = len(dl)
-        thr = chi2_threshold(self.gate_probability, dof) if gate is None else float(gate)
-        H = np.array(J)
-        P = np.array(self._P).reshape(3, 3)
-        PHT = np.dot(P, H.T)
-        S = np.dot(H, PHT) + Rm
-        try:
-            SI = _scipy_inv(S)
-        except np.linalg.LinAlgError:
-            return GateResult(False, math.inf, thr, dof, nu)
-        d2 = float(nu @ SI @ nu)
+        nu = [di - hi for di, hi in zip(dl, h)]
+        m = len(nu)
+        thr = chi2_threshold(self.gate_probability, m) if gate is None else float(gate)
+        innovation = np.array(nu)
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
+        PHT = [(p00 * j0 + p01 * j1 + p02 * j2, p10 * j0 + p11 * j1 + p12 * j2,
+                p20 * j0 + p21 * j1 + p22 * j2) for j0, j1, j2 in J]       # P·Jᵀ, by column
+        # S = J·P·Jᵀ + R = L·Lᵀ, row by row
+        L: list[list[float]] = []
+        for i, (ji0, ji1, ji2) in enumerate(J):
+            Li: list[float] = []
+            for j in range(i + 1):
+                a0, a1, a2 = PHT[j]
+                v = ji0 * a0 + ji1 * a1 + ji2 * a2 + Rl[i][j]
+                Lj = L[j] if j < i else Li
+                for k in range(j):
+                    v -= Li[k] * Lj[k]
+                if j < i:
+                    Li.append(v / Lj[j])
+                elif v > 0.0:
+                    Li.append(math.sqrt(v))
+                else:                               # S not positive definite
+                    return GateResult(False, math.inf, thr, m, innovation)
+            L.append(Li)
+        # Y = L⁻¹·[P·Jᵀ columns | ν] (forward), then X = L⁻ᵀ·Y = S⁻¹·[...]: X[i][:3] is row i
+        # of Kᵀ = S⁻¹·J·P, X[i][3] = (S⁻¹·ν)_i
+        Y: list[tuple] = []
+        for i, Li in enumerate(L):
+            b0, b1, b2 = PHT[i]
+            b3 = nu[i]
+            for k in range(i):
+                lk, yk = Li[k], Y[k]
+                b0, b1, b2, b3 = b0 - lk * yk[0], b1 - lk * yk[1], b2 - lk * yk[2], b3 - lk * yk[3]
+            di = Li[i]
+            Y.append((b0 / di, b1 / di, b2 / di, b3 / di))
+        d2 = sum([yi[3] * yi[3] for yi in Y])      # νᵀ·S⁻¹·ν = |L⁻¹·ν|²
         if not d2 <= thr:
-            return GateResult(False, d2, thr, dof, nu)
-        K = PHT.dot(SI)
-        dx0, dx1, dx2 = np.dot(K, nu).tolist()
-        I_KH = _EYE3 - np.dot(K, H)
-        P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(K, Rm).dot(K.T)
+            return GateResult(False, d2, thr, m, innovation)
+        X: list = [None] * m
+        for i in range(m - 1, -1, -1):
+            b0, b1, b2, b3 = Y[i]
+            for k in range(i + 1, m):
+                lk, xk = L[k][i], X[k]
+                b0, b1, b2, b3 = b0 - lk * xk[0], b1 - lk * xk[1], b2 - lk * xk[2], b3 - lk * xk[3]
+            di = L[i][i]
+            X[i] = (b0 / di, b1 / di, b2 / di, b3 / di)
+        # K = P·Jᵀ·S⁻¹ (3 × m, column i = X[i][:3]); x⁺ = x + K·ν; Joseph form
+        # P⁺ = (I − K·J)·P·(I − K·J)ᵀ + K·R·Kᵀ, the sums over the m pairs in one pass each
+        dx0 = dx1 = dx2 = 0.0
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0          # K·J
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0                            # K·R·Kᵀ
+        for (k0, k1, k2, _), (j0, j1, j2), nui, Ri in zip(X, J, nu, Rl):
+            dx0, dx1, dx2 = dx0 + k0 * nui, dx1 + k1 * nui, dx2 + k2 * nui
+            a00, a01, a02 = a00 + k0 * j0, a01 + k0 * j1, a02 + k0 * j2
+            a10, a11, a12 = a10 + k1 * j0, a11 + k1 * j1, a12 + k1 * j2
+            a20, a21, a22 = a20 + k2 * j0, a21 + k2 * j1, a22 + k2 * j2
+            t0 = t1 = t2 = 0.0                                             # (R·Kᵀ) row i
+            for r, xj in zip(Ri, X):
+                t0, t1, t2 = t0 + r * xj[0], t1 + r * xj[1], t2 + r * xj[2]
+            c00, c01, c02 = c00 + k0 * t0, c01 + k0 * t1, c02 + k0 * t2
+            c11, c12, c22 = c11 + k1 * t1, c12 + k1 * t2, c22 + k2 * t2
+        m00, m01, m02 = 1.0 - a00, -a01, -a02
+        m10, m11, m12 = -a10, 1.0 - a11, -a12
+        m20, m21, m22 = -a20, -a21, 1.0 - a22
+        # B = (I − K·J)·P
+        b00 = m00 * p00 + m01 * p10 + m02 * p20
+        b01 = m00 * p01 + m01 * p11 + m02 * p21
+        b02 = m00 * p02 + m01 * p12 + m02 * p22
+        b10 = m10 * p00 + m11 * p10 + m12 * p20
+        b11 = m10 * p01 + m11 * p11 + m12 * p21
+        b12 = m10 * p02 + m11 * p12 + m12 * p22
+        b20 = m20 * p00 + m21 * p10 + m22 * p20
+        b21 = m20 * p01 + m21 * p11 + m22 * p21
+        b22 = m20 * p02 + m21 * p12 + m22 * p22
+        self._P = (b00 * m00 + b01 * m01 + b02 * m02 + c00,
+                   b00 * m10 + b01 * m11 + b02 * m12 + c01,
+                   b00 * m20 + b01 * m21 + b02 * m22 + c02,
+                   b10 * m00 + b11 * m01 + b12 * m02 + c01,
+                   b10 * m10 + b11 * m11 + b12 * m12 + c11,
+                   b10 * m20 + b11 * m21 + b12 * m22 + c12,
+                   b20 * m00 + b21 * m01 + b22 * m02 + c02,
+                   b20 * m10 + b21 * m11 + b22 * m12 + c12,
+                   b20 * m20 + b21 * m21 + b22 * m22 + c22)
         self._x = (x + dx0, y + dx1, wrap_angle(th + dx2))
-        self._P = tuple(P.reshape(9).tolist())
-        return GateResult(True, d2, thr, dof, nu)
+        return GateResult(True, d2, thr, m, innovation)
 
 
 def _range_difference_rows(x: float, y: float, th: float, receivers: list, ref_xyz,
