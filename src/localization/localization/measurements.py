@@ -165,15 +165,16 @@ class LocalizationInputs:
     def known_receivers(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per row: does its receiver, does its reference match the known layout (id and
         position within receiver_tolerance_m)? All True when no layout is known."""
-        rx, ref = self._known_receivers(batch)
+        rx, ref = self._known_receivers(_columns(batch))
         return np.array(rx, dtype=bool), np.array(ref, dtype=bool)
 
-    def _known_receivers(self, batch: np.ndarray) -> tuple[list, list]:
-        """known_receivers as lists (a batch is a few rows: Python floats; the distance
-        √(dx² + dy² + dz²) summed in numpy's order)."""
+    def _known_receivers(self, c: dict) -> tuple[list, list]:
+        """known_receivers on a batch's columns (_columns; a batch is a few rows: Python floats;
+        the distance √(dx² + dy² + dz²) summed in numpy's order)."""
         layout = self.receiver_layout
+        n = len(c['receiver_id'])
         if layout is None:
-            return [True] * len(batch), [True] * len(batch)
+            return [True] * n, [True] * n
         tol = self.receiver_tolerance_m
 
         def match(ids, xs, ys, zs) -> list:
@@ -187,8 +188,6 @@ class LocalizationInputs:
                 out.append(math.sqrt(dx * dx + dy * dy + dz * dz) <= tol)
             return out
 
-        c = {f: batch[f].tolist() for f in ('receiver_id', 'reference_id', 'x', 'y', 'z',
-                                             'ref_x', 'ref_y', 'ref_z')}
         return (match(c['receiver_id'], c['x'], c['y'], c['z']),
                 match(c['reference_id'], c['ref_x'], c['ref_y'], c['ref_z']))
 
@@ -196,25 +195,27 @@ class LocalizationInputs:
         """One DPOA batch (finite values) stamped t0 [s], fused jointly with its covariance
         diag(own variances) + reference_variance·11ᵀ."""
         out = Outcome()
-        # a batch is a few rows: the record rules on Python lists (the same tests)
-        refs = sorted(set(batch['reference_id'].tolist()))
+        # a batch is a few rows: the record rules on its columns as Python lists (the same
+        # tests; numpy's per-call cost on four rows would dominate)
+        c = _columns(batch)
+        refs = sorted(set(c['reference_id']))
         if len(refs) != 1:
             out.drops.append(Drop('mixed_references', f'reference ids {refs}'))
             return out
         # Positions and differences a map can hold (without a receiver layout nothing else
         # bounds them, and the filter squares them).
-        coords = [batch[f].tolist() for f in ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z')]
+        coords = [c[f] for f in ('x', 'y', 'z', 'ref_x', 'ref_y', 'ref_z')]
         in_domain = [all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in row)
                      and abs(d) <= 2 * MAX_COORDINATE_M
-                     for row, d in zip(zip(*coords), batch['range_difference'].tolist())]
+                     for row, d in zip(zip(*coords), c['range_difference'])]
         if not all(in_domain):
             out.drops.append(Drop('invalid_record', f'position beyond ±{MAX_COORDINATE_M:g} m',
                                   in_domain.count(False)))
-            batch = batch[np.array(in_domain, dtype=bool)]
-            if len(batch) == 0:
+            c = _select(c, in_domain)
+            if not c['time']:
                 return out
-        rx_known, ref_known = self._known_receivers(batch)
-        rx_ids, ref_ids = batch['receiver_id'].tolist(), batch['reference_id'].tolist()
+        rx_known, ref_known = self._known_receivers(c)
+        rx_ids, ref_ids = c['receiver_id'], c['reference_id']
         self.consistency.add_receivers(t0, rx_ids + ref_ids[:1], rx_known + ref_known[:1])
         known = [a and b and i != r for a, b, i, r in zip(rx_known, ref_known, rx_ids, ref_ids)]
         if not all(known):
@@ -223,31 +224,41 @@ class LocalizationInputs:
             out.drops.append(Drop('unknown_receiver', f'receiver/reference ids {ids} not in the '
                                   f'layout or misplaced by > {self.receiver_tolerance_m:g} m',
                                   known.count(False)))
-            batch = batch[np.array(known, dtype=bool)]
-            if len(batch) == 0:
+            c = _select(c, known)
+            if not c['time']:
                 return out
-        var, ref_var = batch['variance'].tolist(), batch['reference_variance'].tolist()
+        var, ref_var = c['variance'], c['reference_variance']
         if any(v - r < 0 or r < 0 or v > MAX_VARIANCE or v < MIN_VARIANCE
                for v, r in zip(var, ref_var)):
             out.drops.append(Drop('invalid_variance', f'variance < reference_variance, or '
-                                  f'outside [{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(batch)))
+                                  f'outside [{MIN_VARIANCE:g}, {MAX_VARIANCE:g}]', len(var)))
             return out
-        times = batch['time']
-        if any(abs(x) > self.core.config.history_s for x in times.tolist()):
+        times = c['time']
+        if any(abs(x) > self.core.config.history_s for x in times):
             out.drops.append(Drop('invalid_record', f'time offset up to '
-                                  f'{float(np.max(np.abs(times))):.3g} s beyond '
-                                  f'history_length', len(batch)))
+                                  f'{max(map(abs, times)):.3g} s beyond '
+                                  f'history_length', len(times)))
             return out
-        t = t0 + float(np.mean(times))     # |time| bounded above: no overflow
+        t = t0 + sum(times) / len(times)     # |time| bounded above: no overflow
         old = self._too_old(t)
         if old is not None:
             out.drops.append(old)
             return out
-        ref = np.array([batch['ref_x'][0], batch['ref_y'][0], batch['ref_z'][0]])
-        receivers = np.column_stack([batch['x'], batch['y'], batch['z']])
-        result = self.core.add_range_differences(t, receivers, ref, batch['range_difference'],
-                                                 batch['variance'] - batch['reference_variance'],
-                                                 float(batch['reference_variance'][0]))
+        ref = (c['ref_x'][0], c['ref_y'][0], c['ref_z'][0])
+        receivers = list(zip(c['x'], c['y'], c['z']))
+        result = self.core.add_range_differences(t, receivers, ref, c['range_difference'],
+                                                 [v - r for v, r in zip(var, ref_var)],
+                                                 ref_var[0])
         self._feed_innovations()
         out.fix, out.fused = result.fix, True
         return out
+
+
+def _columns(batch: np.ndarray) -> dict[str, list]:
+    """A structured batch's columns as Python lists, by field name."""
+    return {f: batch[f].tolist() for f in batch.dtype.names}
+
+
+def _select(columns: dict[str, list], keep: list) -> dict[str, list]:
+    """The rows of ``columns`` where ``keep`` is True."""
+    return {f: [v for v, k in zip(col, keep) if k] for f, col in columns.items()}
