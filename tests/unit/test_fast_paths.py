@@ -746,7 +746,7 @@ def test_classify_group_equals_its_row_of_classify_groups(seed):
 
 
 # --------------------------------------------------------------------------------------------
-# localization.ekf: the DPOA update written out (filterpy's calls) against filterpy's update;
+# localization.ekf: the DPOA update written out (on floats) against filterpy's update;
 # FusionCore.pose's prediction on floats against the matrix products it replaced
 # --------------------------------------------------------------------------------------------
 
@@ -778,8 +778,11 @@ def test_range_difference_update_equals_filterpy(seed):
                    R=Q)
         ref.x[2, 0] = wrap_angle(float(ref.x[2, 0]))
         assert res.accepted
-        np.testing.assert_array_equal(ekf.x, ref.x.reshape(3))
-        np.testing.assert_array_equal(ekf.P, ref.P)
+        # the update on floats (S⁻¹ through its Cholesky factor, sums in another order) is
+        # filterpy's to the last bits, not bit for bit: 1e-12 relative
+        np.testing.assert_allclose(ekf.x, ref.x.reshape(3), rtol=1e-12, atol=0)
+        scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+        assert np.all(np.abs(ekf.P - ref.P) <= 1e-12 * scale)
 
 
 def test_pose_prediction_equals_the_matrix_form():
