@@ -157,3 +157,31 @@ def test_one_emitter_path_equals_the_vectorised_one(main_receiver):
                 a, b = np.atleast_1d(getattr(one, name)[0]), np.atleast_1d(getattr(ref, name)[0])
                 assert a.shape == b.shape and a.dtype == b.dtype, name
                 np.testing.assert_allclose(a, b, rtol=1e-12, atol=0, err_msg=name)
+
+
+def test_one_epoch_draw_equals_simulate_batch():
+    """draw_dpoa of one epoch (Python floats) gives dpoa.simulate_batch's DPOAs from the same
+    generator state, with and without a lagged truth and hardware errors: the same draws;
+    Python's and numpy's sin/cos/atan2 may differ in the last bit (1e-12 relative)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(11)
+    hw = replace(HW, gain_mismatch_delta_k=0.002, phase_offset_i_deg=0.3,
+                 phase_offset_q_deg=-0.2)
+    for cell in (ReceiverCell(HW, RECEIVERS), ReceiverCell(hw, RECEIVERS, main_receiver=4)):
+        for _ in range(200):
+            s = cell.evaluate([rng.uniform(-1, 4), rng.uniform(-1.5, 3.5), rng.uniform(0, 1)])
+            truth = None if rng.uniform() < 0.5 else \
+                s.range_difference_m + rng.normal(0.0, 0.01, s.range_difference_m.shape)
+            seed = int(rng.integers(1 << 30))
+            got = cell.draw_dpoa(s, np.random.default_rng(seed), truth)
+            k = cell.hw.metres_per_radian
+            tr = s.range_difference_m if truth is None else np.where(s.pair_mask, truth, np.nan)
+            want = dpoa.simulate_batch(np.where(s.pair_mask, tr / k, 0.0),
+                                       np.where(s.pair_mask, s.snr_eff_db, np.inf),
+                                       np.where(np.isfinite(s.snr_pll_db), s.snr_pll_db, np.inf),
+                                       cell.errors, np.random.default_rng(seed))
+            want = np.where(s.pair_mask, want, np.nan)
+            assert got.shape == want.shape
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)

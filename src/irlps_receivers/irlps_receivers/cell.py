@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from interfaces_py.planar import wrap_angle
+
 from . import dpoa
 from .coverage import check_main_receiver, choose_main
 from .frontend import FrontEnd
@@ -208,6 +210,8 @@ class ReceiverCell:
         ``true_range_difference_m`` (M, N) replaces the geometric range differences (e.g. after the
         F4 lag of a moving robot); noise levels come from ``state``.
         """
+        if state.pair_mask.shape[0] == 1:
+            return self._draw_dpoa_one(state, rng, true_range_difference_m)
         k = self.hw.metres_per_radian
         truth = state.range_difference_m if true_range_difference_m is None \
             else np.where(state.pair_mask, true_range_difference_m, np.nan)
@@ -216,6 +220,36 @@ class ReceiverCell:
         snr_pll = np.where(np.isfinite(state.snr_pll_db), state.snr_pll_db, np.inf)
         est = dpoa.simulate_batch(phase, snr, snr_pll, self.errors, rng)
         return np.where(state.pair_mask, est, np.nan)
+
+    def _draw_dpoa_one(self, state: LinkState, rng: np.random.Generator,
+                       true_range_difference_m: np.ndarray | None) -> np.ndarray:
+        """:meth:`draw_dpoa` of one epoch on Python floats: dpoa.simulate_batch's draws (the
+        same calls on the generator, so the same numbers) and eq. (14) pair by pair."""
+        pair = state.pair_mask[0].tolist()
+        k = self.hw.metres_per_radian
+        truth = (state.range_difference_m if true_range_difference_m is None
+                 else true_range_difference_m)[0].tolist()
+        snr = state.snr_eff_db[0].tolist()
+        snr_pll = float(state.snr_pll_db[0])
+        n = len(pair)
+        # channel noise σ_i = 1/sqrt(SNR_eff) (none off the pairs), the PLL's shared by the epoch
+        noise_i = rng.standard_normal((1, n))[0].tolist()
+        noise_q = rng.standard_normal((1, n))[0].tolist()
+        pll = float(rng.standard_normal((1, 1))[0, 0]) \
+            * (_pow10(-snr_pll / 20.0) if math.isfinite(snr_pll) else 0.0)
+        e = self.errors
+        gain, cal = 1.0 + e.delta_k, e.calibration_rad
+        out = []
+        for p, d, s, ni, nq in zip(pair, truth, snr, noise_i, noise_q):
+            if not p:
+                out.append(math.nan)
+                continue
+            sigma = _pow10(-s / 20.0)
+            arg = d / k + pll
+            num = gain * (math.sin(arg + e.offset_i_rad) + ni * sigma)             # eq. (14)
+            den = math.cos(arg + e.offset_q_rad) + nq * sigma                      # eq. (14)
+            out.append(wrap_angle(math.atan2(num, den) - cal))
+        return np.array([out])
 
 
 def _db(x: float) -> float:
