@@ -285,6 +285,22 @@ def test_pose_state_is_the_pose_function_and_its_rate(seed):
             assert st[3:] == pytest.approx(tuple((ahead - np.array(st[:3])) / eps), abs=2e-5)
 
 
+def test_window_search_grid_is_numpy_arange():
+    """find_windows' grid on floats (turret._arange) is np.arange's, value for value, over
+    chunk-like spans at counts up to 1e9 (hours of turning) and the degenerate lengths."""
+    from beams_sensor.turret import _arange
+
+    rng = np.random.default_rng(2500)
+    step = 62_400 / 64.0
+    for _ in range(20_000):
+        a = float(rng.uniform(-1e9, 1e9)) if rng.uniform() < 0.5 else float(rng.uniform(-1e4, 1e5))
+        b = a + float(rng.uniform(-1.0, 40.0)) * step
+        assert _arange(a, b, step) == np.arange(a, b, step).tolist()
+    for n in (0, 1, 2, 3):
+        assert _arange(10.0, 10.0 + n * step, step) == np.arange(10.0, 10.0 + n * step,
+                                                                 step).tolist()
+
+
 def test_find_windows_matches_the_finite_difference_newton():
     found = sum(_compare_find_windows(seed) for seed in range(60))
     assert found > 100          # the cases do have windows, rises and falls on both paths

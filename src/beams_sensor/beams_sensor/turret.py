@@ -561,13 +561,12 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
     T = timing.ticks_per_turn
     w_max = 2.0 * receiver.max_half_window_rad / (2 * math.pi) * T * 1.5
     step = T / 64.0
-    grid = np.arange(c_lo - w_max - step, c_hi + step, step)
+    grid = _arange(c_lo - w_max - step, c_hi + step, step)
     found = None
     if hasattr(pose, 'motion_bound') and hasattr(pose, 'state'):
-        found = _screened_crossings(pose, timing, mount, beacons, receiver, grid.tolist(), step,
-                                    c_lo)
+        found = _screened_crossings(pose, timing, mount, beacons, receiver, grid, step, c_lo)
     if found is None:
-        found = _grid_crossings(pose, timing, mount, beacons, receiver, grid, step)
+        found = _grid_crossings(pose, timing, mount, beacons, receiver, np.array(grid), step)
     b_idx, c = found
     if not b_idx:
         return []
@@ -580,6 +579,18 @@ def find_windows(beacons: Sequence[BeaconEmitter], pose, c_lo: float, c_hi: floa
                                  np.asarray(b_idx), np.asarray(c), c_lo, c_hi)
     out.sort(key=lambda w: w.rise_count)
     return out
+
+
+def _arange(start: float, stop: float, step: float) -> list[float]:
+    """np.arange(start, stop, step).tolist() on floats, value for value: numpy's length and its
+    fill (start, start + step, then start + i·(second − first)); a chunk's grid is a few dozen
+    counts, numpy's two calls cost more than the list."""
+    n = max(math.ceil((stop - start) / step), 0)
+    if n < 2:
+        return [start][:n]
+    second = start + step
+    d = second - start
+    return [start, second] + [start + i * d for i in range(2, n)]
 
 
 def _grid_crossings(pose, timing: TurretTiming, mount, beacons, receiver: ReceiverModel,
