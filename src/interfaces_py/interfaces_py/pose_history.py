@@ -318,4 +318,18 @@ class TwistPoseHistory(PoseHistory):
                     vx * c - vy * s, vx * s + vy * c, wz)
         if t <= ts[0]:
             return (*self._rows[0], 0.0, 0.0, 0.0)
-        return PoseHistory.state(self, t)
+        # PoseHistory.state's segment arithmetic (continuous θ: np.interp's) inlined: the
+        # turret's window search asks this for every grid count and Newton step
+        j = bisect.bisect_right(ts, t) - 1
+        if j > len(ts) - 2:
+            j = len(ts) - 2
+        (x0, y0, a0), (x1, y1, a1) = self._rows[j], self._rows[j + 1]
+        t0 = ts[j]
+        dt = ts[j + 1] - t0
+        rx, ry, ra = (x1 - x0) / dt, (y1 - y0) / dt, (a1 - a0) / dt
+        if t == t0:                                # at a sample: the sample itself
+            return x0, y0, a0, rx, ry, ra
+        if t == t1:
+            return x1, y1, a1, rx, ry, ra
+        u = t - t0
+        return rx * u + x0, ry * u + y0, ra * u + a0, rx, ry, ra
