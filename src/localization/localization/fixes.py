@@ -82,8 +82,8 @@ def revolution_fix(t_abs, ids, z, v, beacons: Mapping[int, tuple[float, float]],
     # robot had stood still, and a 3-bearing ToTal fix has no residual to reveal it.
     covered = t_ref - min(tl) == 0.0 or odometry.covers(min(tl), t_ref)
     if odometry:
-        od_ref, _ = odometry.at(t_ref)
-        od = np.array([odometry.at(t)[0] for t in tl])
+        od_ref, _ = odometry.at_floats(t_ref)
+        od = [odometry.at_floats(t)[0] for t in tl]
         offsets = bearing_ls.sensor_offsets(od, od_ref, turret_offset)
     else:
         offsets = np.broadcast_to(np.asarray(turret_offset, dtype=float), (len(z), 3))

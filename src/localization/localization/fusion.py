@@ -566,8 +566,8 @@ class FusionCore:
         """``self._odom.at(t)`` as (three floats, exact), remembered when exact."""
         out = self._odom_poses.get(t)
         if out is None:
-            p, exact = self._odom.at(t)
-            out = (tuple(p.tolist()), exact)
+            p, exact = self._odom.at_floats(t)
+            out = (tuple(p), exact)
             if exact:
                 if len(self._odom_poses) > 512:
                     self._odom_poses.clear()

@@ -52,19 +52,28 @@ class OdometryBuffer(PoseHistory):
     def at(self, t: float) -> tuple[np.ndarray, bool]:
         """Odometry pose at t: interpolated (exact=True), or extrapolated past the last sample
         at constant velocity for at most max_extrapolation_s (exact=False). Empty: zeros, False."""
+        p, exact = self.at_floats(t)
+        return np.array(p), exact
+
+    def at_floats(self, t: float) -> tuple[tuple[float, float, float], bool]:
+        """:meth:`at` as three floats (the filter's replay asks it at every measurement)."""
         ts = self._t
         if not ts:
-            return np.zeros(3), False
+            return (0.0, 0.0, 0.0), False
         if t <= ts[0]:
-            return np.array(self._rows[0]), True
+            return self._rows[0], True
         if t <= ts[-1]:
-            return np.array(PoseHistory.at(self, t)), True
+            return PoseHistory.at(self, t), True
+        return tuple(self._extrapolated(t).tolist()), False
+
+    def _extrapolated(self, t: float) -> np.ndarray:
+        ts = self._t
         last = np.array(self._rows[-1])
         if len(ts) < 2:
-            return last, False
+            return last
         dt_ext = min(t - ts[-1], self.max_extrapolation_s)
         vel = relative(np.array(self._rows[-2]), last) / (ts[-1] - ts[-2])
-        return compose(last, vel * dt_ext), False
+        return compose(last, vel * dt_ext)
 
     def covers(self, t_from: float, t_to: float) -> bool:
         """True when at() is backed by samples over [t_from, t_to]: no earlier than the first
