@@ -91,6 +91,13 @@ STATUSES = ('uninitialised', 'tracking', 'reinitialised', 'lost', 'dead_reckonin
 MAX_TIME_S = 2.0 ** 32
 
 
+def _float_list(a) -> list[float]:
+    """A 1-D sequence of numbers as a list of Python floats (a list without numpy)."""
+    if type(a) is list:
+        return [float(x) for x in a]
+    return np.asarray(a, dtype=float).reshape(-1).tolist()
+
+
 def _in_domain(*values) -> bool:
     return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in values)
 
@@ -262,19 +269,17 @@ class FusionCore:
         revolution completed by this call (None if none was). compute_fix: False skips the fix
         when the filter is tracking (it is always computed while uninitialised or lost)."""
         t0 = float(t0)
-        tm = np.asarray(times, dtype=float).reshape(-1)
-        ids = np.asarray(beacon_ids).reshape(-1)
-        z = np.asarray(bearings, dtype=float).reshape(-1)
-        v = np.asarray(variances, dtype=float).reshape(-1)
-        n = z.shape[0]
-        if not (tm.shape == ids.shape == v.shape == (n,)):
-            raise ValueError(f'add_bearings: times {tm.shape}, beacon_ids {ids.shape}, bearings '
-                             f'{z.shape} and variances {v.shape} must all have shape (N,)')
-        # a revolution's part is a bearing or two: Python floats from here (np.maximum's
-        # NaN-propagating floor written out)
+        # a revolution's part is a bearing or two: Python lists from here (lists of numbers as
+        # the input rules pass them skip numpy; np.maximum's NaN-propagating floor written out)
+        tm, z, v = (_float_list(a) for a in (times, bearings, variances))
+        ids = beacon_ids if type(beacon_ids) is list else \
+            np.asarray(beacon_ids).reshape(-1).tolist()
+        n = len(z)
+        if not (len(tm) == len(ids) == len(v) == n):
+            raise ValueError(f'add_bearings: times ({len(tm)}), beacon_ids ({len(ids)}), '
+                             f'bearings ({n}) and variances ({len(v)}) must all have shape (N,)')
         floor = self.config.bearing_variance_floor
-        tm, ids, z = tm.tolist(), ids.tolist(), z.tolist()
-        v = [x if not x < floor else floor for x in v.tolist()]
+        v = [x if not x < floor else floor for x in v]
         outcomes: list[str | None] = [None] * n
         usable = []
         beacons = self._beacons
