@@ -122,25 +122,67 @@ def chan_start(receivers, ref: int, range_diffs, z: float, cov=None) -> np.ndarr
 
 def _chan_start(r: np.ndarray, ref: int, d: np.ndarray, z: float, q: np.ndarray,
                 used: np.ndarray) -> np.ndarray:
-    """chan_start on the checked arguments (q: the used pairs' covariance)."""
-    r0 = r[ref]
-    ri = r[used]
-    di = d[used]
-    A = np.column_stack([-2.0 * (ri[:, 0] - r0[0]), -2.0 * (ri[:, 1] - r0[1]), -2.0 * di])
-    b = di * di - np.sum(ri * ri, axis=1) + float(r0 @ r0) + 2.0 * (ri[:, 2] - r0[2]) * z
-    W = np.linalg.inv(q)
-    theta = None
+    """chan_start on the checked arguments (q: the used pairs' covariance), on Python floats
+    (a few pairs: numpy's per-call cost was most of its ~100 µs); Chan's weight (B·Q·B)⁻¹ as
+    B⁻¹·Q⁻¹·B⁻¹ (B diagonal)."""
+    r0x, r0y, r0z = r[ref].tolist()
+    rows, dl = r[used].tolist(), d[used].tolist()
+    A = [(-2.0 * (x - r0x), -2.0 * (y - r0y), -2.0 * di) for (x, y, _), di in zip(rows, dl)]
+    rr0 = r0x * r0x + r0y * r0y + r0z * r0z
+    b = [di * di - (x * x + y * y + zi * zi) + rr0 + 2.0 * (zi - r0z) * z
+         for (x, y, zi), di in zip(rows, dl)]
+    qi = np.linalg.inv(q).tolist()
+    W = qi
+    theta = (0.0, 0.0, 0.0)
     for _ in range(2):  # pass 1: W = Q⁻¹; pass 2: Chan's W = (B Q B)⁻¹ with B from pass 1
-        N = A.T @ W @ A
-        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
-            raise SingularGeometryError('TDOA closed-form start: singular receiver geometry '
-                                        '(receivers collinear in the plane?)')
-        theta = np.linalg.solve(N, A.T @ W @ b)
-        p = np.array([theta[0], theta[1], z])
-        rho = np.linalg.norm(p[None, :] - ri, axis=1)
-        B = np.diag(np.maximum(rho, 1e-9))
-        W = np.linalg.inv(B @ q @ B)
-    return theta[:2]
+        WA = [[sum([w * a[c] for w, a in zip(row, A)]) for c in range(3)] for row in W]
+        N = [sum([a[i] * u[j] for a, u in zip(A, WA)]) for i, j in _UPPER3]   # Aᵀ·W·A
+        Wb = [sum([w * bi for w, bi in zip(row, b)]) for row in W]
+        g = [sum([a[i] * u for a, u in zip(A, Wb)]) for i in range(3)]        # Aᵀ·W·b
+        theta = _solve_normal3(N, g, 'TDOA closed-form start: singular receiver geometry '
+                                     '(receivers collinear in the plane?)')
+        B = [max(math.sqrt((theta[0] - x) ** 2 + (theta[1] - y) ** 2 + (z - zi) ** 2), 1e-9)
+             for x, y, zi in rows]
+        W = [[w / (bi * bj) for w, bj in zip(row, B)] for row, bi in zip(qi, B)]
+    return np.array(theta[:2])
+
+
+_UPPER3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+# A symmetric positive semi-definite 3 × 3 N with trace T and determinant det > 0 has
+# cond₂(N) ≤ T³ / (4·det) (λmax ≤ T, λmax·λmid ≤ T²/4): below 1e12 the singularity test cannot
+# fail and numpy's SVD is not needed (as bearing_ls._factor does with its bound).
+_COND_LIMIT = 1e12
+
+
+def _solve_normal3(n6: list, g: list, message: str) -> tuple[float, float, float]:
+    """N⁻¹·g for the normal matrix N (its upper triangle a00, a01, a02, a11, a12, a22): by
+    Cholesky where the bound proves cond₂(N) ≤ 1e12, else numpy decides (cond > 1e12 or not
+    finite: SingularGeometryError(message)) and solves."""
+    a00, a01, a02, a11, a12, a22 = n6
+    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+           + a02 * (a01 * a12 - a11 * a02))
+    tr = a00 + a11 + a22
+    if det > 0.0 and math.isfinite(tr) and tr * tr * tr <= 4.0 * _COND_LIMIT * det:
+        l00 = math.sqrt(a00)
+        l10, l20 = a01 / l00, a02 / l00
+        d11 = a11 - l10 * l10
+        if d11 > 0.0:
+            l11 = math.sqrt(d11)
+            l21 = (a12 - l20 * l10) / l11
+            d22 = a22 - l20 * l20 - l21 * l21
+            if d22 > 0.0:
+                l22 = math.sqrt(d22)
+                y0 = g[0] / l00
+                y1 = (g[1] - l10 * y0) / l11
+                y2 = (g[2] - l20 * y0 - l21 * y1) / l22
+                x2 = y2 / l22
+                x1 = (y1 - l21 * x2) / l11
+                return (y0 - l10 * x1 - l20 * x2) / l00, x1, x2
+    N = np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]])
+    if not np.all(np.isfinite(N)) or np.linalg.cond(N) > _COND_LIMIT:
+        raise SingularGeometryError(message)
+    x0, x1, x2 = np.linalg.solve(N, np.array(g)).tolist()
+    return x0, x1, x2
 
 
 def _model(xy, z, r, ref, used):
