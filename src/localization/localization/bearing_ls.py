@@ -116,7 +116,9 @@ def _validate(beacons, bearings, variances, offsets):
         raise ValueError(f'bearings must have shape ({n},) [rad], got {z.shape}')
     if n < 3:
         raise ValueError(f'bearings: need at least 3 bearings to beacons, got {n}')
-    v = np.broadcast_to(np.asarray(variances, dtype=float), (n,)).astype(float)
+    v = np.asarray(variances, dtype=float)
+    if v.shape != (n,):                  # (a fix's own (N,) variances need no broadcast)
+        v = np.broadcast_to(v, (n,)).astype(float)
     # (a fix is a few bearings: the value checks on Python floats)
     if not all(math.isfinite(x) and x > 0.0 for x in v.tolist()):
         raise ValueError('variances must be finite and > 0 [rad²]')
@@ -126,7 +128,8 @@ def _validate(beacons, bearings, variances, offsets):
         o = np.asarray(offsets, dtype=float)
         if o.shape not in ((3,), (n, 3)):
             raise ValueError(f'offsets must have shape (3,) or ({n}, 3), got {o.shape}')
-        o = np.broadcast_to(o, (n, 3))
+        if o.shape != (n, 3):
+            o = np.broadcast_to(o, (n, 3))
     if not (all(math.isfinite(x) for x in b.reshape(-1).tolist())
             and all(math.isfinite(x) for x in z.tolist())
             and all(math.isfinite(x) for x in o.reshape(-1).tolist())):
@@ -196,8 +199,8 @@ class _Model:
     this is 5-10x faster than numpy arrays of N (per-call overhead dominates there)."""
 
     def __init__(self, b: np.ndarray, z: np.ndarray, w: np.ndarray, o: np.ndarray) -> None:
-        self.rows = list(zip(b[:, 0].tolist(), b[:, 1].tolist(), o[:, 0].tolist(),
-                             o[:, 1].tolist(), o[:, 2].tolist(), z.tolist(), w.tolist()))
+        self.rows = [(bx, by, ox, oy, oth, zi, wi) for (bx, by), (ox, oy, oth), zi, wi
+                     in zip(b.tolist(), o.tolist(), z.tolist(), w.tolist())]
 
     def at(self, x: float, y: float, th: float):
         """(cost Σ w·r², residuals r, normal matrix JᵀWJ as (a00, a01, a02, a11, a12, a22),
