@@ -993,9 +993,12 @@ def _gate_code_row(b: BeaconEmitter, ws: list, timing: TurretTiming, starts: lis
             continue
         scale = (cf - cr) / (f0 - r0)
         for q in range(first, first + n):
-            q = min(q, last)
-            starts.append(cr + (max(S[q], r0) - r0) * scale)
-            ends.append(cr + (min(E[q], f0) - r0) * scale)
+            # min(q, last), max(S[q], r0), min(E[q], f0) as comparisons (a few per burst)
+            if q > last:
+                q = last
+            s, e = S[q], E[q]
+            starts.append(cr + ((r0 if r0 > s else s) - r0) * scale)
+            ends.append(cr + ((f0 if f0 < e else e) - r0) * scale)
 
 
 @functools.lru_cache(maxsize=256)
