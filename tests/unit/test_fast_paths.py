@@ -285,6 +285,22 @@ def test_pose_state_is_the_pose_function_and_its_rate(seed):
             assert st[3:] == pytest.approx(tuple((ahead - np.array(st[:3])) / eps), abs=2e-5)
 
 
+def test_window_search_grid_is_numpy_arange():
+    """find_windows' grid on floats (turret._arange) is np.arange's, value for value, over
+    chunk-like spans at counts up to 1e9 (hours of turning) and the degenerate lengths."""
+    from beams_sensor.turret import _arange
+
+    rng = np.random.default_rng(2500)
+    step = 62_400 / 64.0
+    for _ in range(20_000):
+        a = float(rng.uniform(-1e9, 1e9)) if rng.uniform() < 0.5 else float(rng.uniform(-1e4, 1e5))
+        b = a + float(rng.uniform(-1.0, 40.0)) * step
+        assert _arange(a, b, step) == np.arange(a, b, step).tolist()
+    for n in (0, 1, 2, 3):
+        assert _arange(10.0, 10.0 + n * step, step) == np.arange(10.0, 10.0 + n * step,
+                                                                 step).tolist()
+
+
 def test_find_windows_matches_the_finite_difference_newton():
     found = sum(_compare_find_windows(seed) for seed in range(60))
     assert found > 100          # the cases do have windows, rises and falls on both paths
@@ -746,7 +762,7 @@ def test_classify_group_equals_its_row_of_classify_groups(seed):
 
 
 # --------------------------------------------------------------------------------------------
-# localization.ekf: the DPOA update written out (filterpy's calls) against filterpy's update;
+# localization.ekf: the DPOA update written out (on floats) against filterpy's update;
 # FusionCore.pose's prediction on floats against the matrix products it replaced
 # --------------------------------------------------------------------------------------------
 
@@ -778,8 +794,11 @@ def test_range_difference_update_equals_filterpy(seed):
                    R=Q)
         ref.x[2, 0] = wrap_angle(float(ref.x[2, 0]))
         assert res.accepted
-        np.testing.assert_array_equal(ekf.x, ref.x.reshape(3))
-        np.testing.assert_array_equal(ekf.P, ref.P)
+        # the update on floats (S⁻¹ through its Cholesky factor, sums in another order) is
+        # filterpy's to the last bits, not bit for bit: 1e-12 relative
+        np.testing.assert_allclose(ekf.x, ref.x.reshape(3), rtol=1e-12, atol=0)
+        scale = np.sqrt(np.outer(np.diag(ref.P), np.diag(ref.P)))
+        assert np.all(np.abs(ekf.P - ref.P) <= 1e-12 * scale)
 
 
 def test_pose_prediction_equals_the_matrix_form():
@@ -1171,8 +1190,10 @@ def test_dpoa_records_and_ranges_equal_the_previous_forms():
         e = np.array([rng.uniform(-1, 4), rng.uniform(-1, 3), rng.uniform(0.2, 0.6)])
         state = cell.evaluate(e)
         diff = cell.receivers[None, :, :] - state.emitters[:, None, :]
-        np.testing.assert_array_equal(state.ranges_m,
-                                      np.sqrt(np.einsum('mnk,mnk->mn', diff, diff)))
+        # one emitter: evaluate sums dx² + dy² + dz² on Python floats, einsum in its own
+        # (vectorised) order: equal to the last bit or two
+        np.testing.assert_allclose(state.ranges_m, np.sqrt(np.einsum('mnk,mnk->mn', diff, diff)),
+                                   rtol=1e-15, atol=0)
         est = rng.normal(0.0, 0.1, cell.n)
         got = dpoa_records(cell, state, est, ids, 0.025)
         pairs = np.flatnonzero(state.pair_mask[0])

@@ -1,5 +1,5 @@
 """Extended Kalman filter on the planar pose (x, y, θ) in `map`, built on filterpy 2.0.0 (predict and
-the bearing update, the hot path, are filterpy's equations hand-written on floats: see predict).
+the updates, the hot path, are filterpy's equations hand-written on floats: see predict).
 
 - predict: from a body-frame odometry increment u = (dx, dy, dθ) (motion.relative of two odometry
   poses): x⁺ = x ⊕ u, P⁺ = F·P·Fᵀ + G·Σ_u·Gᵀ with Σ_u from motion.OdometryNoise (motion-
@@ -24,7 +24,6 @@ from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from scipy.linalg import inv as _scipy_inv
 from scipy.stats import chi2
 
 from interfaces_py.planar import compose, mount_point, wrap_angle
@@ -65,27 +64,11 @@ def range_difference_model(pose, receivers_xyz, ref_xyz, emitter_offset_xyz):
     """Predicted range differences (N,) [m] and Jacobian (N, 3) w.r.t. pose (x, y, θ).
 
     The emitter is at (x, y, 0) + (R(θ)·(o_x, o_y), o_z) in map (base_link on the floor, z = 0)."""
-    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    ox, oy, oz = (float(v) for v in emitter_offset_xyz)
-    ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
-    e = np.array([ex, ey, oz])
-    de_dth = np.array([dex, dey])
-    ri = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3)
-    r0 = np.asarray(ref_xyz, dtype=float).reshape(3)
-    vi = e[None, :] - ri
-    v0 = e - r0
-    rho_i = np.linalg.norm(vi, axis=1)
-    rho_0 = float(np.linalg.norm(v0))
-    if rho_0 == 0.0 or np.any(rho_i == 0.0):
-        raise ValueError('range differences: the emitter is at a receiver position')
-    g = vi[:, :2] / rho_i[:, None] - v0[None, :2] / rho_0  # ∂h/∂e_xy
-    J = np.empty((ri.shape[0], 3))
-    J[:, :2] = g
-    J[:, 2] = g @ de_dth
-    return rho_i - rho_0, J
-
-
-_EYE3 = np.eye(3)
+    x, y, th = (float(v) for v in np.asarray(pose, dtype=float).reshape(-1)[:3])
+    rows = np.asarray(receivers_xyz, dtype=float).reshape(-1, 3).tolist()
+    h, J = _range_difference_rows(x, y, th, rows, np.asarray(ref_xyz, dtype=float).reshape(3),
+                                  emitter_offset_xyz)
+    return np.array(h), np.array(J).reshape(-1, 3)
 
 
 def predict_floats(x: tuple, P: tuple, inc: tuple, dt: float,
@@ -197,16 +180,6 @@ class PoseEKF:
         self._x, self._P = predict_floats(self._x, self._P, (u0, u1, u2), dt, self.noise)
 
     # ---- updates -----------------------------------------------------------------------------
-    def _gate(self, nu, H, R, gate, P):
-        S = H @ P @ H.T + R
-        try:
-            d2 = float(nu @ np.linalg.solve(S, nu))
-        except np.linalg.LinAlgError:
-            d2 = math.inf
-        dof = nu.shape[0]
-        thr = chi2_threshold(self.gate_probability, dof) if gate is None else float(gate)
-        return d2, thr, dof
-
     def update_bearing(self, beacon_xy, bearing: float, variance: float,
                        turret_offset=(0.0, 0.0, 0.0), gate: float | None = None) -> GateResult:
         """Fuse one bearing [rad] (counter-clockwise from the turret x axis) to the beacon at
@@ -218,7 +191,7 @@ class PoseEKF:
         # same order (K = P·Hᵀ·S⁻¹, Joseph form), but on Python floats. filterpy spends ~60 µs
         # here on 3×3 / 1×1 numpy temporaries, linalg.inv of a 1×1 S and deepcopies (measured,
         # bench_localization.py); the fast path takes ~10 µs and equals it to 1e-12
-        # (tests/unit/test_ekf.py). predict and the vector DPOA update keep filterpy.
+        # (tests/unit/test_ekf.py); predict and the vector DPOA update are written out too.
         if type(beacon_xy) is tuple and len(beacon_xy) == 2:
             bx, by = float(beacon_xy[0]), float(beacon_xy[1])
         else:
@@ -295,29 +268,130 @@ class PoseEKF:
         if ri.shape[0] != n or Rm.shape != (n, n):
             raise ValueError(f'update_range_differences: receivers_xyz ({ri.shape}), '
                              f'range_diffs ({d.shape}) and R ({Rm.shape}) disagree in size')
-        keep = np.isfinite(d)
-        if not keep.any():
+        # A batch is a few rows: filterpy's update (Joseph form) written out on Python floats,
+        # like update_bearing (numpy's and scipy's per-call cost on the 3 × N temporaries was
+        # most of the ~120 µs a batch took); S⁻¹ applied through S's Cholesky factor (S =
+        # J·P·Jᵀ + R is symmetric positive definite), to 1e-12 (tests/unit/test_ekf.py).
+        dl = d.tolist()
+        keep = [i for i, v in enumerate(dl) if math.isfinite(v)]
+        if not keep:
             raise ValueError('update_range_differences: no finite range difference')
-        if not keep.all():
-            d, ri, Rm = d[keep], ri[keep], Rm[np.ix_(keep, keep)]
-        if not np.all(np.isfinite(Rm)):
+        Rl = Rm.tolist()
+        rows = ri.tolist()
+        if len(keep) < n:
+            dl = [dl[i] for i in keep]
+            rows = [rows[i] for i in keep]
+            Rl = [[Rl[i][j] for j in keep] for i in keep]
+        if not all(math.isfinite(v) for row in Rl for v in row):
             raise ValueError('update_range_differences: R must be finite')
-        h, J = range_difference_model(self._x, ri, ref_xyz, emitter_offset_xyz)
-        nu = d - h
-        P = self.P
-        d2, thr, dof = self._gate(nu, J, Rm, gate, P)
+        x, y, th = self._x
+        h, J = _range_difference_rows(x, y, th, rows, ref_xyz, emitter_offset_xyz)
+        nu = [di - hi for di, hi in zip(dl, h)]
+        m = len(nu)
+        thr = chi2_threshold(self.gate_probability, m) if gate is None else float(gate)
+        innovation = np.array(nu)
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
+        PHT = [(p00 * j0 + p01 * j1 + p02 * j2, p10 * j0 + p11 * j1 + p12 * j2,
+                p20 * j0 + p21 * j1 + p22 * j2) for j0, j1, j2 in J]       # P·Jᵀ, by column
+        # S = J·P·Jᵀ + R = L·Lᵀ, row by row
+        L: list[list[float]] = []
+        for i, (ji0, ji1, ji2) in enumerate(J):
+            Li: list[float] = []
+            for j in range(i + 1):
+                a0, a1, a2 = PHT[j]
+                v = ji0 * a0 + ji1 * a1 + ji2 * a2 + Rl[i][j]
+                Lj = L[j] if j < i else Li
+                for k in range(j):
+                    v -= Li[k] * Lj[k]
+                if j < i:
+                    Li.append(v / Lj[j])
+                elif v > 0.0:
+                    Li.append(math.sqrt(v))
+                else:                               # S not positive definite
+                    return GateResult(False, math.inf, thr, m, innovation)
+            L.append(Li)
+        # Y = L⁻¹·[P·Jᵀ columns | ν] (forward), then X = L⁻ᵀ·Y = S⁻¹·[...]: X[i][:3] is row i
+        # of Kᵀ = S⁻¹·J·P, X[i][3] = (S⁻¹·ν)_i
+        Y: list[tuple] = []
+        for i, Li in enumerate(L):
+            b0, b1, b2 = PHT[i]
+            b3 = nu[i]
+            for k in range(i):
+                lk, yk = Li[k], Y[k]
+                b0, b1, b2, b3 = b0 - lk * yk[0], b1 - lk * yk[1], b2 - lk * yk[2], b3 - lk * yk[3]
+            di = Li[i]
+            Y.append((b0 / di, b1 / di, b2 / di, b3 / di))
+        d2 = sum([yi[3] * yi[3] for yi in Y])      # νᵀ·S⁻¹·ν = |L⁻¹·ν|²
         if not d2 <= thr:
-            return GateResult(False, d2, thr, dof, nu)
-        # filterpy's ExtendedKalmanFilter.update (Joseph form), its numpy and scipy calls in its
-        # order, without the copies it keeps for inspection
-        x = np.array(self._x).reshape(3, 1)
-        PHT = np.dot(P, J.T)
-        S = np.dot(J, PHT) + Rm
-        K = PHT.dot(_scipy_inv(S))
-        x = x + np.dot(K, np.subtract(d.reshape(-1, 1), h.reshape(-1, 1)))
-        I_KH = _EYE3 - np.dot(K, J)
-        P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(K, Rm).dot(K.T)
-        x0, x1, x2 = x.reshape(3).tolist()
-        self._x = (x0, x1, wrap_angle(x2))
-        self._P = tuple(P.reshape(9).tolist())
-        return GateResult(True, d2, thr, dof, nu)
+            return GateResult(False, d2, thr, m, innovation)
+        X: list = [None] * m
+        for i in range(m - 1, -1, -1):
+            b0, b1, b2, b3 = Y[i]
+            for k in range(i + 1, m):
+                lk, xk = L[k][i], X[k]
+                b0, b1, b2, b3 = b0 - lk * xk[0], b1 - lk * xk[1], b2 - lk * xk[2], b3 - lk * xk[3]
+            di = L[i][i]
+            X[i] = (b0 / di, b1 / di, b2 / di, b3 / di)
+        # K = P·Jᵀ·S⁻¹ (3 × m, column i = X[i][:3]); x⁺ = x + K·ν; Joseph form
+        # P⁺ = (I − K·J)·P·(I − K·J)ᵀ + K·R·Kᵀ, the sums over the m pairs in one pass each
+        dx0 = dx1 = dx2 = 0.0
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0          # K·J
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0                            # K·R·Kᵀ
+        for (k0, k1, k2, _), (j0, j1, j2), nui, Ri in zip(X, J, nu, Rl):
+            dx0, dx1, dx2 = dx0 + k0 * nui, dx1 + k1 * nui, dx2 + k2 * nui
+            a00, a01, a02 = a00 + k0 * j0, a01 + k0 * j1, a02 + k0 * j2
+            a10, a11, a12 = a10 + k1 * j0, a11 + k1 * j1, a12 + k1 * j2
+            a20, a21, a22 = a20 + k2 * j0, a21 + k2 * j1, a22 + k2 * j2
+            t0 = t1 = t2 = 0.0                                             # (R·Kᵀ) row i
+            for r, xj in zip(Ri, X):
+                t0, t1, t2 = t0 + r * xj[0], t1 + r * xj[1], t2 + r * xj[2]
+            c00, c01, c02 = c00 + k0 * t0, c01 + k0 * t1, c02 + k0 * t2
+            c11, c12, c22 = c11 + k1 * t1, c12 + k1 * t2, c22 + k2 * t2
+        m00, m01, m02 = 1.0 - a00, -a01, -a02
+        m10, m11, m12 = -a10, 1.0 - a11, -a12
+        m20, m21, m22 = -a20, -a21, 1.0 - a22
+        # B = (I − K·J)·P
+        b00 = m00 * p00 + m01 * p10 + m02 * p20
+        b01 = m00 * p01 + m01 * p11 + m02 * p21
+        b02 = m00 * p02 + m01 * p12 + m02 * p22
+        b10 = m10 * p00 + m11 * p10 + m12 * p20
+        b11 = m10 * p01 + m11 * p11 + m12 * p21
+        b12 = m10 * p02 + m11 * p12 + m12 * p22
+        b20 = m20 * p00 + m21 * p10 + m22 * p20
+        b21 = m20 * p01 + m21 * p11 + m22 * p21
+        b22 = m20 * p02 + m21 * p12 + m22 * p22
+        self._P = (b00 * m00 + b01 * m01 + b02 * m02 + c00,
+                   b00 * m10 + b01 * m11 + b02 * m12 + c01,
+                   b00 * m20 + b01 * m21 + b02 * m22 + c02,
+                   b10 * m00 + b11 * m01 + b12 * m02 + c01,
+                   b10 * m10 + b11 * m11 + b12 * m12 + c11,
+                   b10 * m20 + b11 * m21 + b12 * m22 + c12,
+                   b20 * m00 + b21 * m01 + b22 * m02 + c02,
+                   b20 * m10 + b21 * m11 + b22 * m12 + c12,
+                   b20 * m20 + b21 * m21 + b22 * m22 + c22)
+        self._x = (x + dx0, y + dx1, wrap_angle(th + dx2))
+        return GateResult(True, d2, thr, m, innovation)
+
+
+def _range_difference_rows(x: float, y: float, th: float, receivers: list, ref_xyz,
+                           emitter_offset_xyz) -> tuple[list, list]:
+    """range_difference_model on floats: (h, J rows) for receivers [[x, y, z], ...] (a batch
+    is a few rows: on lists)."""
+    ox, oy, oz = (float(v) for v in emitter_offset_xyz)
+    r0x, r0y, r0z = (float(v) for v in ref_xyz)
+    ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
+    ax, ay, az = ex - r0x, ey - r0y, oz - r0z
+    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
+    if rho_0 == 0.0:
+        raise ValueError('range differences: the emitter is at a receiver position')
+    g0x, g0y = ax / rho_0, ay / rho_0
+    h, J = [], []
+    for rx, ry, rz in receivers:
+        bx, by, bz = ex - rx, ey - ry, oz - rz
+        rho = math.sqrt(bx * bx + by * by + bz * bz)
+        if rho == 0.0:
+            raise ValueError('range differences: the emitter is at a receiver position')
+        j0, j1 = bx / rho - g0x, by / rho - g0y              # ∂h/∂e_xy
+        h.append(rho - rho_0)
+        J.append((j0, j1, j0 * dex + j1 * dey))
+    return h, J

@@ -19,6 +19,7 @@ the paper positions the emitter "by nonlinear least squares (Gauss–Newton)". H
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,40 +115,117 @@ def chan_start(receivers, ref: int, range_diffs, z: float, cov=None) -> np.ndarr
     Raises SingularGeometryError if the linear system is rank deficient."""
     r, ref, d, z, used = _check(receivers, ref, range_diffs, z)
     q = _pair_covariance(cov, r.shape[0], ref, used)
-    m = used.size
     if q is None:
-        q = np.eye(m) + np.ones((m, m))
-    r0 = r[ref]
-    ri = r[used]
-    di = d[used]
-    A = np.column_stack([-2.0 * (ri[:, 0] - r0[0]), -2.0 * (ri[:, 1] - r0[1]), -2.0 * di])
-    b = di * di - np.sum(ri * ri, axis=1) + float(r0 @ r0) + 2.0 * (ri[:, 2] - r0[2]) * z
-    W = np.linalg.inv(q)
-    theta = None
+        q = np.eye(used.size) + np.ones((used.size, used.size))
+    return _chan_start(r, ref, d, z, q, used)
+
+
+def _chan_start(r: np.ndarray, ref: int, d: np.ndarray, z: float, q: np.ndarray,
+                used: np.ndarray) -> np.ndarray:
+    """chan_start on the checked arguments (q: the used pairs' covariance), on Python floats
+    (a few pairs: numpy's per-call cost was most of its ~100 µs); Chan's weight (B·Q·B)⁻¹ as
+    B⁻¹·Q⁻¹·B⁻¹ (B diagonal)."""
+    r0x, r0y, r0z = r[ref].tolist()
+    rows, dl = r[used].tolist(), d[used].tolist()
+    A = [(-2.0 * (x - r0x), -2.0 * (y - r0y), -2.0 * di) for (x, y, _), di in zip(rows, dl)]
+    rr0 = r0x * r0x + r0y * r0y + r0z * r0z
+    b = [di * di - (x * x + y * y + zi * zi) + rr0 + 2.0 * (zi - r0z) * z
+         for (x, y, zi), di in zip(rows, dl)]
+    qi = np.linalg.inv(q).tolist()
+    W = qi
+    theta = (0.0, 0.0, 0.0)
     for _ in range(2):  # pass 1: W = Q⁻¹; pass 2: Chan's W = (B Q B)⁻¹ with B from pass 1
-        N = A.T @ W @ A
-        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
-            raise SingularGeometryError('TDOA closed-form start: singular receiver geometry '
-                                        '(receivers collinear in the plane?)')
-        theta = np.linalg.solve(N, A.T @ W @ b)
-        p = np.array([theta[0], theta[1], z])
-        rho = np.linalg.norm(p[None, :] - ri, axis=1)
-        B = np.diag(np.maximum(rho, 1e-9))
-        W = np.linalg.inv(B @ q @ B)
-    return theta[:2]
+        WA = [[sum([w * a[c] for w, a in zip(row, A)]) for c in range(3)] for row in W]
+        N = [sum([a[i] * u[j] for a, u in zip(A, WA)]) for i, j in _UPPER3]   # Aᵀ·W·A
+        Wb = [sum([w * bi for w, bi in zip(row, b)]) for row in W]
+        g = [sum([a[i] * u for a, u in zip(A, Wb)]) for i in range(3)]        # Aᵀ·W·b
+        theta = _solve_normal3(N, g, 'TDOA closed-form start: singular receiver geometry '
+                                     '(receivers collinear in the plane?)')
+        B = [max(math.sqrt((theta[0] - x) ** 2 + (theta[1] - y) ** 2 + (z - zi) ** 2), 1e-9)
+             for x, y, zi in rows]
+        W = [[w / (bi * bj) for w, bj in zip(row, B)] for row, bi in zip(qi, B)]
+    return np.array(theta[:2])
+
+
+_UPPER3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+# A symmetric positive semi-definite 3 × 3 N with trace T and determinant det > 0 has
+# cond₂(N) ≤ T³ / (4·det) (λmax ≤ T, λmax·λmid ≤ T²/4): below 1e12 the singularity test cannot
+# fail and numpy's SVD is not needed (as bearing_ls._factor does with its bound).
+_COND_LIMIT = 1e12
+
+
+def _solve_normal3(n6: list, g: list, message: str) -> tuple[float, float, float]:
+    """N⁻¹·g for the normal matrix N (its upper triangle a00, a01, a02, a11, a12, a22): by
+    Cholesky where the bound proves cond₂(N) ≤ 1e12, else numpy decides (cond > 1e12 or not
+    finite: SingularGeometryError(message)) and solves."""
+    a00, a01, a02, a11, a12, a22 = n6
+    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+           + a02 * (a01 * a12 - a11 * a02))
+    tr = a00 + a11 + a22
+    if det > 0.0 and math.isfinite(tr) and tr * tr * tr <= 4.0 * _COND_LIMIT * det:
+        l00 = math.sqrt(a00)
+        l10, l20 = a01 / l00, a02 / l00
+        d11 = a11 - l10 * l10
+        if d11 > 0.0:
+            l11 = math.sqrt(d11)
+            l21 = (a12 - l20 * l10) / l11
+            d22 = a22 - l20 * l20 - l21 * l21
+            if d22 > 0.0:
+                l22 = math.sqrt(d22)
+                y0 = g[0] / l00
+                y1 = (g[1] - l10 * y0) / l11
+                y2 = (g[2] - l20 * y0 - l21 * y1) / l22
+                x2 = y2 / l22
+                x1 = (y1 - l21 * x2) / l11
+                return (y0 - l10 * x1 - l20 * x2) / l00, x1, x2
+    N = np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]])
+    if not np.all(np.isfinite(N)) or np.linalg.cond(N) > _COND_LIMIT:
+        raise SingularGeometryError(message)
+    x0, x1, x2 = np.linalg.solve(N, np.array(g)).tolist()
+    return x0, x1, x2
 
 
 def _model(xy, z, r, ref, used):
-    p = np.array([xy[0], xy[1], z])
-    e_i = p[None, :] - r[used]
-    e_0 = p - r[ref]
-    rho_i = np.linalg.norm(e_i, axis=1)
-    rho_0 = float(np.linalg.norm(e_0))
-    if rho_0 == 0.0 or np.any(rho_i == 0.0):
+    h, J = _model_floats(float(xy[0]), float(xy[1]), float(z), r[used].tolist(),
+                         r[ref].tolist())
+    return np.array(h), np.array(J).reshape(-1, 2)
+
+
+def _model_floats(x: float, y: float, z: float, receivers: list, ref_xyz: list
+                  ) -> tuple[list, list]:
+    """h_i(p) = |p − r_i| − |p − r_ref| and its Jacobian rows (∂/∂x, ∂/∂y) on floats, p = (x,
+    y, z) (a batch is a few pairs: on lists)."""
+    ax, ay, az = x - ref_xyz[0], y - ref_xyz[1], z - ref_xyz[2]
+    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
+    if rho_0 == 0.0:
         raise SingularGeometryError('TDOA: the emitter is at a receiver position')
-    h = rho_i - rho_0
-    J = e_i[:, :2] / rho_i[:, None] - e_0[None, :2] / rho_0
+    g0x, g0y = ax / rho_0, ay / rho_0
+    h, J = [], []
+    for rx, ry, rz in receivers:
+        bx, by, bz = x - rx, y - ry, z - rz
+        rho = math.sqrt(bx * bx + by * by + bz * bz)
+        if rho == 0.0:
+            raise SingularGeometryError('TDOA: the emitter is at a receiver position')
+        h.append(rho - rho_0)
+        J.append((bx / rho - g0x, by / rho - g0y))
     return h, J
+
+
+def _normal_matrix(J: list, Wl: list) -> tuple[float, float, float]:
+    """(a, b, c) of the 2 × 2 normal matrix Jᵀ·W·J = [[a, b], [b, c]] (W symmetric)."""
+    wj = [(sum([w * j[0] for w, j in zip(row, J)]), sum([w * j[1] for w, j in zip(row, J)]))
+          for row in Wl]
+    return (sum([j[0] * u[0] for j, u in zip(J, wj)]), sum([j[0] * u[1] for j, u in zip(J, wj)]),
+            sum([j[1] * u[1] for j, u in zip(J, wj)]))
+
+
+def _cond2(a: float, b: float, c: float) -> float:
+    """2-norm condition number of the symmetric positive semi-definite [[a, b], [b, c]] (its
+    eigenvalue ratio λ₊² / det, closed form: np.linalg.cond's SVD cost ~10 µs); inf when
+    singular, NaN when not finite."""
+    lam = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    det = a * c - b * b
+    return lam * lam / det if det > 0.0 else (math.inf if math.isfinite(lam) else math.nan)
 
 
 def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
@@ -162,39 +240,48 @@ def solve_full(receivers, ref: int, range_diffs, z: float, x0=None, cov=None,
     W = np.linalg.inv(q)
     if x0 is None:
         try:
-            xy = chan_start(r, ref, d, z, cov if known_scale else None)
+            xy = _chan_start(r, ref, d, z, q, used)
         except SingularGeometryError:
             xy = np.mean(r[np.append(used, ref), :2], axis=0)  # let Gauss–Newton decide
     else:
         xy = np.asarray(x0, dtype=float).reshape(-1)[:2].copy()
         if not np.all(np.isfinite(xy)):
             raise ValueError('x0 must be finite [m]')
-    dm = d[used]
+    # The iterations on Python floats (a few pairs, a 2 × 2 normal matrix: numpy's per-call
+    # cost on them was most of a fix's ~500 µs); the same equations, summed in another order.
+    dm = d[used].tolist()
+    Wl = W.tolist()
+    rows, r0 = r[used].tolist(), r[ref].tolist()
 
     def cost_at(p):
-        h, J = _model(p, z, r, ref, used)
-        res = dm - h
-        return float(res @ W @ res), res, J
+        h, J = _model_floats(float(p[0]), float(p[1]), z, rows, r0)
+        res = [a - b for a, b in zip(dm, h)]
+        wr = [sum([w * e for w, e in zip(row, res)]) for row in Wl]
+        return sum([e * u for e, u in zip(res, wr)]), wr, J
 
-    cost, res, J = cost_at(xy)
+    cost, wr, J = cost_at(xy)
     it = 0
     for it in range(1, max_iter + 1):
-        N = J.T @ W @ J
-        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e12:
+        a, b, c = _normal_matrix(J, Wl)
+        if not _cond2(a, b, c) <= 1e12:
             raise SingularGeometryError('TDOA: singular geometry (normal matrix not invertible)')
-        step_v = np.linalg.solve(N, J.T @ W @ res)
-        xy, cost, res, J, step = backtrack(cost_at, xy, step_v, cost)
+        g0 = sum([j[0] * u for j, u in zip(J, wr)])            # Jᵀ·W·res
+        g1 = sum([j[1] * u for j, u in zip(J, wr)])
+        det = a * c - b * b
+        step_v = np.array([(c * g0 - b * g1) / det, (a * g1 - b * g0) / det])
+        xy, cost, wr, J, step = backtrack(cost_at, xy, step_v, cost)
         if float(np.max(np.abs(step * step_v))) < tol or step < 1e-9:
             break
-    N = J.T @ W @ J
-    if np.linalg.cond(N) > 1e12:
+    a, b, c = _normal_matrix(J, Wl)
+    if _cond2(a, b, c) > 1e12:
         raise SingularGeometryError('TDOA: singular geometry at the solution')
-    C = np.linalg.inv(N)
+    det = a * c - b * b
+    C = np.array([[c / det, -b / det], [-b / det, a / det]])       # (Jᵀ·W·J)⁻¹
     dof = m - 2
     if not known_scale:
         # no covariance given: unit-weight σ² estimated from the residuals (a-posteriori factor)
         C = C * (cost / dof if dof > 0 else 0.0)
-    return TdoaFix(xy=xy, cov=0.5 * (C + C.T), chi2=cost, dof=dof, iterations=it, used=used)
+    return TdoaFix(xy=xy, cov=C, chi2=cost, dof=dof, iterations=it, used=used)
 
 
 def solve(receivers, ref: int, range_diffs, z: float, x0=None, cov=None) -> tuple[np.ndarray,
