@@ -1,7 +1,8 @@
 """Pose from N ≥ 3 bearings by weighted Gauss–Newton on the wrapped angle residuals.
 
-The BeAMS paper (seed 000, Sec. I) notes that "more than three angles can be used to increase
-precision" ([5], [38]); this is the least-squares form of that: minimise
+The BeAMS paper (Pierlot & Van Droogenbroeck, "BeAMS: a Beacon based Angle Measurement Sensor
+for mobile robot positioning", Sec. I) notes that "more than three angles can be used to
+increase precision" ([5], [38]); this is the least-squares form of that: minimise
 Σ_i (wrap(z_i − h_i(p)))² / σ_i² over the pose p = (x, y, θ) with
 
     h_i(p) = atan2(b_y,i − s_y,i, b_x,i − s_x,i) − θ − ψ_i,    s_i = (x, y) + R(θ)·(o_x,i, o_y,i)

@@ -5,12 +5,15 @@ the updates, the hot path, are filterpy's equations hand-written on floats: see 
   poses): x⁺ = x ⊕ u, P⁺ = F·P·Fᵀ + G·Σ_u·Gᵀ with Σ_u from motion.OdometryNoise (motion-
   proportional) — F, G the Jacobians of ⊕ (motion.compose_jacobians). filterpy's predict() is
   used with predict_x overridden for the nonlinear motion, as filterpy documents.
-- update_bearing: one BeAMS bearing (seed 000: Φ_b, counter-clockwise from the turret x axis) to a
-  known beacon, measured by a turret mounted at (x, y, yaw) on base_link; the innovation is
-  wrapped to (−π, π] (a bearing near 0/2π must not produce a 2π residual).
-- update_range_differences: one IR-LPS DPOA batch (seed 002) as ONE vector measurement
-  d_i = |e − r_i| − |e − r_ref| with its full covariance (the common reference correlates the
-  differences: Q = diag(σ_i²) + σ_ref²·11ᵀ), e the emitter at (x, y, z) on base_link.
+- update_bearing: one BeAMS bearing (Pierlot & Van Droogenbroeck, "BeAMS": Φ_b, counter-
+  clockwise from the turret x axis) to a known beacon, measured by a turret mounted at
+  (x, y, yaw) on base_link; the innovation is wrapped to (−π, π] (a bearing near 0/2π must not
+  produce a 2π residual).
+- update_range_differences: one IR-LPS DPOA batch (Martín-Gorostiza et al., "Coverage-Mapping
+  Method Based on a Hardware Model for Mobile-Robot Positioning in Intelligent Spaces") as ONE
+  vector measurement d_i = |e − r_i| − |e − r_ref| with its full covariance (the common
+  reference correlates the differences: Q = diag(σ_i²) + σ_ref²·11ᵀ), e the emitter at
+  (x, y, z) on base_link.
 - Mahalanobis gating: d² = νᵀ S⁻¹ ν with S = H P Hᵀ + R; rejected when d² exceeds the χ²
   quantile of the measurement dimension at gate_probability (or an explicit gate threshold).
   A rejected measurement leaves the state untouched.

@@ -1,8 +1,10 @@
 """Emitter position from range differences (IR-LPS DPOA → TDOA), 2-D with a known height.
 
-IR-LPS (seed 002) measures, for each receiver i and the main (reference) receiver, the differential
-phase of arrival, i.e. the range difference d_i = |p − r_i| − |p − r_ref| (Δd = Δφ·c/(360·f0));
-the paper positions the emitter "by nonlinear least squares (Gauss–Newton)". Here:
+IR-LPS (Martín-Gorostiza et al., "Coverage-Mapping Method Based on a Hardware Model for
+Mobile-Robot Positioning in Intelligent Spaces") measures, for each receiver i and the main
+(reference) receiver, the differential phase of arrival, i.e. the range difference
+d_i = |p − r_i| − |p − r_ref| (Δd = Δφ·c/(360·f0)); the paper positions the emitter "by
+nonlinear least squares (Gauss–Newton)". Here:
 
 - closed-form start, Chan & Ho stage 1 specialised to 2-D with the emitter height z known: from
   r_i = d_i + r_ref, squaring and subtracting the reference equation gives one equation linear in

@@ -1,6 +1,7 @@
 """ToTal three-object triangulation (Pierlot & Van Droogenbroeck, IEEE T-RO 30(3), 2014).
 
-The BeAMS paper (seed 000, Sec. I) cites its triangulation as [34] (the EUROBOT 2011 "power
+The BeAMS paper (Pierlot & Van Droogenbroeck, "BeAMS: a Beacon based Angle Measurement Sensor
+for mobile robot positioning", Sec. I) cites its triangulation as [34] (the EUROBOT 2011 "power
 center of three circles" paper, of which the T-RO 2014 article is the journal version).
 Given three beacons B1, B2, B3 at known map positions (m) and the three bearings α1, α2, α3 (rad,
 counter-clockwise from the robot heading, the BeAMS / REP-103 convention), ToTal returns the robot
