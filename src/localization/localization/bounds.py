@@ -39,6 +39,7 @@ from .ekf import range_difference_model
 from interfaces_py.planar import compose, compose_jacobians, mount_point, wrap_angle
 
 from .motion import OdometryNoise
+from .range_differences import EmitterAtReceiverError, mounted_range_differences
 
 __all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_covariance',
            'range_difference_information', 'range_difference_information_grid',
@@ -425,27 +426,18 @@ class PosteriorBound:
                                emitter_offset: tuple) -> None:
         """One DPOA batch from the current true pose, on floats: the information of
         :func:`range_difference_information` (the model's Jacobian rows h_i of
-        ``ekf.range_difference_model``, R = diag(v) + rv·11ᵀ inverted by Sherman–Morrison:
+        ``range_differences.mounted_range_differences``, R = diag(v) + rv·11ᵀ inverted by Sherman–Morrison:
         J = Σ h_i h_iᵀ / v_i − c·(Σ h_i / v_i)(Σ h_i / v_i)ᵀ, c = rv / (1 + rv·Σ 1/v_i))."""
         x, y, th = self._pose
         ox, oy, oz = emitter_offset
-        c, s = math.cos(th), math.sin(th)
-        ex, ey = x + c * ox - s * oy, y + s * ox + c * oy
-        dth_x, dth_y = -s * ox - c * oy, c * ox - s * oy
-        ax, ay, az = ex - r0[0], ey - r0[1], oz - r0[2]
-        rho0 = math.sqrt(ax * ax + ay * ay + az * az)
-        if rho0 == 0.0:
-            raise ValueError('range differences: the emitter is at a receiver position')
-        g0x, g0y = ax / rho0, ay / rho0
+        ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
+        try:
+            _, rows = mounted_range_differences(ex, ey, dex, dey, oz, ri, r0)
+        except EmitterAtReceiverError as exc:
+            raise ValueError(f'range differences: {exc}') from None
         j00 = j01 = j02 = j11 = j12 = j22 = 0.0
         m0 = m1 = m2 = sw = 0.0
-        for (rx, ry, rz), vi in zip(ri, v):
-            bx, by, bz = ex - rx, ey - ry, oz - rz
-            rho = math.sqrt(bx * bx + by * by + bz * bz)
-            if rho == 0.0:
-                raise ValueError('range differences: the emitter is at a receiver position')
-            h0, h1 = bx / rho - g0x, by / rho - g0y
-            h2 = h0 * dth_x + h1 * dth_y
+        for (h0, h1, h2), vi in zip(rows, v):
             w0, w1, w2 = h0 / vi, h1 / vi, h2 / vi
             j00 += w0 * h0
             j01 += w0 * h1

@@ -32,6 +32,7 @@ from scipy.stats import chi2
 from interfaces_py.planar import compose, mount_point, wrap_angle
 
 from .motion import OdometryNoise
+from .range_differences import EmitterAtReceiverError, mounted_range_differences
 from .triangulation import UndeterminedPoseError
 
 __all__ = ['GateResult', 'PoseEKF', 'chi2_threshold', 'range_difference_model']
@@ -378,23 +379,11 @@ class PoseEKF:
 
 def _range_difference_rows(x: float, y: float, th: float, receivers: list, ref_xyz,
                            emitter_offset_xyz) -> tuple[list, list]:
-    """range_difference_model on floats: (h, J rows) for receivers [[x, y, z], ...] (a batch
-    is a few rows: on lists)."""
+    """range_difference_model on floats: (h, J rows) for receivers [[x, y, z], ...] with the
+    emitter mounted at ``emitter_offset_xyz`` on base_link."""
     ox, oy, oz = (float(v) for v in emitter_offset_xyz)
-    r0x, r0y, r0z = (float(v) for v in ref_xyz)
     ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
-    ax, ay, az = ex - r0x, ey - r0y, oz - r0z
-    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
-    if rho_0 == 0.0:
-        raise ValueError('range differences: the emitter is at a receiver position')
-    g0x, g0y = ax / rho_0, ay / rho_0
-    h, J = [], []
-    for rx, ry, rz in receivers:
-        bx, by, bz = ex - rx, ey - ry, oz - rz
-        rho = math.sqrt(bx * bx + by * by + bz * bz)
-        if rho == 0.0:
-            raise ValueError('range differences: the emitter is at a receiver position')
-        j0, j1 = bx / rho - g0x, by / rho - g0y              # ∂h/∂e_xy
-        h.append(rho - rho_0)
-        J.append((j0, j1, j0 * dex + j1 * dey))
-    return h, J
+    try:
+        return mounted_range_differences(ex, ey, dex, dey, oz, receivers, ref_xyz)
+    except EmitterAtReceiverError as exc:
+        raise ValueError(f'range differences: {exc}') from None

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .line_search import backtrack
+from .range_differences import EmitterAtReceiverError, range_differences
 
 __all__ = ['TdoaFix', 'SingularGeometryError', 'range_difference_covariance', 'chan_start',
            'solve', 'solve_full', 'crlb']
@@ -195,22 +196,12 @@ def _model(xy, z, r, ref, used):
 
 def _model_floats(x: float, y: float, z: float, receivers: list, ref_xyz: list
                   ) -> tuple[list, list]:
-    """h_i(p) = |p − r_i| − |p − r_ref| and its Jacobian rows (∂/∂x, ∂/∂y) on floats, p = (x,
-    y, z) (a batch is a few pairs: on lists)."""
-    ax, ay, az = x - ref_xyz[0], y - ref_xyz[1], z - ref_xyz[2]
-    rho_0 = math.sqrt(ax * ax + ay * ay + az * az)
-    if rho_0 == 0.0:
-        raise SingularGeometryError('TDOA: the emitter is at a receiver position')
-    g0x, g0y = ax / rho_0, ay / rho_0
-    h, J = [], []
-    for rx, ry, rz in receivers:
-        bx, by, bz = x - rx, y - ry, z - rz
-        rho = math.sqrt(bx * bx + by * by + bz * bz)
-        if rho == 0.0:
-            raise SingularGeometryError('TDOA: the emitter is at a receiver position')
-        h.append(rho - rho_0)
-        J.append((bx / rho - g0x, by / rho - g0y))
-    return h, J
+    """h_i(p) = |p − r_i| − |p − r_ref| and its Jacobian rows (∂/∂x, ∂/∂y) at p = (x, y, z)
+    (``range_differences``); an emitter at a receiver is a SingularGeometryError here."""
+    try:
+        return range_differences(x, y, z, receivers, ref_xyz)
+    except EmitterAtReceiverError as exc:
+        raise SingularGeometryError(f'TDOA: {exc}') from None
 
 
 def _normal_matrix(J: list, Wl: list) -> tuple[float, float, float]:
