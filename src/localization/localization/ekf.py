@@ -233,26 +233,10 @@ class PoseEKF:
         m00, m01, m02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
         m10, m11, m12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
         m20, m21, m22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
-        # B = (I − K·H)·P
-        b00 = m00 * p00 + m01 * p10 + m02 * p20
-        b01 = m00 * p01 + m01 * p11 + m02 * p21
-        b02 = m00 * p02 + m01 * p12 + m02 * p22
-        b10 = m10 * p00 + m11 * p10 + m12 * p20
-        b11 = m10 * p01 + m11 * p11 + m12 * p21
-        b12 = m10 * p02 + m11 * p12 + m12 * p22
-        b20 = m20 * p00 + m21 * p10 + m22 * p20
-        b21 = m20 * p01 + m21 * p11 + m22 * p21
-        b22 = m20 * p02 + m21 * p12 + m22 * p22
         rk0, rk1, rk2 = k0 * r, k1 * r, k2 * r
-        self._P = (b00 * m00 + b01 * m01 + b02 * m02 + rk0 * k0,
-                   b00 * m10 + b01 * m11 + b02 * m12 + rk0 * k1,
-                   b00 * m20 + b01 * m21 + b02 * m22 + rk0 * k2,
-                   b10 * m00 + b11 * m01 + b12 * m02 + rk1 * k0,
-                   b10 * m10 + b11 * m11 + b12 * m12 + rk1 * k1,
-                   b10 * m20 + b11 * m21 + b12 * m22 + rk1 * k2,
-                   b20 * m00 + b21 * m01 + b22 * m02 + rk2 * k0,
-                   b20 * m10 + b21 * m11 + b22 * m12 + rk2 * k1,
-                   b20 * m20 + b21 * m21 + b22 * m22 + rk2 * k2)
+        self._P = _joseph(self._P, (m00, m01, m02, m10, m11, m12, m20, m21, m22),
+                          (rk0 * k0, rk0 * k1, rk0 * k2, rk1 * k0, rk1 * k1, rk1 * k2,
+                           rk2 * k0, rk2 * k1, rk2 * k2))
         self._x = (x + k0 * nu, y + k1 * nu, wrap_angle(th + k2 * nu))
         return GateResult(True, d2, thr, 1, innovation)
 
@@ -354,27 +338,37 @@ class PoseEKF:
         m00, m01, m02 = 1.0 - a00, -a01, -a02
         m10, m11, m12 = -a10, 1.0 - a11, -a12
         m20, m21, m22 = -a20, -a21, 1.0 - a22
-        # B = (I − K·J)·P
-        b00 = m00 * p00 + m01 * p10 + m02 * p20
-        b01 = m00 * p01 + m01 * p11 + m02 * p21
-        b02 = m00 * p02 + m01 * p12 + m02 * p22
-        b10 = m10 * p00 + m11 * p10 + m12 * p20
-        b11 = m10 * p01 + m11 * p11 + m12 * p21
-        b12 = m10 * p02 + m11 * p12 + m12 * p22
-        b20 = m20 * p00 + m21 * p10 + m22 * p20
-        b21 = m20 * p01 + m21 * p11 + m22 * p21
-        b22 = m20 * p02 + m21 * p12 + m22 * p22
-        self._P = (b00 * m00 + b01 * m01 + b02 * m02 + c00,
-                   b00 * m10 + b01 * m11 + b02 * m12 + c01,
-                   b00 * m20 + b01 * m21 + b02 * m22 + c02,
-                   b10 * m00 + b11 * m01 + b12 * m02 + c01,
-                   b10 * m10 + b11 * m11 + b12 * m12 + c11,
-                   b10 * m20 + b11 * m21 + b12 * m22 + c12,
-                   b20 * m00 + b21 * m01 + b22 * m02 + c02,
-                   b20 * m10 + b21 * m11 + b22 * m12 + c12,
-                   b20 * m20 + b21 * m21 + b22 * m22 + c22)
+        self._P = _joseph(self._P, (m00, m01, m02, m10, m11, m12, m20, m21, m22),
+                          (c00, c01, c02, c01, c11, c12, c02, c12, c22))
         self._x = (x + dx0, y + dx1, wrap_angle(th + dx2))
         return GateResult(True, d2, thr, m, innovation)
+
+
+def _joseph(P: tuple, m: tuple, c: tuple) -> tuple:
+    """filterpy's Joseph form on floats, P⁺ = M·P·Mᵀ + C, with M = I − K·H and C = K·R·Kᵀ
+    (row-major 3 × 3 tuples): numerically stable for any gain, the covariance stays symmetric
+    positive semi-definite."""
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = P
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    # B = M·P
+    b00 = m00 * p00 + m01 * p10 + m02 * p20
+    b01 = m00 * p01 + m01 * p11 + m02 * p21
+    b02 = m00 * p02 + m01 * p12 + m02 * p22
+    b10 = m10 * p00 + m11 * p10 + m12 * p20
+    b11 = m10 * p01 + m11 * p11 + m12 * p21
+    b12 = m10 * p02 + m11 * p12 + m12 * p22
+    b20 = m20 * p00 + m21 * p10 + m22 * p20
+    b21 = m20 * p01 + m21 * p11 + m22 * p21
+    b22 = m20 * p02 + m21 * p12 + m22 * p22
+    return (b00 * m00 + b01 * m01 + b02 * m02 + c[0],
+            b00 * m10 + b01 * m11 + b02 * m12 + c[1],
+            b00 * m20 + b01 * m21 + b02 * m22 + c[2],
+            b10 * m00 + b11 * m01 + b12 * m02 + c[3],
+            b10 * m10 + b11 * m11 + b12 * m12 + c[4],
+            b10 * m20 + b11 * m21 + b12 * m22 + c[5],
+            b20 * m00 + b21 * m01 + b22 * m02 + c[6],
+            b20 * m10 + b21 * m11 + b22 * m12 + c[7],
+            b20 * m20 + b21 * m21 + b22 * m22 + c[8])
 
 
 def _range_difference_rows(x: float, y: float, th: float, receivers: list, ref_xyz,
