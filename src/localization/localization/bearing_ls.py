@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from interfaces_py.planar import compose, mount_point, relative, wrap_angle
+from .spd3 import cholesky_if_well_conditioned, cholesky_inverse, cholesky_solve, symmetric
 from .triangulation import UndeterminedPoseError, _total_scalar, total_batch
 
 __all__ = ['BearingFix', 'bearing_model', 'sensor_offsets', 'best_triple_start', 'solve']
@@ -236,63 +237,18 @@ class _Model:
         return cost, res, (a00, a01, a02, a11, a12, a22), (g0, g1, g2)
 
 
-def _matrix(a) -> np.ndarray:
-    a00, a01, a02, a11, a12, a22 = a
-    return np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]])
-
-
 def _factor(a, message: str):
     """The solver's `not finite or cond₂(A) > 1e14` test (raises UndeterminedPoseError with
-    message), and A's Cholesky factor (l00, l10, l11, l20, l21, l22) where the cheap bound (see
-    _COND_BOUND) proves A well conditioned; None where numpy's SVD had to decide (then numpy's
-    LU solves, as before this fast path)."""
-    a00, a01, a02, a11, a12, a22 = a
-    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
-           + a02 * (a01 * a12 - a11 * a02))
-    tr = a00 + a11 + a22
-    if det > 0.0 and math.isfinite(tr) and tr * tr * tr <= 4.0 * _COND_BOUND * det:
-        # Cholesky, not the adjugate: backward stable also for a badly scaled A
-        l00 = math.sqrt(a00)
-        l10 = a01 / l00
-        l20 = a02 / l00
-        d11 = a11 - l10 * l10
-        if d11 > 0.0:
-            l11 = math.sqrt(d11)
-            l21 = (a12 - l20 * l10) / l11
-            d22 = a22 - l20 * l20 - l21 * l21
-            if d22 > 0.0:
-                return l00, l10, l11, l20, l21, math.sqrt(d22)
-    A = _matrix(a)
+    message), and A's Cholesky factor where the cheap bound (see _COND_BOUND) proves A well
+    conditioned; None where numpy's SVD had to decide (then numpy's LU solves, as before this
+    fast path)."""
+    L = cholesky_if_well_conditioned(a, _COND_BOUND)
+    if L is not None:
+        return L
+    A = symmetric(a)
     if not bool(np.all(np.isfinite(A))) or bool(np.linalg.cond(A) > 1e14):
         raise UndeterminedPoseError(message)
     return None
-
-
-def _chol_solve(L, g) -> tuple[float, float, float]:
-    """A⁻¹·g from A = L·Lᵀ (forward then back substitution)."""
-    l00, l10, l11, l20, l21, l22 = L
-    y0 = g[0] / l00
-    y1 = (g[1] - l10 * y0) / l11
-    y2 = (g[2] - l20 * y0 - l21 * y1) / l22
-    x2 = y2 / l22
-    x1 = (y1 - l21 * x2) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    return x0, x1, x2
-
-
-def _chol_inverse(L) -> np.ndarray:
-    """A⁻¹ = L⁻ᵀ·L⁻¹ (3 × 3, symmetric by construction)."""
-    l00, l10, l11, l20, l21, l22 = L
-    m00, m11, m22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
-    m10 = -l10 * m00 / l11
-    m21 = -l21 * m11 / l22
-    m20 = -(l20 * m00 + l21 * m10) / l22
-    i01 = m10 * m11 + m20 * m21
-    i02 = m20 * m22
-    i12 = m21 * m22
-    return np.array([[m00 * m00 + m10 * m10 + m20 * m20, i01, i02],
-                     [i01, m11 * m11 + m21 * m21, i12],
-                     [i02, i12, m22 * m22]])
 
 
 def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 30,
@@ -319,9 +275,9 @@ def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 3
         L = _factor(A, 'bearings: singular geometry (normal matrix not invertible; robot on the '
                        'circle through the beacons?)')
         if L is not None:
-            d0, d1, d2 = _chol_solve(L, g)
+            d0, d1, d2 = cholesky_solve(L, g)
         else:
-            d0, d1, d2 = np.linalg.solve(_matrix(A), np.array(g)).tolist()
+            d0, d1, d2 = np.linalg.solve(symmetric(A), np.array(g)).tolist()
         # backtracking (line_search.backtrack on floats): the first step that does not
         # increase the cost
         step = 1.0
@@ -336,9 +292,9 @@ def solve(beacons, bearings, variances, offsets=None, x0=None, max_iter: int = 3
             break
     L = _factor(A, 'bearings: singular geometry at the solution')
     if L is not None:
-        cov = _chol_inverse(L)
+        cov = symmetric(cholesky_inverse(L))
     else:
-        cov = np.linalg.inv(_matrix(A))
+        cov = np.linalg.inv(symmetric(A))
         cov = 0.5 * (cov + cov.T)
     return BearingFix(pose=np.array([px, py, pth]), cov=cov, chi2=cost, dof=b.shape[0] - 3,
                       residuals=np.array(r), iterations=it, start_triple=triple,

@@ -40,6 +40,7 @@ from interfaces_py.planar import compose, compose_jacobians, mount_point, wrap_a
 
 from .motion import OdometryNoise
 from .range_differences import EmitterAtReceiverError, mounted_range_differences
+from .spd3 import cholesky, cholesky_inverse, symmetric
 
 __all__ = ['bearing_information', 'bearing_information_grid', 'range_difference_covariance',
            'range_difference_information', 'range_difference_information_grid',
@@ -371,7 +372,7 @@ class PosteriorBound:
         w = _inverse_sym3(self._p)
         p = _inverse_sym3(tuple(a + b for a, b in zip(w, j))) if w is not None else None
         if p is None:      # no Cholesky factor (singular or indefinite): numpy's inverses
-            J = np.linalg.inv(self.P) + _sym3(j)
+            J = np.linalg.inv(self.P) + symmetric(j)
             self.P = np.linalg.inv(0.5 * (J + J.T))
         else:
             self._p = p
@@ -457,34 +458,11 @@ class PosteriorBound:
 _TWO_PI = 2.0 * math.pi
 
 
-def _sym3(p: tuple) -> np.ndarray:
-    p00, p01, p02, p11, p12, p22 = p
-    return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-
-
 def _inverse_sym3(a: tuple) -> tuple | None:
-    """The inverse of a symmetric positive definite 3 × 3 matrix (six entries, row-major upper
-    triangle) by its Cholesky factor L (A⁻¹ = L⁻ᵀ L⁻¹); None when A has no factor."""
-    a00, a01, a02, a11, a12, a22 = a
-    if not a00 > 0.0:
-        return None
-    l00 = math.sqrt(a00)
-    l10, l20 = a01 / l00, a02 / l00
-    d11 = a11 - l10 * l10
-    if not d11 > 0.0:
-        return None
-    l11 = math.sqrt(d11)
-    l21 = (a12 - l20 * l10) / l11
-    d22 = a22 - l20 * l20 - l21 * l21
-    if not (d22 > 0.0 and math.isfinite(d22)):
-        return None
-    l22 = math.sqrt(d22)
-    m00, m11, m22 = 1.0 / l00, 1.0 / l11, 1.0 / l22       # M = L⁻¹ (lower triangular)
-    m10 = -l10 * m00 / l11
-    m21 = -l21 * m11 / l22
-    m20 = -(l20 * m00 + l21 * m10) / l22
-    return (m00 * m00 + m10 * m10 + m20 * m20, m10 * m11 + m20 * m21, m20 * m22,
-            m11 * m11 + m21 * m21, m21 * m22, m22 * m22)
+    """The inverse of a symmetric positive definite 3 × 3 matrix (upper triangle) by its
+    Cholesky factor; None when A has no factor."""
+    L = cholesky(a)
+    return None if L is None else cholesky_inverse(L)
 
 
 @dataclasses.dataclass(frozen=True)

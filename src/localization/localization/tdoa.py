@@ -28,6 +28,7 @@ import numpy as np
 
 from .line_search import backtrack
 from .range_differences import EmitterAtReceiverError, range_differences
+from .spd3 import cholesky_if_well_conditioned, cholesky_solve, symmetric
 
 __all__ = ['TdoaFix', 'SingularGeometryError', 'range_difference_covariance', 'chan_start',
            'solve', 'solve_full', 'crlb']
@@ -151,9 +152,7 @@ def _chan_start(r: np.ndarray, ref: int, d: np.ndarray, z: float, q: np.ndarray,
 
 
 _UPPER3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
-# A symmetric positive semi-definite 3 × 3 N with trace T and determinant det > 0 has
-# cond₂(N) ≤ T³ / (4·det) (λmax ≤ T, λmax·λmid ≤ T²/4): below 1e12 the singularity test cannot
-# fail and numpy's SVD is not needed (as bearing_ls._factor does with its bound).
+# Below this bound on cond₂(N) (spd3's trace / determinant bound) numpy's test cannot fail.
 _COND_LIMIT = 1e12
 
 
@@ -161,27 +160,10 @@ def _solve_normal3(n6: list, g: list, message: str) -> tuple[float, float, float
     """N⁻¹·g for the normal matrix N (its upper triangle a00, a01, a02, a11, a12, a22): by
     Cholesky where the bound proves cond₂(N) ≤ 1e12, else numpy decides (cond > 1e12 or not
     finite: SingularGeometryError(message)) and solves."""
-    a00, a01, a02, a11, a12, a22 = n6
-    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
-           + a02 * (a01 * a12 - a11 * a02))
-    tr = a00 + a11 + a22
-    if det > 0.0 and math.isfinite(tr) and tr * tr * tr <= 4.0 * _COND_LIMIT * det:
-        l00 = math.sqrt(a00)
-        l10, l20 = a01 / l00, a02 / l00
-        d11 = a11 - l10 * l10
-        if d11 > 0.0:
-            l11 = math.sqrt(d11)
-            l21 = (a12 - l20 * l10) / l11
-            d22 = a22 - l20 * l20 - l21 * l21
-            if d22 > 0.0:
-                l22 = math.sqrt(d22)
-                y0 = g[0] / l00
-                y1 = (g[1] - l10 * y0) / l11
-                y2 = (g[2] - l20 * y0 - l21 * y1) / l22
-                x2 = y2 / l22
-                x1 = (y1 - l21 * x2) / l11
-                return (y0 - l10 * x1 - l20 * x2) / l00, x1, x2
-    N = np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]])
+    L = cholesky_if_well_conditioned(n6, _COND_LIMIT)
+    if L is not None:
+        return cholesky_solve(L, g)
+    N = symmetric(n6)
     if not np.all(np.isfinite(N)) or np.linalg.cond(N) > _COND_LIMIT:
         raise SingularGeometryError(message)
     x0, x1, x2 = np.linalg.solve(N, np.array(g)).tolist()
