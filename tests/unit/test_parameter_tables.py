@@ -240,8 +240,8 @@ def test_a_node_declares_exactly_its_table(make_node, executable):
     if executable == 'robot_sim_node':                 # needs a scenario
         params['scenario_file'] = str(config_file('beams_system', 'scenario_default.yaml'))
     node = make_node(node_class(spec), **params)
-    declared = [n for n in node._parameters if n not in ('use_sim_time',
-                                                          'start_type_description_service')]
+    declared = [n for n in node.list_parameters([], 0).names
+                if n not in ('use_sim_time', 'start_type_description_service')]
     assert declared == list(schema.names)
     defaults = schema.resolve(params, node.get_fully_qualified_name())
     for p in schema:
@@ -249,7 +249,7 @@ def test_a_node_declares_exactly_its_table(make_node, executable):
         value = value.tolist() if hasattr(value, 'tolist') else value
         value = list(value) if isinstance(value, tuple) else value
         assert value == defaults[p.name], p.name
-        d = node._descriptors[p.name]
+        d = node.describe_parameter(p.name)
         assert d.description == describe(p.description, p.min_value, p.max_value, p.choices)
         assert d.read_only == p.read_only
 
