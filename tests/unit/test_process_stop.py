@@ -6,14 +6,14 @@ import io
 import os
 import signal
 import sys
-import time
+import threading
 
 from beams_system.process import ManagedProcess, catches_signal
 from beams_system.system_file import NodeSpec, RestartPolicy
 
 # A real node process whose teardown hangs the way a middleware hang would: destroy_node blocks.
 STUCK_IN_TEARDOWN = '''
-import sys, time
+import sys, threading
 from rclpy.node import Node
 from interfaces_py.runner import run_node
 
@@ -23,40 +23,54 @@ class StuckAtExit(Node):
         print('stuck_node ready', flush=True)
 
     def destroy_node(self):
-        time.sleep(60)
+        threading.Event().wait()          # never set: stuck until killed
 
 run_node(StuckAtExit, sys.argv)
 '''
 
 IGNORES_SIGINT = '''
-import signal, time
+import signal
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 print('ready', flush=True)
-time.sleep(60)
+while True:
+    signal.pause()                        # an ignored SIGINT does not wake it; SIGTERM ends it
 '''
 
 
-def _process(code: str) -> tuple[ManagedProcess, io.StringIO]:
+class _Log(io.StringIO):
+    """The supervised process's forwarded log, with a wait for a text in it (the forwarding
+    thread's writes wake the waiter)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._written = threading.Condition()
+
+    def write(self, text: str) -> int:
+        with self._written:
+            n = super().write(text)
+            self._written.notify_all()
+        return n
+
+    def wait_for(self, text: str, timeout_s: float) -> None:
+        with self._written:
+            found = self._written.wait_for(lambda: text in self.getvalue(), timeout_s)
+        assert found, f'no {text!r} in:\n{self.getvalue()}'
+
+
+def _process(code: str) -> tuple[ManagedProcess, _Log]:
     spec = NodeSpec(name='stuck_node', package='test', executable='stuck',
                     command=(sys.executable, '-c', code), namespace='/', params_files=(),
                     parameters={}, restart=RestartPolicy(policy='never'))
-    out = io.StringIO()
+    out = _Log()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
     return ManagedProcess(spec, env, out), out
-
-
-def _wait_for(out: io.StringIO, text: str, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while text not in out.getvalue():
-        assert time.monotonic() < deadline, f'no {text!r} in:\n{out.getvalue()}'
-        time.sleep(0.02)
 
 
 def test_a_node_stuck_in_teardown_prints_where_before_it_is_killed():
     proc, out = _process(STUCK_IN_TEARDOWN)
     proc.start()
     try:
-        _wait_for(out, 'stuck_node ready', 30.0)
+        out.wait_for('stuck_node ready', 30.0)
         assert catches_signal(proc.pid, signal.SIGUSR1)
         code = proc.stop(sigint_timeout_s=1.0, sigterm_timeout_s=1.0)
     finally:
@@ -73,7 +87,7 @@ def test_a_program_without_a_sigusr1_handler_is_not_sent_one():
     proc, out = _process(IGNORES_SIGINT)
     proc.start()
     try:
-        _wait_for(out, 'ready', 30.0)
+        out.wait_for('ready', 30.0)
         assert not catches_signal(proc.pid, signal.SIGUSR1)
         code = proc.stop(sigint_timeout_s=0.5, sigterm_timeout_s=5.0)
     finally:

@@ -65,9 +65,12 @@ def test_config_error_exits_2_with_one_clear_line():
 
 
 SLOW_IMPORT_MODULE = '''
-import sys, time
+import sys
 print('importing', flush=True)
-time.sleep(3)          # rclpy, numpy and scipy take about this long on a loaded machine
+# A module still importing when the SIGINT comes (rclpy, numpy and scipy take a second or more):
+# it goes on when the test, having sent the SIGINT, writes a line (a KeyboardInterrupt from the
+# signal would land here, inside the import).
+sys.stdin.readline()
 from rclpy.node import Node
 
 class SlowNode(Node):
@@ -85,12 +88,12 @@ def test_sigint_while_the_node_module_imports_is_a_clean_stop(tmp_path):
             "lazy_main('slow_node_module', 'SlowNode')()\n")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
                PYTHONPATH=f'{tmp_path}{os.pathsep}{os.environ.get("PYTHONPATH", "")}')
-    proc = subprocess.Popen([sys.executable, '-c', code], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([sys.executable, '-c', code], env=env, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert proc.stdout.readline().strip() == 'importing'
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate('the import goes on\n', timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
