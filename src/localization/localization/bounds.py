@@ -427,8 +427,8 @@ class PosteriorBound:
                                emitter_offset: tuple) -> None:
         """One DPOA batch from the current true pose, on floats: the information of
         :func:`range_difference_information` (the model's Jacobian rows h_i of
-        ``range_differences.mounted_range_differences``, R = diag(v) + rv·11ᵀ inverted by Sherman–Morrison:
-        J = Σ h_i h_iᵀ / v_i − c·(Σ h_i / v_i)(Σ h_i / v_i)ᵀ, c = rv / (1 + rv·Σ 1/v_i))."""
+        ``range_differences.mounted_range_differences``, R = diag(v) + rv·11ᵀ inverted by
+        Sherman–Morrison: J = Σ h_i h_iᵀ / v_i − c·(Σ h_i / v_i)(Σ h_i / v_i)ᵀ, c = rv / (1 + rv·Σ 1/v_i))."""
         x, y, th = self._pose
         ox, oy, oz = emitter_offset
         ex, ey, dex, dey = mount_point(x, y, th, ox, oy)
